@@ -1,0 +1,39 @@
+# Two entry points on a fresh machine: `make demo` (the main job on the embedded default) and
+# `make test`. Both create .venv with Python 3.12 when it is missing and reuse it afterwards.
+SHELL := /bin/bash
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.orbit-installed
+DEMO_OUT ?= outputs/demo
+
+# Python 3.12 is required (lerobot 0.6 does not install on 3.11). Look on PATH, then in pyenv.
+PYTHON312 := $(shell for p in python3.12 $$HOME/.pyenv/versions/3.12*/bin/python3.12 /usr/local/bin/python3.12 /usr/bin/python3.12; do \
+	command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; assert sys.version_info[:2] == (3, 12)' >/dev/null 2>&1 && { command -v $$p; break; }; done)
+
+.PHONY: venv test demo bench lint clean
+
+venv: $(STAMP)
+
+$(STAMP): pyproject.toml
+	@if [ -z "$(PYTHON312)" ]; then \
+		echo "error: Python 3.12 not found. Install it (e.g. 'pyenv install 3.12' or 'apt-get install python3.12 python3.12-venv') and rerun." >&2; \
+		exit 1; fi
+	@[ -x $(PY) ] || $(PYTHON312) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e ".[test]"
+	@touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider tests
+
+demo: $(STAMP)
+	$(PY) scripts/demo.py --out $(DEMO_OUT)
+
+bench: $(STAMP)
+	$(PY) benchmarks/run.py --out outputs/bench
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check lerobot_orbit lerobot_policy_orbit tests benchmarks scripts
+
+clean:
+	rm -rf $(VENV) outputs

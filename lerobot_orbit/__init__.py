@@ -1,0 +1,3 @@
+"""lerobot-orbit: orbit-consistent action-conditioned world models for LeRobot."""
+
+__version__ = "0.1.0"

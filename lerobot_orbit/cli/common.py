@@ -1,0 +1,55 @@
+"""Shared CLI plumbing: draccus parsing, logging, seeding, wandb defaults, results metadata."""
+
+import logging
+import platform
+import random
+import sys
+from collections.abc import Sequence
+from typing import TypeVar
+
+import draccus
+import numpy as np
+import torch
+
+T = TypeVar("T")
+
+
+def parse(config_class: type[T], argv: Sequence[str] | None = None) -> T:
+    """Parse `--field=value` flags into `config_class` with draccus, exiting with the message on error."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    try:
+        cfg = draccus.parse(config_class=config_class, args=args)
+    except (draccus.utils.DecodingError, ValueError, TypeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        raise SystemExit(2) from e
+    return cfg
+
+
+def setup_logging(level: int = logging.INFO) -> None:
+    logging.basicConfig(level=level, format="%(levelname)s %(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+
+
+def seed_everything(seed: int) -> None:
+    """The one seeding block of an entry point."""
+    random.seed(seed)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+
+
+def run_metadata(device: str) -> dict:
+    """Device and library versions recorded in every results.json."""
+    import lerobot
+    import transformers
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), cpu)
+    except OSError:
+        pass
+    return {
+        "device": device if device != "cpu" else f"cpu ({cpu}, {torch.get_num_threads()} threads)",
+        "versions": {"python": platform.python_version(), "torch": torch.__version__,
+                     "lerobot": lerobot.__version__, "transformers": transformers.__version__,
+                     "numpy": np.__version__},
+    }

@@ -1,0 +1,126 @@
+"""Write a LeRobot dataset of scripted PushT rollouts (`lerobot-orbit-collect`).
+
+The dataset is built in `<root>.partial/` and renamed to `<root>` only once complete, so an
+interrupted run never leaves a dataset that claims to be complete.
+"""
+
+import logging
+import shutil
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_orbit.pusht import TASK, ScriptedPusher, agent_xy, block_pose, keypoints, make_env
+
+log = logging.getLogger(__name__)
+
+FEATURES = {
+    "observation.image": {"dtype": "video", "shape": (96, 96, 3), "names": ["height", "width", "channel"]},
+    "observation.state": {"dtype": "float32", "shape": (2,), "names": {"motors": ["x", "y"]}},
+    "observation.environment_state": {"dtype": "float32", "shape": (16,), "names": None},
+    "action": {"dtype": "float32", "shape": (2,), "names": {"motors": ["x", "y"]}},
+    "next.reward": {"dtype": "float32", "shape": (1,), "names": None},
+    "next.success": {"dtype": "bool", "shape": (1,), "names": None},
+    "next.done": {"dtype": "bool", "shape": (1,), "names": None},
+}
+
+
+@dataclass
+class EpisodeStats:
+    frames: int
+    contact_frames: int
+    displacement: float
+    rotation: float
+    success: bool
+
+
+def rollout_episode(
+    env, seed: int, rng: np.random.Generator, length: int, add_frame: Callable[[dict], None]
+) -> EpisodeStats:
+    """Run the scripted pusher for `length` steps (or to success), handing each frame to `add_frame`."""
+    obs, _ = env.reset(seed=seed)
+    policy = ScriptedPusher(rng)
+    start = block_pose(env)
+    contacts, success, t = 0, False, 0
+    for t in range(length):
+        state, env_state, image = agent_xy(env), keypoints(env), obs["pixels"]
+        action = policy(env)
+        obs, reward, terminated, _, info = env.step(action)
+        success = bool(info["is_success"])
+        contacts += int(info["n_contacts"] > 0)
+        done = terminated or t == length - 1
+        add_frame({
+            "observation.image": image, "observation.state": state, "observation.environment_state": env_state,
+            "action": action, "next.reward": np.array([reward], np.float32),
+            "next.success": np.array([success]), "next.done": np.array([done]), "task": TASK,
+        })
+        if terminated:
+            break
+    end = block_pose(env)
+    rot = float(np.abs(np.angle(np.exp(1j * (end[2] - start[2])))))
+    return EpisodeStats(t + 1, contacts, float(np.linalg.norm(end[:2] - start[:2])), rot, success)
+
+
+def collect(
+    repo_id: str,
+    root: Path,
+    num_episodes: int,
+    seed: int,
+    min_steps: int = 100,
+    max_steps: int = 160,
+    use_videos: bool = True,
+    overwrite: bool = False,
+    on_episode: Callable[[EpisodeStats], None] | None = None,
+) -> list[EpisodeStats]:
+    """Collect `num_episodes` scripted episodes into a LeRobot dataset at `root`, atomically."""
+    root = Path(root)
+    if root.exists() and not overwrite:
+        raise FileExistsError(f"{root} already exists; pass --overwrite=true to replace it.")
+    partial = root.with_name(root.name + ".partial")
+    shutil.rmtree(partial, ignore_errors=True)  # leftovers of an interrupted run
+    features = dict(FEATURES)
+    if not use_videos:
+        features["observation.image"] = {**FEATURES["observation.image"], "dtype": "image"}
+    ds = LeRobotDataset.create(repo_id, fps=10, features=features, root=partial, use_videos=use_videos,
+                               robot_type="pusht", video_backend="pyav")
+    env = make_env("pixels_agent_pos", image_size=96, max_episode_steps=max_steps + 1)
+    stats = []
+    for ep in range(num_episodes):
+        rng = np.random.default_rng([seed, ep])
+        length = int(rng.integers(min_steps, max_steps + 1))
+        stats.append(rollout_episode(env, seed * 100_003 + ep, rng, length, ds.add_frame))
+        ds.save_episode()
+        if on_episode:
+            on_episode(stats[-1])
+    ds.finalize()
+    env.close()
+    replace_dir(partial, root)
+    return stats
+
+
+def replace_dir(new: Path, target: Path) -> None:
+    """Move `new` to `target`; an existing `target` is removed only after the move succeeded."""
+    old = target.with_name(target.name + ".old")
+    shutil.rmtree(old, ignore_errors=True)
+    if target.exists():
+        target.rename(old)
+    new.rename(target)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def summarize(stats: list[EpisodeStats]) -> dict[str, float]:
+    """Dataset statistics printed at the end of a collection."""
+    frames = sum(s.frames for s in stats)
+    return {
+        "episodes": len(stats),
+        "frames": frames,
+        "contact_fraction": sum(s.contact_frames for s in stats) / max(frames, 1),
+        "block_displacement_px_mean": float(np.mean([s.displacement for s in stats])),
+        "block_displacement_px_median": float(np.median([s.displacement for s in stats])),
+        "block_rotation_rad_mean": float(np.mean([s.rotation for s in stats])),
+        "episodes_block_moved_gt_20px": int(sum(s.displacement > 20 for s in stats)),
+        "successes": int(sum(s.success for s in stats)),
+    }

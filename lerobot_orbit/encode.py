@@ -1,0 +1,59 @@
+"""Encode every frame of a dataset once into the latent cache."""
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_orbit.cache import LatentCache, get_or_build
+from lerobot_orbit.data import dataset_fingerprint, episode_last_index, iter_frames, read_columns
+from lerobot_orbit.encoders import FrozenEncoder
+
+
+def cache_fingerprint(dataset: LeRobotDataset, encoder: FrozenEncoder) -> dict[str, Any]:
+    """Everything the latents depend on: dataset provenance and the encoder's own fingerprint."""
+    return {"dataset": dataset_fingerprint(dataset), "encoder": encoder.fingerprint()}
+
+
+@torch.no_grad()
+def encode_frames(
+    dataset: LeRobotDataset,
+    encoder: FrozenEncoder,
+    batch_size: int = 64,
+    progress: Callable[[int], None] | None = None,
+) -> np.ndarray:
+    """Latents (N, D) of every frame, batched; `progress(n)` is called after each batch of n frames."""
+    device = next(iter(encoder.buffers()), torch.empty(0)).device
+    out = []
+    for batch in iter_frames(dataset, encoder.input_keys, batch_size):
+        z = encoder({k: v.to(device) for k, v in batch.items()})
+        out.append(z.float().cpu().numpy())
+        if progress:
+            progress(len(z))
+    return np.concatenate(out)
+
+
+def frame_table(dataset: LeRobotDataset) -> dict[str, np.ndarray]:
+    cols = read_columns(dataset, ["episode_index", "frame_index"])
+    ep = cols["episode_index"].astype(np.int64).reshape(-1)
+    return {"episode_index": ep, "frame_index": cols["frame_index"].astype(np.int64).reshape(-1),
+            "episode_last": episode_last_index(ep)}
+
+
+def encode_dataset(
+    dataset: LeRobotDataset,
+    encoder: FrozenEncoder,
+    cache_root: str | Path,
+    batch_size: int = 64,
+    progress: Callable[[int], None] | None = None,
+) -> tuple[LatentCache, bool]:
+    """The dataset's latent cache under `cache_root`, encoding only when no valid cache exists."""
+    fingerprint = cache_fingerprint(dataset, encoder)
+
+    def build():
+        return encode_frames(dataset, encoder, batch_size, progress), frame_table(dataset)
+
+    return get_or_build(cache_root, fingerprint, build)

@@ -1,0 +1,177 @@
+"""Frozen encoders `E`: observation frames -> latent `z`. Never trained, no gradient.
+
+Registry:
+- `keypoints`: the PushT simulator's keypoint state (8 keypoints, 16 numbers) + agent xy,
+  standardised with fixed constants of the 512 x 512 workspace. CPU-friendly default for PushT;
+  it reads simulator state, not pixels, and every report names it as such.
+- `ijepa`: `transformers` I-JEPA (paper: `facebook/ijepa_vith14_1k`), frames resized to 224,
+  embedding = concat(mean, std) over the patch tokens of the 4th-from-last block.
+- `dinov2`: `transformers` DINOv2 (the DINO-WM encoder), same pooling options.
+
+Each encoder exposes `input_keys` (the batch keys it reads), `latent_dim`, `fingerprint()`
+(a JSON-safe dict naming weights and preprocessing) and `forward(frames) -> (N, D)`.
+"""
+
+import hashlib
+from typing import Any
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from lerobot_orbit.hub import hub_error
+
+ENCODERS: tuple[str, ...] = ("keypoints", "ijepa", "dinov2")
+DEFAULT_WEIGHTS = {"ijepa": "facebook/ijepa_vith14_1k", "dinov2": "facebook/dinov2-small"}
+POOLINGS: tuple[str, ...] = ("mean_std", "mean", "cls")
+IMAGENET_MEAN = (0.485, 0.456, 0.406)
+IMAGENET_STD = (0.229, 0.224, 0.225)
+
+
+class FrozenEncoder(nn.Module):
+    """Base class: frozen, eval mode, no gradient."""
+
+    input_keys: tuple[str, ...] = ()
+    latent_dim: int = 0
+
+    def freeze(self) -> "FrozenEncoder":
+        self.eval()
+        for p in self.parameters():
+            p.requires_grad_(False)
+        return self
+
+    def train(self, mode: bool = True) -> "FrozenEncoder":  # a frozen encoder stays in eval mode
+        return super().train(False)
+
+    def fingerprint(self) -> dict[str, Any]:
+        raise NotImplementedError
+
+
+class KeypointEncoder(FrozenEncoder):
+    """PushT keypoints (B, 16) and agent xy (B, 2) -> standardised (B, 18), fixed constants."""
+
+    CENTER, SCALE = 256.0, 128.0
+
+    def __init__(self, env_key: str = "observation.environment_state", state_key: str = "observation.state"):
+        super().__init__()
+        self.input_keys = (env_key, state_key)
+        self.latent_dim = 18
+        self.freeze()
+
+    def forward(self, frames: dict[str, Tensor]) -> Tensor:
+        x = torch.cat([frames[k].float() for k in self.input_keys], dim=-1)
+        if x.shape[-1] != self.latent_dim:
+            raise ValueError(
+                f"keypoints encoder expects {self.input_keys} of widths 16 + 2, got total width {x.shape[-1]}."
+            )
+        return (x - self.CENTER) / self.SCALE
+
+    def fingerprint(self) -> dict[str, Any]:
+        return {"encoder": "keypoints", "inputs": list(self.input_keys), "center": self.CENTER,
+                "scale": self.SCALE, "version": 1}
+
+
+def pool_tokens(tokens: Tensor, pooling: str, has_cls: bool) -> Tensor:
+    """Pool hidden states (N, L, H) into (N, 2H) for mean_std, (N, H) for mean or cls."""
+    if pooling == "cls":
+        if not has_cls:
+            raise ValueError("pooling 'cls' needs a model with a CLS token; I-JEPA has none: use mean_std.")
+        return tokens[:, 0]
+    patches = tokens[:, 1:] if has_cls else tokens
+    if pooling == "mean":
+        return patches.mean(1)
+    if pooling == "mean_std":
+        return torch.cat([patches.mean(1), patches.std(1, unbiased=False)], dim=-1)
+    raise ValueError(f"Unknown pooling {pooling!r}; expected one of {list(POOLINGS)}.")
+
+
+class HFVisionEncoder(FrozenEncoder):
+    """A `transformers` ViT (I-JEPA or DINOv2) pooled from one hidden layer.
+
+    Args:
+        kind: `ijepa` or `dinov2`.
+        camera_key: batch key of the frames, (N, 3, H, W) floats in [0, 1].
+        name_or_path: hub id or local folder of the weights; ignored when `config` is given.
+        config: a `transformers` config to build a randomly initialised model (tests, benchmarks).
+        image_size: frames are resized to this square before encoding (224 in the paper).
+        layer: hidden_states index; -4 is the 4th-from-last block.
+        dtype: "float16" on GPU as in the paper, "float32" on CPU.
+    """
+
+    def __init__(
+        self,
+        kind: str,
+        camera_key: str = "observation.image",
+        name_or_path: str | None = None,
+        config: Any = None,
+        image_size: int = 224,
+        pooling: str = "mean_std",
+        layer: int = -4,
+        dtype: str = "float32",
+    ):
+        super().__init__()
+        self.kind, self.pooling, self.layer, self.image_size = kind, pooling, layer, image_size
+        self.input_keys = (camera_key,)
+        self.name_or_path = name_or_path or DEFAULT_WEIGHTS[kind]
+        self.backbone = load_backbone(kind, self.name_or_path, config).to(getattr(torch, dtype))
+        self.has_cls = kind == "dinov2"
+        hidden = self.backbone.config.hidden_size
+        self.latent_dim = 2 * hidden if pooling == "mean_std" else hidden
+        self.register_buffer("pixel_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
+        self.register_buffer("pixel_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
+        self._weights_hash: str | None = None
+        self.freeze()
+
+    @torch.no_grad()
+    def forward(self, frames: dict[str, Tensor]) -> Tensor:
+        x = frames[self.input_keys[0]]
+        if x.ndim != 4 or x.shape[1] != 3:
+            raise ValueError(f"{self.input_keys[0]} must be (N, 3, H, W), got {tuple(x.shape)}.")
+        x = x.to(self.pixel_mean.device, torch.float32)
+        if x.max() > 1.5:  # uint8-range frames
+            x = x / 255.0
+        x = F.interpolate(x, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False)
+        x = ((x - self.pixel_mean) / self.pixel_std).to(next(self.backbone.parameters()).dtype)
+        out = self.backbone(pixel_values=x, output_hidden_states=True)
+        return pool_tokens(out.hidden_states[self.layer].float(), self.pooling, self.has_cls)
+
+    def weights_hash(self) -> str:
+        """sha256 over the backbone's parameters (names, shapes, bytes); computed once."""
+        if self._weights_hash is None:
+            h = hashlib.sha256()
+            for name, t in sorted(self.backbone.state_dict().items()):
+                h.update(name.encode())
+                h.update(str(tuple(t.shape)).encode())
+                h.update(t.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes())
+            self._weights_hash = h.hexdigest()
+        return self._weights_hash
+
+    def fingerprint(self) -> dict[str, Any]:
+        return {"encoder": self.kind, "weights": self.name_or_path, "weights_sha256": self.weights_hash(),
+                "camera": self.input_keys[0], "resize": self.image_size, "pooling": self.pooling,
+                "layer": self.layer, "version": 1}
+
+
+def load_backbone(kind: str, name_or_path: str, config: Any = None) -> nn.Module:
+    """The `transformers` model for `kind`, from a config (random init) or pretrained weights."""
+    from transformers import Dinov2Model, IJepaModel
+
+    cls = {"ijepa": IJepaModel, "dinov2": Dinov2Model}.get(kind)
+    if cls is None:
+        raise ValueError(f"Unknown vision encoder {kind!r}; expected 'ijepa' or 'dinov2'.")
+    if config is not None:
+        return cls(config)
+    try:
+        return cls.from_pretrained(name_or_path)
+    except OSError as e:
+        raise hub_error(f"weights of the {kind} encoder", name_or_path, "--encoder.name_or_path=/local/folder") from e
+
+
+def make_encoder(name: str = "keypoints", **kwargs: Any) -> FrozenEncoder:
+    """Build a frozen encoder from the registry by name (see module docstring)."""
+    if name == "keypoints":
+        allowed = {k: v for k, v in kwargs.items() if k in ("env_key", "state_key")}
+        return KeypointEncoder(**allowed)
+    if name in ("ijepa", "dinov2"):
+        return HFVisionEncoder(name, **kwargs)
+    raise ValueError(f"Unknown encoder {name!r}; expected one of {list(ENCODERS)}.")

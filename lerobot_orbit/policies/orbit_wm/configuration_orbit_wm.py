@@ -1,0 +1,163 @@
+"""Configuration of `orbit_wm`, the latent world model trained with Eq. (repair)."""
+
+from dataclasses import dataclass, field
+
+from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.optim import AdamWConfig
+
+from lerobot_orbit.encoders import ENCODERS, POOLINGS
+from lerobot_orbit.loss import MODES, TASKS, check_mode
+from lerobot_orbit.planner import PlannerConfig
+from lerobot_orbit.views import check_view_names, window_indices
+
+
+@dataclass
+class OrbitConfig:
+    """The orbit group: which views, which training mode, how strong the consistency term.
+
+    On the command line `--orbit.lambda=16` (lerobot-orbit-train) or `--policy.orbit.lambda_=16`
+    (stock lerobot-train): `lambda` is a Python keyword, so the field is `lambda_`.
+    """
+
+    # Disagreement weight of Eq. (repair); 16 is the paper's operating point.
+    lambda_: float = 16.0
+    # Views the model is trained and audited on; K >= 2 for every mode but `teacher`.
+    views: list[str] = field(default_factory=lambda: ["abs", "rel"])
+    # The teacher's view, and the view reported as "canonical".
+    canonical: str = "abs"
+    # teacher | pooled | repaired | orbit_mean.
+    mode: str = "repaired"
+    # How the dataset writes `action`: "abs" (targets) or "rel" (deltas from the state).
+    stored: str = "abs"
+    # Action dimensions that stay absolute in every view (a gripper, say).
+    exclude_dims: list[int] = field(default_factory=list)
+    # State index for each action dimension when the widths or orders differ.
+    action_to_state: list[int] | None = None
+    # Task loss: infonce (latent targets) or mse.
+    task: str = "infonce"
+    temperature: float = 0.1
+    # Trained teacher checkpoint, needed by mode `orbit_mean`.
+    teacher_path: str | None = None
+
+    def validate(self) -> None:
+        check_view_names(self.views, flag="--orbit.views")
+        check_view_names([self.stored], flag="--orbit.stored")
+        check_mode(self.mode, self.views, self.canonical, self.lambda_)
+        if self.task not in TASKS:
+            raise ValueError(f"Unknown --orbit.task={self.task!r}; expected one of {list(TASKS)}.")
+        if self.mode == "orbit_mean" and not self.teacher_path:
+            raise ValueError("--orbit.mode=orbit_mean needs --orbit.teacher_path=<teacher checkpoint>.")
+        if self.temperature <= 0:
+            raise ValueError(f"--orbit.temperature must be > 0, got {self.temperature=}.")
+
+
+@PreTrainedConfig.register_subclass("orbit_wm")
+@dataclass
+class OrbitWMConfig(PreTrainedConfig):
+    """Latent world model `g(z_t, phi_v(a_{t:t+Delta})) -> z_{t+Delta}` on a frozen encoder.
+
+    Defaults follow the paper (Delta = 4 s, 16 window points, MLP 1024 x 2, InfoNCE) on PushT at
+    10 fps with the keypoint encoder. For a 50 fps dataset pass `--policy.fps=50`.
+    """
+
+    # Orbit.
+    orbit: OrbitConfig = field(default_factory=OrbitConfig)
+
+    # Encoder.
+    encoder: str = "keypoints"
+    encoder_name_or_path: str | None = None
+    camera_key: str = "observation.image"
+    image_size: int = 224
+    pooling: str = "mean_std"
+    encoder_layer: int = -4
+    encoder_dtype: str = "float32"
+    # Folder of a latent cache built by lerobot-orbit-encode; latents are then read, not computed.
+    latent_cache: str | None = None
+
+    # Window.
+    fps: int = 10
+    horizon_s: float = 4.0
+    window_points: int = 16
+
+    # Predictor.
+    hidden_dim: int = 1024
+    depth: int = 2
+
+    # Planner (select_action, lerobot-eval).
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+
+    # Optimizer.
+    optimizer_lr: float = 1e-3
+    optimizer_weight_decay: float = 0.0
+    grad_clip_norm: float = 10.0
+
+    # The model standardises each view itself; LeRobot's normaliser leaves inputs untouched.
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.IDENTITY,
+            "ENV": NormalizationMode.IDENTITY,
+            "ACTION": NormalizationMode.IDENTITY,
+        }
+    )
+    # Offline by default: push only when asked (`--policy.push_to_hub=true --policy.repo_id=...`).
+    push_to_hub: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        self.orbit.validate()
+        if self.encoder not in ENCODERS:
+            raise ValueError(f"Unknown --policy.encoder={self.encoder!r}; expected one of {list(ENCODERS)}.")
+        if self.pooling not in POOLINGS:
+            raise ValueError(f"Unknown --policy.pooling={self.pooling!r}; expected one of {list(POOLINGS)}.")
+        if self.fps <= 0 or self.horizon_s <= 0:
+            raise ValueError(f"fps and horizon_s must be positive, got {self.fps=} {self.horizon_s=}.")
+        window_indices(self.horizon_steps, self.window_points)
+
+    @property
+    def horizon_steps(self) -> int:
+        """Delta in frames: 40 at 10 fps, 200 at 50 fps."""
+        return int(round(self.horizon_s * self.fps))
+
+    @property
+    def window_offsets(self) -> list[int]:
+        return window_indices(self.horizon_steps, self.window_points)
+
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        return [0, self.horizon_steps]
+
+    @property
+    def action_delta_indices(self) -> list[int]:
+        return self.window_offsets
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(
+            lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay, grad_clip_norm=self.grad_clip_norm
+        )
+
+    def get_scheduler_preset(self) -> None:
+        return None
+
+    def validate_features(self) -> None:
+        if self.action_feature is None:
+            raise ValueError("orbit_wm needs an 'action' output feature.")
+        if self.robot_state_feature is None:
+            raise ValueError(
+                "orbit_wm needs 'observation.state' to write actions relative to the state; the dataset "
+                f"features are {sorted(self.input_features)}."
+            )
+        if self.encoder == "keypoints" and self.env_state_feature is None:
+            raise ValueError(
+                "encoder 'keypoints' needs 'observation.environment_state'; pick a vision encoder "
+                "(--policy.encoder=ijepa) for datasets without it."
+            )
+        if self.encoder != "keypoints" and self.camera_key not in self.image_features:
+            raise ValueError(
+                f"camera {self.camera_key!r} is not an image feature of the dataset "
+                f"({sorted(self.image_features)}); pass --policy.camera_key."
+            )

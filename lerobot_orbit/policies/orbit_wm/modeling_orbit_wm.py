@@ -1,0 +1,219 @@
+"""`orbit_wm`: a latent world model on a frozen encoder, trained with Eq. (repair).
+
+Verbs used by the loss, the metrics and the planner:
+- `encode(frames) -> z`: frozen encoder, centred and l2-normalised (the model's latent space);
+- `predict(z, window, view) -> z_next`: one hop of Delta;
+- `rollout(z, windows, view) -> (B, H, D)`: H hops, feeding each prediction back in.
+
+`forward(batch)` is LeRobot's training entry: loss + info (each view's task loss, agreement).
+`select_action(batch)` plans with `lerobot_orbit.planner`, so `lerobot-eval` runs it as is.
+"""
+
+import logging
+from collections import deque
+
+import torch
+from torch import Tensor
+
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+from lerobot_orbit.cache import load_cache
+from lerobot_orbit.encoders import FrozenEncoder, make_encoder
+from lerobot_orbit.loss import orbit_objective
+from lerobot_orbit.planner import plan, window_to_steps
+from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
+from lerobot_orbit.predictor import OrbitPredictor
+from lerobot_orbit.processor import first_frame_state
+from lerobot_orbit.views import VIEWS, anchor_state, view_key
+
+log = logging.getLogger(__name__)
+BANK_SIZE = 1024
+
+
+def build_encoder(config: OrbitWMConfig) -> FrozenEncoder:
+    if config.encoder == "keypoints":
+        return make_encoder("keypoints", env_key=OBS_ENV_STATE, state_key=OBS_STATE)
+    return make_encoder(
+        config.encoder, camera_key=config.camera_key, name_or_path=config.encoder_name_or_path,
+        image_size=config.image_size, pooling=config.pooling, layer=config.encoder_layer,
+        dtype=config.encoder_dtype,
+    )
+
+
+class OrbitWMPolicy(PreTrainedPolicy):
+    """Latent world model policy; see the module docstring for its verbs."""
+
+    config_class = OrbitWMConfig
+    name = "orbit_wm"
+
+    def __init__(self, config: OrbitWMConfig, dataset_stats: dict | None = None, encoder=None, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        self.config = config
+        # The frozen encoder is kept outside the module tree so checkpoints hold only the predictor.
+        self._encoder = [encoder or build_encoder(config)]
+        self.cache = load_cache(config.latent_cache) if config.latent_cache else None
+        self.action_dim = config.action_feature.shape[0]
+        self.predictor = OrbitPredictor(
+            self.encoder.latent_dim, self.action_dim, config.window_points, VIEWS, config.hidden_dim,
+            config.depth,
+        )
+        self.register_buffer("window_offsets", torch.tensor(config.window_offsets))
+        self.register_buffer("goal_latent", torch.zeros(0))  # set by set_goal; empty = fixed goal pose
+        if dataset_stats is not None:
+            self.predictor.set_statistics(*self.statistics_from_dataset(dataset_stats))
+        self.teacher = None
+        if config.orbit.mode == "orbit_mean":
+            self.teacher = [OrbitWMPolicy.from_pretrained(config.orbit.teacher_path).eval()]
+        # Training windows written relative to their start state, for the planner's data sampler.
+        self.register_buffer("window_bank", torch.zeros(BANK_SIZE, config.window_points, self.action_dim))
+        self.register_buffer("window_bank_count", torch.zeros((), dtype=torch.long))
+        self.reset()
+
+    @property
+    def encoder(self) -> FrozenEncoder:
+        return self._encoder[0]
+
+    def _apply(self, fn, recurse=True):
+        super()._apply(fn, recurse)
+        self._encoder[0] = self._encoder[0]._apply(fn)
+        return self
+
+    # Statistics -------------------------------------------------------------------------------
+    def statistics_from_dataset(self, stats: dict) -> tuple[Tensor, dict[str, Tensor], dict[str, Tensor]]:
+        """Latent mean and per-view window mean/std from LeRobot dataset statistics.
+
+        The rel mean is exact by linearity (mean(a) - mean(s)); its scale reuses the action std,
+        which is the right order of magnitude for a standardiser and needs no second pass.
+        """
+        orbit = self.config.orbit
+        a_mean = torch.as_tensor(stats[ACTION]["mean"]).float()
+        a_std = torch.as_tensor(stats[ACTION]["std"]).float()
+        s_mean = anchor_state(torch.as_tensor(stats[OBS_STATE]["mean"]).float()[None], self.action_dim,
+                              orbit.action_to_state)[0]
+        mask = torch.tensor([d not in orbit.exclude_dims for d in range(self.action_dim)]).float()
+        abs_mean = a_mean if orbit.stored == "abs" else a_mean + mask * s_mean
+        means = {"abs": abs_mean, "rel": abs_mean - mask * s_mean}
+        stds = {"abs": a_std, "rel": a_std}
+        return self.latent_mean_from_stats(stats), means, stds
+
+    def latent_mean_from_stats(self, stats: dict) -> Tensor:
+        if self.cache is not None:
+            return self.cache.mean
+        if self.config.encoder == "keypoints":  # affine encoder: the mean maps through exactly
+            frames = {k: torch.as_tensor(stats[k]["mean"]).float()[None] for k in self.encoder.input_keys}
+            return self.encoder(frames)[0]
+        log.warning("No latent cache: latents are not centred (pass --policy.latent_cache for centring).")
+        return torch.zeros(self.encoder.latent_dim)
+
+    # Verbs ------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def encode(self, frames: dict[str, Tensor]) -> Tensor:
+        """Frames {key: (B, ...)} -> embedded latents (B, D)."""
+        return self.predictor.embed(self.encoder(frames).to(self.predictor.latent_mean.device))
+
+    def predict(self, z: Tensor, window: Tensor, view: str) -> Tensor:
+        """One hop: embedded z (B, D), window (B, T, A) written in `view` -> future (B, D)."""
+        return self.predictor(z, window, view)
+
+    def rollout(self, z: Tensor, windows: Tensor, view: str) -> Tensor:
+        """H hops: z (B, D), windows (B, H, T, A) -> predictions (B, H, D), own output fed back."""
+        preds = []
+        for h in range(windows.shape[1]):
+            z = self.predict(z, windows[:, h], view)
+            preds.append(z)
+        return torch.stack(preds, dim=1)
+
+    # Training ---------------------------------------------------------------------------------
+    def training_latents(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
+        """Embedded (z_t, z_{t+Delta}) and a validity mask (B,) for a training batch."""
+        h = self.config.horizon_steps
+        if self.cache is not None:
+            index = batch["index"].long().cpu()
+            target, valid = self.cache.future_index(index, h)
+            dev = self.predictor.latent_mean.device
+            z = self.predictor.embed(self.cache.latents[index].to(dev))
+            return z, self.predictor.embed(self.cache.latents[target].to(dev)), valid.to(dev)
+        now = self.encode({k: batch[k][:, 0] for k in self.encoder.input_keys})
+        nxt = self.encode({k: batch[k][:, -1] for k in self.encoder.input_keys})
+        pad = batch.get(f"{self.encoder.input_keys[0]}_is_pad")
+        valid = torch.ones(now.shape[0], dtype=torch.bool, device=now.device) if pad is None else ~pad[:, -1]
+        return now, nxt, valid
+
+    def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
+        orbit = self.config.orbit
+        missing = [view_key(v) for v in orbit.views if view_key(v) not in batch]
+        if missing:
+            raise KeyError(f"batch lacks {missing}: run the orbit_action_views processor step "
+                           "(make_orbit_wm_pre_post_processors adds it).")
+        z, target, valid = self.training_latents(batch)
+        if not valid.any():
+            raise ValueError("no sample in this batch has a future frame Delta ahead inside its episode.")
+        windows = torch.stack([batch[view_key(v)][valid] for v in orbit.views])
+        z, target = z[valid], target[valid]
+        preds = dict(zip(orbit.views, self.predictor.forward_views(z, windows, orbit.views), strict=True))
+        teacher_predict = None
+        if self.teacher is not None:
+            teacher = self.teacher[0].to(z.device)
+            teacher_predict = lambda v: teacher.predict(z, windows[orbit.views.index(v)], v)  # noqa: E731
+        loss, info = orbit_objective(
+            preds.__getitem__, target, orbit.views, orbit.canonical, orbit.mode, orbit.lambda_,
+            orbit.task, orbit.temperature, teacher_predict,
+        )
+        info["valid_fraction"] = float(valid.float().mean())
+        if self.training and "rel" in orbit.views:
+            self.remember_windows(windows[orbit.views.index("rel")])
+        return loss, info
+
+    @torch.no_grad()
+    def remember_windows(self, windows_rel: Tensor) -> None:
+        """Keep the first BANK_SIZE training windows (rel view) for the planner's data sampler."""
+        n = int(self.window_bank_count)
+        take = min(BANK_SIZE - n, windows_rel.shape[0])
+        if take > 0:
+            self.window_bank[n : n + take] = windows_rel[:take].to(self.window_bank)
+            self.window_bank_count += take
+
+    def get_optim_params(self) -> dict:
+        return self.predictor.parameters()
+
+    # Planning ---------------------------------------------------------------------------------
+    def reset(self) -> None:
+        self._queue: deque[Tensor] = deque()
+        self._generator = torch.Generator().manual_seed(self.config.planner.seed)
+
+    def set_goal(self, goal_frames: dict[str, Tensor] | None) -> None:
+        """Fix the goal from goal observation frames {key: (1, ...)}; None returns to the goal pose."""
+        self.goal_latent = torch.zeros(0) if goal_frames is None else self.encode(goal_frames)[0]
+
+    def goal_for(self, batch: dict[str, Tensor]) -> Tensor:
+        if self.goal_latent.numel():
+            return self.goal_latent.expand(batch[OBS_STATE].shape[0], -1)
+        from lerobot_orbit.pusht import goal_frames  # the simulator is needed only for this default
+
+        frames = goal_frames(self.config.planner.goal_pose, batch[OBS_STATE].cpu(), self.config)
+        return self.encode({k: v.to(self.predictor.latent_mean.device) for k, v in frames.items()})
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """Plan one window per batch row; returns absolute per-step targets (B, n_action_steps, A)."""
+        cfg = self.config.planner
+        z = self.encode({k: batch[k] for k in self.encoder.input_keys})
+        goal = self.goal_for(batch)
+        state = first_frame_state(batch[OBS_STATE]).float()
+        dev = z.device
+        predict = lambda zz, ww, v: self.predict(zz.to(dev), ww.to(dev), v).cpu()  # noqa: E731
+        bank = self.window_bank[: int(self.window_bank_count)].cpu() if int(self.window_bank_count) else None
+        chunks = []
+        for b in range(z.shape[0]):
+            out = plan(predict, z[b].cpu(), goal[b].cpu(), state[b].cpu(), cfg, self.window_offsets.cpu(),
+                       self.action_dim, bank, self._generator)
+            chunks.append(window_to_steps(out["window_abs"], self.window_offsets.cpu(), cfg.n_action_steps))
+        return torch.stack(chunks).to(state.device)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """Receding horizon: replan every `planner.n_action_steps` env steps."""
+        if not self._queue:
+            self._queue.extend(self.predict_action_chunk(batch).transpose(0, 1))
+        return self._queue.popleft()

@@ -1,0 +1,77 @@
+"""The predictor `g_theta(z_t, phi_v(a_{t:t+Delta})) -> z_{t+Delta}` (paper section 5.1).
+
+An MLP on [z_t || flattened normalised window] predicting the l2-normalised future latent.
+Latents enter centred (train-split mean) and l2-normalised, the same space the predictions live
+in, so a rollout can feed a prediction back in. Each view is standardised with its own
+statistics, as a LeRobot normaliser would standardise whichever notation a dataset stores.
+"""
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from einops import rearrange
+from torch import Tensor, nn
+
+
+def mlp(in_dim: int, hidden_dim: int, depth: int, out_dim: int) -> nn.Sequential:
+    """`depth` hidden layers of width `hidden_dim` with GELU, then a linear head."""
+    layers: list[nn.Module] = []
+    for i in range(depth):
+        layers += [nn.Linear(in_dim if i == 0 else hidden_dim, hidden_dim), nn.GELU()]
+    layers.append(nn.Linear(hidden_dim if depth else in_dim, out_dim))
+    return nn.Sequential(*layers)
+
+
+class OrbitPredictor(nn.Module):
+    """MLP predictor with per-view window standardisation and latent centring buffers."""
+
+    def __init__(
+        self,
+        latent_dim: int,
+        action_dim: int,
+        window_points: int,
+        views: Sequence[str],
+        hidden_dim: int = 1024,
+        depth: int = 2,
+    ):
+        super().__init__()
+        self.views = list(views)
+        self.net = mlp(latent_dim + window_points * action_dim, hidden_dim, depth, latent_dim)
+        self.register_buffer("latent_mean", torch.zeros(latent_dim))
+        self.register_buffer("view_mean", torch.zeros(len(self.views), action_dim))
+        self.register_buffer("view_std", torch.ones(len(self.views), action_dim))
+
+    def set_statistics(
+        self, latent_mean: Tensor, view_mean: dict[str, Tensor], view_std: dict[str, Tensor]
+    ) -> None:
+        """Copy train-split statistics into the buffers (saved with the weights)."""
+        with torch.no_grad():
+            self.latent_mean.copy_(latent_mean)
+            for k, v in enumerate(self.views):
+                self.view_mean[k].copy_(view_mean[v])
+                self.view_std[k].copy_(view_std[v].clamp_min(1e-6))
+
+    def embed(self, z_raw: Tensor) -> Tensor:
+        """Raw latents (..., D) -> centred, l2-normalised latents (the model's latent space)."""
+        return F.normalize(z_raw - self.latent_mean, dim=-1)
+
+    def forward(self, z: Tensor, window: Tensor, view: str) -> Tensor:
+        """Predict the future (B, D) from embedded z (B, D) and a window (B, T, A) written in `view`."""
+        k = self.views.index(view)
+        w = (window - self.view_mean[k]) / self.view_std[k]
+        out = self.net(torch.cat([z, rearrange(w, "b t a -> b (t a)")], dim=-1))
+        return F.normalize(out, dim=-1)
+
+    def forward_views(self, z: Tensor, windows: Tensor, views: Sequence[str]) -> Tensor:
+        """All views in one batched pass: z (B, D), windows (K, B, T, A) -> (K, B, D)."""
+        idx = torch.tensor([self.views.index(v) for v in views], device=z.device)
+        w = (windows - self.view_mean[idx][:, None, None]) / self.view_std[idx][:, None, None]
+        x = torch.cat([z.expand(len(views), *z.shape), rearrange(w, "k b t a -> k b (t a)")], dim=-1)
+        return F.normalize(self.net(x), dim=-1)
+
+
+def window_statistics(windows: Tensor) -> tuple[Tensor, Tensor]:
+    """Per-dimension mean and std (A,) of windows (N, T, A), pooled over samples and time."""
+    flat = rearrange(windows, "n t a -> (n t) a")
+    return flat.mean(0), flat.std(0).clamp_min(1e-6)

@@ -1,0 +1,108 @@
+"""gym-pusht helpers: the scripted data policy, state read-out and goal observations.
+
+The data policy makes the block move: it picks a side of the T, walks around the block to a
+pre-push point on that side, pushes through it, and repeats, with Gaussian exploration noise on
+every target and occasional random segments. A purely random agent mostly misses the block, and
+world models trained on such data see almost no contact dynamics.
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import gymnasium as gym
+import gym_pusht  # noqa: F401  (registers gym_pusht/PushT-v0)
+import numpy as np
+import torch
+
+ENV_ID = "gym_pusht/PushT-v0"
+WORKSPACE = 512.0
+TASK = "Push the T-shaped block onto the T-shaped target."
+
+
+def make_env(obs_type: str = "pixels_agent_pos", image_size: int = 96, max_episode_steps: int = 300):
+    return gym.make(ENV_ID, obs_type=obs_type, observation_width=image_size, observation_height=image_size,
+                    max_episode_steps=max_episode_steps)
+
+
+def keypoints(env) -> np.ndarray:
+    """(16,) keypoints of the block, [x0, y0, x1, y1, ...] in pixels."""
+    u = env.unwrapped
+    return u.get_keypoints(u._block_shapes).flatten().astype(np.float32)
+
+
+def block_pose(env) -> np.ndarray:
+    """(3,) block x, y, angle."""
+    b = env.unwrapped.block
+    return np.array([b.position[0], b.position[1], b.angle], dtype=np.float64)
+
+
+def agent_xy(env) -> np.ndarray:
+    return np.array(env.unwrapped.agent.position, dtype=np.float32)
+
+
+def sim_state(env) -> np.ndarray:
+    """(5,) state accepted by `reset(options={"reset_to_state": ...})`: agent xy, block xy, angle."""
+    return np.concatenate([agent_xy(env), block_pose(env)]).astype(np.float64)
+
+
+@dataclass
+class ScriptedPusher:
+    """Approach-and-push data policy with exploration noise and random segments."""
+
+    rng: np.random.Generator
+    noise_std: float = 8.0
+    random_segment_prob: float = 0.08
+    max_step: float = 45.0
+    _plan: list = field(default_factory=list)
+
+    def new_push(self, block: np.ndarray) -> None:
+        """Plan waypoints: around the block to a side, then through it."""
+        goal = np.array([256.0, 256.0])
+        to_goal = goal - block[:2]
+        base = math.atan2(to_goal[1], to_goal[0]) if np.linalg.norm(to_goal) > 30 else self.rng.uniform(-np.pi, np.pi)
+        angle = base + self.rng.normal(0, 0.6)
+        d = np.array([math.cos(angle), math.sin(angle)])
+        lateral = np.array([-d[1], d[0]]) * self.rng.uniform(-35, 35)
+        pre = block[:2] - d * 95 + lateral
+        side = block[:2] + np.array([-d[1], d[0]]) * 110 * self.rng.choice([-1, 1])
+        push_len = self.rng.uniform(60, 160)
+        self._plan = [("go", side), ("go", pre)] + [("push", block[:2] + lateral * 0.5 + d * push_len)]
+        self._push_steps = int(self.rng.integers(8, 20))
+
+    def __call__(self, env) -> np.ndarray:
+        agent = agent_xy(env).astype(np.float64)
+        if self.rng.random() < self.random_segment_prob / 10 or not self._plan:
+            if self.rng.random() < self.random_segment_prob:
+                self._plan = [("go", self.rng.uniform(40, 470, size=2))]
+            else:
+                self.new_push(block_pose(env))
+        kind, target = self._plan[0]
+        if kind == "go" and np.linalg.norm(target - agent) < 15:
+            self._plan.pop(0)
+        elif kind == "push":
+            self._push_steps -= 1
+            if self._push_steps <= 0:
+                self._plan.pop(0)
+        step = target - agent
+        norm = np.linalg.norm(step)
+        if norm > self.max_step:
+            step = step / norm * self.max_step
+        action = agent + step + self.rng.normal(0, self.noise_std, size=2)
+        return np.clip(action, 10, WORKSPACE - 10).astype(np.float32)
+
+
+def goal_frames(goal_pose, state: torch.Tensor, config) -> dict[str, torch.Tensor]:
+    """Goal observation frames for a batch: the block at `goal_pose`, the agent where it is now.
+
+    Built by setting the simulator to that state and reading what the encoder reads: keypoints
+    and agent xy, and the rendered camera frame for vision encoders.
+    """
+    env = make_env("pixels_agent_pos", image_size=96)
+    out: dict[str, list] = {"observation.environment_state": [], "observation.state": [], config.camera_key: []}
+    for s in state.reshape(-1, state.shape[-1]).numpy():
+        obs, _ = env.reset(seed=0, options={"reset_to_state": [s[0], s[1], *goal_pose]})
+        out["observation.environment_state"].append(torch.from_numpy(keypoints(env)))
+        out["observation.state"].append(torch.from_numpy(agent_xy(env)))
+        out[config.camera_key].append(torch.from_numpy(obs["pixels"]).permute(2, 0, 1).float() / 255.0)
+    env.close()
+    return {k: torch.stack(v) for k, v in out.items()}

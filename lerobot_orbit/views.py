@@ -1,0 +1,157 @@
+"""Action views: the ways of writing one commanded action window.
+
+A view `phi_v` maps the absolute window `a_{t:t+Delta}` (B, T, A) and the state at the window's
+first frame `s_t` (B, S) to a presentation of the same trajectory. Two ship here:
+
+- `abs`: the absolute targets as stored by most datasets,
+- `rel`: deltas from the current state, `a_rel = a_abs - s_t` on the mapped dimensions.
+
+Given `s_t` the views carry the same information (the admissibility certificate of the paper's
+section 3 checks this on data). The conversion itself is LeRobot's `to_relative_actions` /
+`to_absolute_actions`; this module adds the dimension mapping, the validation and the view
+vocabulary used everywhere else in the project.
+"""
+
+from collections.abc import Sequence
+
+import torch
+from lerobot.processor.relative_action_processor import to_absolute_actions, to_relative_actions
+from torch import Tensor
+
+VIEWS: tuple[str, ...] = ("abs", "rel")
+
+
+def check_view_names(views: Sequence[str], flag: str = "views") -> None:
+    """Raise a clear error for an unknown or duplicated view name."""
+    unknown = [v for v in views if v not in VIEWS]
+    if unknown:
+        raise ValueError(f"Unknown view(s) {unknown} in {flag}; known views are {list(VIEWS)}.")
+    if len(set(views)) != len(views):
+        raise ValueError(f"Duplicated view in {flag}: {list(views)}.")
+
+
+def view_key(view: str) -> str:
+    """Batch key under which a view of the action window travels, e.g. `action.rel`."""
+    return f"action.{view}"
+
+
+def relative_mask(action_dim: int, exclude_dims: Sequence[int] = ()) -> list[bool]:
+    """Which action dimensions are written relative to the state (a gripper, say, stays absolute)."""
+    bad = [d for d in exclude_dims if not 0 <= d < action_dim]
+    if bad:
+        raise ValueError(f"exclude_dims {bad} out of range for an action of width {action_dim}.")
+    return [d not in set(exclude_dims) for d in range(action_dim)]
+
+
+def anchor_state(state: Tensor, action_dim: int, action_to_state: Sequence[int] | None = None) -> Tensor:
+    """State aligned with the action dimensions.
+
+    Args:
+        state: (B, S) state at the window's first frame.
+        action_dim: A, the action width.
+        action_to_state: for each action dimension, the state index it is relative to. Needed when
+            the action is wider than the state or the two are ordered differently.
+    Returns:
+        (B, A) anchor, column i = state[:, action_to_state[i]] (identity prefix when None).
+    """
+    if action_to_state is None:
+        if action_dim > state.shape[-1]:
+            raise ValueError(
+                f"action is wider than observation.state ({action_dim} > {state.shape[-1]}) and no mapping "
+                "was given: pass action_to_state (one state index per action dimension)."
+            )
+        return state[..., :action_dim]
+    if len(action_to_state) != action_dim:
+        raise ValueError(
+            f"action_to_state has {len(action_to_state)} entries but the action has {action_dim} dimensions."
+        )
+    if max(action_to_state) >= state.shape[-1] or min(action_to_state) < 0:
+        raise ValueError(f"action_to_state {list(action_to_state)} indexes outside a state of width "
+                         f"{state.shape[-1]}.")
+    return state[..., list(action_to_state)]
+
+
+def check_action_state(action: Tensor, state: Tensor) -> None:
+    """Validate an action window and its anchor state, naming the key and shapes on failure."""
+    for key, value in (("action", action), ("observation.state", state)):
+        if not isinstance(value, Tensor):
+            raise TypeError(f"{key} must be a torch.Tensor, got {type(value).__name__}.")
+        if not value.is_floating_point():
+            raise TypeError(f"{key} must be a floating point tensor, got dtype {value.dtype}.")
+        if not torch.isfinite(value).all():
+            raise ValueError(f"{key} contains NaN or inf values (shape {tuple(value.shape)}).")
+    if action.ndim not in (2, 3):
+        raise ValueError(f"action must be (B, A) or (B, T, A), got shape {tuple(action.shape)}.")
+    if state.ndim != 2:
+        raise ValueError(f"observation.state must be (B, S) at this point, got shape {tuple(state.shape)}.")
+    if action.shape[0] != state.shape[0]:
+        raise ValueError(
+            f"batch size mismatch: action has {action.shape[0]} rows (shape {tuple(action.shape)}), "
+            f"observation.state has {state.shape[0]} (shape {tuple(state.shape)})."
+        )
+
+
+def to_view(
+    actions_abs: Tensor,
+    state: Tensor,
+    view: str,
+    exclude_dims: Sequence[int] = (),
+    action_to_state: Sequence[int] | None = None,
+) -> Tensor:
+    """Write an absolute window (B, T, A) or (B, A) in `view`, relative to state (B, S)."""
+    check_view_names([view])
+    if view == "abs":
+        return actions_abs.clone()
+    anchor = anchor_state(state, actions_abs.shape[-1], action_to_state)
+    return to_relative_actions(actions_abs, anchor, relative_mask(actions_abs.shape[-1], exclude_dims))
+
+
+def from_view(
+    actions_v: Tensor,
+    state: Tensor,
+    view: str,
+    exclude_dims: Sequence[int] = (),
+    action_to_state: Sequence[int] | None = None,
+) -> Tensor:
+    """Inverse of `to_view`: the absolute window (B, T, A) or (B, A) from its `view` writing."""
+    check_view_names([view])
+    if view == "abs":
+        return actions_v.clone()
+    anchor = anchor_state(state, actions_v.shape[-1], action_to_state)
+    return to_absolute_actions(actions_v, anchor, relative_mask(actions_v.shape[-1], exclude_dims))
+
+
+def make_views(
+    actions: Tensor,
+    state: Tensor,
+    views: Sequence[str] = VIEWS,
+    stored: str = "abs",
+    exclude_dims: Sequence[int] = (),
+    action_to_state: Sequence[int] | None = None,
+) -> dict[str, Tensor]:
+    """Every requested view of one action window.
+
+    Args:
+        actions: (B, T, A) or (B, A), written in the `stored` view (what the dataset holds).
+        state: (B, S) state at the window's first frame.
+        views: which views to return.
+        stored: the view the dataset stores; `rel` datasets get their `abs` view derived.
+    Returns:
+        {view: tensor shaped like `actions`}; inputs are never modified.
+    """
+    check_view_names(list(views))
+    check_view_names([stored], flag="stored")
+    check_action_state(actions, state)
+    absolute = from_view(actions, state, stored, exclude_dims, action_to_state)
+    return {v: to_view(absolute, state, v, exclude_dims, action_to_state) for v in views}
+
+
+def window_indices(horizon_steps: int, points: int) -> list[int]:
+    """Frame offsets of the action window: `points` samples uniformly across the horizon.
+
+    At 10 fps and Delta = 4 s this is round(linspace(0, 39, 16)); offsets are whole frames so
+    that LeRobot's `delta_timestamps` (multiples of 1/fps) accept them.
+    """
+    if points < 1 or horizon_steps < points:
+        raise ValueError(f"need 1 <= points <= horizon_steps, got {points=} {horizon_steps=}.")
+    return torch.linspace(0, horizon_steps - 1, points).round().long().tolist()

@@ -15,11 +15,19 @@ from torch import Tensor, nn
 
 
 def mlp(in_dim: int, hidden_dim: int, depth: int, out_dim: int) -> nn.Sequential:
-    """`depth` hidden layers of width `hidden_dim` with GELU, then a linear head."""
+    """`depth` linear layers (depth - 1 hidden layers of width `hidden_dim`, ReLU between).
+
+    The paper's "hidden 1024, depth 2" is read as two linear layers, in -> 1024 -> out; its
+    capacity axis "2048/3" is then in -> 2048 -> 2048 -> out.
+    """
+    if depth < 1:
+        raise ValueError(f"depth counts linear layers and must be >= 1, got {depth=}.")
+    dims = [in_dim] + [hidden_dim] * (depth - 1) + [out_dim]
     layers: list[nn.Module] = []
-    for i in range(depth):
-        layers += [nn.Linear(in_dim if i == 0 else hidden_dim, hidden_dim), nn.GELU()]
-    layers.append(nn.Linear(hidden_dim if depth else in_dim, out_dim))
+    for i, (a, b) in enumerate(zip(dims[:-1], dims[1:], strict=True)):
+        layers.append(nn.Linear(a, b))
+        if i < depth - 1:
+            layers.append(nn.ReLU())
     return nn.Sequential(*layers)
 
 

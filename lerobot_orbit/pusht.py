@@ -9,8 +9,8 @@ world models trained on such data see almost no contact dynamics.
 import math
 from dataclasses import dataclass, field
 
-import gymnasium as gym
 import gym_pusht  # noqa: F401  (registers gym_pusht/PushT-v0)
+import gymnasium as gym
 import numpy as np
 import torch
 

@@ -5,6 +5,7 @@ import platform
 import random
 import sys
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import TypeVar
 
 import draccus
@@ -53,3 +54,46 @@ def run_metadata(device: str) -> dict:
                      "lerobot": lerobot.__version__, "transformers": transformers.__version__,
                      "numpy": np.__version__},
     }
+
+
+@dataclass
+class WandbArgs:
+    """wandb logging; offline by default (runs land in <output_dir>/wandb, sync them later with
+    `wandb sync <output_dir>/wandb/offline-run-*`, or pass --wandb.mode=online)."""
+
+    enable: bool = True
+    mode: str = "offline"
+    project: str = "lerobot-orbit"
+    entity: str | None = None
+
+
+def wandb_cell(args: WandbArgs, out_dir, group: str, name: str, config: dict, metrics: dict,
+               images: dict | None = None) -> None:
+    """Log one grid cell as its own wandb run (offline unless asked otherwise)."""
+    if not args.enable:
+        return
+    import os
+
+    import wandb
+
+    os.environ.setdefault("WANDB_SILENT", "true")
+    run = wandb.init(project=args.project, entity=args.entity, mode=args.mode, dir=str(out_dir), group=group,
+                     name=name, config=config, reinit="create_new",
+                     settings=wandb.Settings(console="off", x_disable_stats=True))
+    run.log({k: v for k, v in flatten(metrics).items()})
+    for key, path in (images or {}).items():
+        run.log({key: wandb.Image(str(path))})
+    run.finish()
+
+
+def flatten(d: dict, prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(flatten(v, f"{key}/"))
+        elif isinstance(v, list):
+            out.update({f"{key}/{i}": x for i, x in enumerate(v)})
+        else:
+            out[key] = v
+    return out

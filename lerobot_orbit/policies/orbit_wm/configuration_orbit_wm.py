@@ -6,7 +6,7 @@ from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 
 from lerobot_orbit.encoders import ENCODERS, POOLINGS
-from lerobot_orbit.loss import MODES, TASKS, check_mode
+from lerobot_orbit.loss import TASKS, check_mode
 from lerobot_orbit.planner import PlannerConfig
 from lerobot_orbit.views import check_view_names, window_indices
 

@@ -13,10 +13,10 @@ import logging
 from collections import deque
 
 import torch
-from torch import Tensor
-
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+from torch import Tensor
+
 from lerobot_orbit.cache import load_cache
 from lerobot_orbit.encoders import FrozenEncoder, make_encoder
 from lerobot_orbit.loss import orbit_objective

@@ -1,0 +1,214 @@
+"""`lerobot-orbit-ablate`: the paper's protocol and ablations on cached latents, one command.
+
+    lerobot-orbit-ablate --dataset.root=outputs/data/pusht_orbit --output_dir=outputs/ablate
+
+Writes `results.json` (every table is generated from it), `report.md`, PNG figures, and one
+offline wandb run per grid cell. `--models`, `--seeds` and `--sweeps` choose a subset.
+"""
+
+import json
+import logging
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from lerobot_orbit import report
+from lerobot_orbit.ablate import (
+    HEADLINE_MODELS,
+    ProtocolData,
+    load_protocol_data,
+    parse_model,
+    run_axes,
+    run_certificate,
+    run_headline,
+    run_n_sweep,
+)
+from lerobot_orbit.cache import atomic_write, atomic_write_json
+from lerobot_orbit.cli.common import (
+    WandbArgs,
+    parse,
+    run_metadata,
+    seed_everything,
+    setup_logging,
+    wandb_cell,
+)
+from lerobot_orbit.cli.encode import DatasetArgs, EncoderArgs, build_encoder
+from lerobot_orbit.data import open_dataset
+from lerobot_orbit.encode import encode_dataset
+from lerobot_orbit.protocol import TrainSettings, retrievals
+from lerobot_orbit.views import window_indices
+
+log = logging.getLogger(__name__)
+SWEEPS = ("n", "axes")
+ENCODER_NOTES = {
+    "keypoints": "PushT simulator keypoint state (16) + agent xy (2), standardised; reads simulator state, "
+                 "not pixels (the CPU default, not the paper's I-JEPA)",
+    "ijepa": "frozen I-JEPA ViT, concat(mean, std) of patch tokens of the 4th-from-last block",
+    "dinov2": "frozen DINOv2 ViT, pooled patch tokens of the 4th-from-last block",
+}
+
+
+@dataclass
+class AblateConfig:
+    dataset: DatasetArgs = field(default_factory=DatasetArgs)
+    encoder: EncoderArgs = field(default_factory=EncoderArgs)
+    cache_dir: Path = Path("outputs/cache")
+    output_dir: Path = Path("outputs/ablate")
+    # Headline models: teacher, orbit_mean, lambda_<x> (lambda_0 is pooled training).
+    models: list[str] = field(default_factory=lambda: list(HEADLINE_MODELS))
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    n_train: int = 1200
+    n_test: int = 384
+    steps: int = 800
+    batch_size: int = 256
+    lr: float = 1e-3
+    hidden_dim: int = 1024
+    depth: int = 2
+    temperature: float = 0.1
+    # Delta in seconds and points per window; fps comes from the dataset.
+    horizon_s: float = 4.0
+    window_points: int = 16
+    # Rollout hops (PushT episodes are short: 2).
+    hops: int = 2
+    # Sweeps to run: n (n sweep and lambda x n), axes (800 vs long_steps, 1024/2 vs 2048/3).
+    sweeps: list[str] = field(default_factory=lambda: list(SWEEPS))
+    ns: list[int] = field(default_factory=lambda: [150, 300, 600, 1200])
+    lambdas: list[float] = field(default_factory=lambda: [0, 1, 4, 16, 256])
+    long_steps: int = 8000
+    # Rows of the retrieval montage (0 disables it).
+    montage_rows: int = 3
+    wandb: WandbArgs = field(default_factory=WandbArgs)
+
+    def validate(self) -> None:
+        for m in self.models:
+            parse_model(m)
+        bad = [s for s in self.sweeps if s not in SWEEPS]
+        if bad:
+            raise ValueError(f"unknown --sweeps {bad}; expected a subset of {list(SWEEPS)}.")
+        if not self.seeds:
+            raise ValueError("--seeds must name at least one seed.")
+        if self.n_test < 32:
+            raise ValueError(f"--n_test must be >= 32 (32-candidate action selection), got {self.n_test}.")
+
+
+def settings_of(cfg: AblateConfig) -> TrainSettings:
+    return TrainSettings(cfg.steps, cfg.batch_size, cfg.lr, cfg.hidden_dim, cfg.depth, cfg.temperature)
+
+
+def montage_rows(dataset, data: ProtocolData, run: dict, rows: int, seed: int) -> tuple[list, dict]:
+    """Teacher retrievals on real frames: abs-correct, rel-wrong rows whose miss is another episode."""
+    test, teacher = run["tests"][seed], run["trained"][seed]["teacher"]
+    got = retrievals(teacher, test)
+    n = len(test)
+    abs_ok, rel_ok = got["abs"] == np.arange(n), got["rel"] == np.arange(n)
+    flip = np.flatnonzero(abs_ok & ~rel_ok)
+    other = flip[test.episode[got["rel"][flip]] != test.episode[flip]]
+    counts = {"test_instances": n, "abs_correct_rel_wrong": int(len(flip)), "of_which_other_episode": int(len(other))}
+    key = dataset.meta.camera_keys[0] if dataset.meta.camera_keys else None
+    if key is None or rows == 0:
+        return [], counts
+
+    def frame(i):
+        return dataset[int(i)][key].permute(1, 2, 0).numpy()
+
+    h = data.horizon
+    out = []
+    for i in other[:rows]:
+        out.append({"obs": frame(test.index[i]), "true": frame(test.index[i] + h),
+                    "abs": frame(test.index[got["abs"][i]] + h), "rel": frame(test.index[got["rel"][i]] + h),
+                    "abs_correct": True, "rel_correct": False})
+    return out, counts
+
+
+def write_outputs(cfg: AblateConfig, results: dict, montage: list) -> list[Path]:
+    out = Path(cfg.output_dir)
+    fig_dir = out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    figs = [report.figure_main(results["models"], fig_dir / "ranks_agreement.png")]
+    if any("rollout" in r for r in results["models"].values()):
+        figs.append(report.figure_rollout(results["models"], fig_dir / "rollout_agreement.png"))
+    if "n" in results["sweeps"]:
+        figs.append(report.figure_n_sweep(results["sweeps"]["n"], fig_dir / "n_sweep.png"))
+        figs.append(report.figure_lambda(results["sweeps"]["n"], fig_dir / "lambda_cost.png"))
+    if montage:
+        figs.append(report.figure_montage(montage, fig_dir / "retrieval_montage.png"))
+    results["figures"] = [str(f.relative_to(out)) for f in figs]
+    atomic_write_json(out / "results.json", results)
+    atomic_write(out / "report.md", lambda f: f.write(report.markdown_report(results)), mode="w")
+    return figs
+
+
+def run(cfg: AblateConfig) -> dict:
+    cfg.validate()
+    seed_everything(cfg.seeds[0])
+    torch.set_grad_enabled(True)
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
+    encoder = build_encoder(cfg.encoder, "cpu")
+    with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
+        cache, _ = encode_dataset(dataset, encoder, cfg.cache_dir, progress=bar.update)
+    horizon = int(round(cfg.horizon_s * dataset.fps))
+    data = load_protocol_data(dataset, cache, horizon, window_indices(horizon, cfg.window_points), cfg.hops)
+    settings = settings_of(cfg)
+    start = time.perf_counter()
+    total = len(cfg.models) * len(cfg.seeds)
+    with tqdm(total=total, desc="headline grid", unit="model") as bar:
+        run_ = run_headline(data, cfg.models, cfg.seeds, cfg.n_train, cfg.n_test, settings,
+                            progress=lambda s: (bar.set_postfix_str(s), bar.update(1)))
+    sweeps = {}
+    if "n" in cfg.sweeps:
+        with tqdm(total=len(cfg.seeds) * len(cfg.ns), desc="n x lambda sweep", unit="n") as bar:
+            sweeps["n"] = run_n_sweep(data, cfg.ns, cfg.lambdas, cfg.seeds, cfg.n_test, settings,
+                                      progress=lambda s: bar.update(1))
+    if "axes" in cfg.sweeps:
+        with tqdm(total=3 * len(cfg.seeds), desc="steps/capacity axes", unit="model") as bar:
+            sweeps["axes"] = run_axes(data, cfg.seeds, cfg.n_train, cfg.n_test, settings, cfg.long_steps,
+                                      progress=lambda s: bar.update(1))
+    montage, counts = ([], {})
+    if "teacher" in cfg.models:
+        montage, counts = montage_rows(dataset, data, run_, cfg.montage_rows, cfg.seeds[0])
+    results = {
+        "models": run_["models"], "make_break": run_["make_break"],
+        "certificate": run_certificate(data, cfg.seeds[0], cfg.n_train, cfg.n_test),
+        "sweeps": sweeps, "montage": counts, **run_metadata("cpu"), "seeds": list(cfg.seeds),
+        "per_seed": run_["per_seed"], "wall_s": round(time.perf_counter() - start, 2),
+        "provenance": {"dataset": cfg.dataset.root or cfg.dataset.repo_id, "frames": dataset.num_frames,
+                       "episodes": dataset.num_episodes, "encoder": cfg.encoder.name,
+                       "encoder_note": ENCODER_NOTES[cfg.encoder.name], "cache": str(cache.path),
+                       "n_train": cfg.n_train, "n_test": cfg.n_test, "steps": cfg.steps,
+                       "horizon_steps": horizon, "pairs": len(data.pairs)},
+        "config": json.loads(json.dumps(asdict(cfg), default=str)),
+    }
+    figs = write_outputs(cfg, results, montage)
+    log_wandb(cfg, results, figs)
+    return results
+
+
+def log_wandb(cfg: AblateConfig, results: dict, figs: list[Path]) -> None:
+    """One wandb run per (model, seed) cell of the headline grid, the figures on a summary run."""
+    base = {"dataset": results["provenance"]["dataset"], "encoder": cfg.encoder.name, "n_train": cfg.n_train,
+            "steps": cfg.steps}
+    for model, per_seed in results["per_seed"].items():
+        for seed, metrics in zip(cfg.seeds, per_seed, strict=True):
+            wandb_cell(cfg.wandb, cfg.output_dir, "headline", f"{model}-seed{seed}",
+                       {**base, "model": model, "seed": seed}, metrics)
+    wandb_cell(cfg.wandb, cfg.output_dir, "summary", "summary", base,
+               {"models": results["models"]}, {f.stem: f for f in figs})
+
+
+def main(argv=None) -> None:
+    setup_logging()
+    cfg = parse(AblateConfig, argv)
+    try:
+        results = run(cfg)
+    except (FileNotFoundError, RuntimeError, KeyError, ValueError) as e:
+        raise SystemExit(f"error: {e}") from e
+    print(report.repair_table(results["models"]))
+    print(f"\nwrote {Path(cfg.output_dir) / 'results.json'} and report.md ({results['wall_s']} s)")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,129 @@
+"""`lerobot-orbit-audit`: is this trained world model safe to plan with in either notation?
+
+    lerobot-orbit-audit --policy_path=outputs/train/repaired/checkpoints/last/pretrained_model \\
+        --dataset.root=outputs/data/pusht_orbit --output_dir=outputs/audit/repaired
+
+Prints and writes the admissibility certificate, per-view rank and R@10, collapse, agreement
+mean/worst, action selection per view, rollout agreement, and (with --reference_path, e.g. a
+teacher) the make/break verdict of Definition 1, as results.json plus report.md.
+"""
+
+import json
+import logging
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from lerobot_orbit import report
+from lerobot_orbit.ablate import heldout_chains, load_protocol_data, make_break_table, run_certificate
+from lerobot_orbit.cache import atomic_write, atomic_write_json
+from lerobot_orbit.cli.common import parse, run_metadata, seed_everything, setup_logging
+from lerobot_orbit.cli.encode import DatasetArgs
+from lerobot_orbit.data import open_dataset
+from lerobot_orbit.encode import encode_dataset
+from lerobot_orbit.protocol import Pairs, evaluate, per_sample, split_episodes
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class AuditConfig:
+    # Checkpoint folder written by lerobot-orbit-train (…/checkpoints/last/pretrained_model).
+    policy_path: Path | None = None
+    # Optional second checkpoint (e.g. the teacher) for the make/break verdict against it.
+    reference_path: Path | None = None
+    dataset: DatasetArgs = field(default_factory=DatasetArgs)
+    cache_dir: Path = Path("outputs/cache")
+    output_dir: Path = Path("outputs/audit")
+    # Pool size of retrieval and action selection, and rollout hops.
+    n_test: int = 384
+    hops: int = 2
+    # Which episodes form the pool: "test" (the 20% held out by --seed's split) or "all".
+    episodes: str = "test"
+    seed: int = 0
+
+
+def load_orbit_policy(path: Path):
+    """Load an orbit_wm checkpoint, refusing other policy types with a clear message."""
+    config_file = Path(path) / "config.json"
+    if not config_file.is_file():
+        raise FileNotFoundError(f"no checkpoint at --policy_path={path} (missing {config_file}).")
+    policy_type = json.loads(config_file.read_text()).get("type")
+    if policy_type != "orbit_wm":
+        raise ValueError(f"checkpoint {path} is a {policy_type!r} policy; lerobot-orbit-audit audits orbit_wm "
+                         "world models (train one with lerobot-orbit-train).")
+    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
+
+    return OrbitWMPolicy.from_pretrained(str(path)).eval()
+
+
+def pool_rows(pairs: Pairs, cfg: AuditConfig) -> np.ndarray:
+    rows = np.arange(len(pairs))
+    if cfg.episodes == "test":
+        _, test_eps = split_episodes(pairs.episode, cfg.seed)
+        rows = rows[np.isin(pairs.episode, list(test_eps))]
+    elif cfg.episodes != "all":
+        raise ValueError(f"--episodes must be 'test' or 'all', got {cfg.episodes!r}.")
+    if len(rows) < 32:
+        raise ValueError(f"only {len(rows)} pairs in the audit pool; need >= 32 (use --episodes=all).")
+    rng = np.random.default_rng(cfg.seed)
+    return np.sort(rng.choice(rows, min(cfg.n_test, len(rows)), replace=False))
+
+
+def run(cfg: AuditConfig) -> dict:
+    if cfg.policy_path is None:
+        raise ValueError("pass --policy_path=<checkpoint folder>.")
+    seed_everything(cfg.seed)
+    policy = load_orbit_policy(cfg.policy_path)
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
+    if dataset.fps != policy.config.fps:
+        raise ValueError(f"dataset fps {dataset.fps} != policy fps {policy.config.fps}: audit on data at the "
+                         "frame rate the model was trained on.")
+    with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
+        cache, _ = encode_dataset(dataset, policy.encoder, cfg.cache_dir, progress=bar.update)
+    data = load_protocol_data(dataset, cache, policy.config.horizon_steps, policy.config.window_offsets, cfg.hops)
+    test = data.pairs.take(pool_rows(data.pairs, cfg))
+    chains = heldout_chains(data, cfg.seed, cfg.n_test)
+    metrics = evaluate(policy.predictor, test, chains, cfg.seed, canonical=policy.config.orbit.canonical,
+                       heldout="rel" if policy.config.orbit.canonical == "abs" else "abs")
+    samples = {"model": [per_sample(policy.predictor, test)]}
+    if cfg.reference_path is not None:
+        samples["teacher"] = [per_sample(load_orbit_policy(cfg.reference_path).predictor, test)]
+    results = {
+        "models": {"model": {k: ({"mean": v, "std": 0.0} if not isinstance(v, dict) else
+                                 {kk: {"mean": vv, "std": [0.0] * len(vv)} for kk, vv in v.items()})
+                             for k, v in metrics.items()}},
+        "make_break": make_break_table(samples) if "teacher" in samples else {},
+        "certificate": run_certificate(data, cfg.seed, 1200, cfg.n_test),
+        **run_metadata(str(policy.config.device)), "seeds": [cfg.seed],
+        "provenance": {"dataset": cfg.dataset.root or cfg.dataset.repo_id, "frames": dataset.num_frames,
+                       "episodes": dataset.num_episodes, "encoder": policy.config.encoder,
+                       "encoder_note": f"checkpoint {cfg.policy_path}", "n_train": "n/a (trained checkpoint)",
+                       "n_test": len(test), "steps": "n/a", "mode": policy.config.orbit.mode,
+                       "lambda": policy.config.orbit.lambda_},
+        "config": json.loads(json.dumps(asdict(cfg), default=str)),
+    }
+    out = Path(cfg.output_dir)
+    atomic_write_json(out / "results.json", results)
+    atomic_write(out / "report.md", lambda f: f.write(report.markdown_report(results)), mode="w")
+    return results
+
+
+def main(argv=None) -> None:
+    setup_logging()
+    cfg = parse(AuditConfig, argv)
+    try:
+        results = run(cfg)
+    except (FileNotFoundError, RuntimeError, KeyError, ValueError) as e:
+        raise SystemExit(f"error: {e}") from e
+    print(report.certificate_table(results["certificate"]))
+    print(report.repair_table(results["models"]))
+    if results["make_break"]:
+        print(report.make_break_table(results["make_break"]))
+    print(f"\nwrote {Path(cfg.output_dir) / 'results.json'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,87 @@
+"""`lerobot-orbit-encode`: encode every frame of a camera once into the latent cache.
+
+    lerobot-orbit-encode --dataset.repo_id=local/pusht_orbit --dataset.root=outputs/data/pusht_orbit \\
+        --encoder.name=keypoints --cache_dir=outputs/cache
+
+A second call with the same dataset and encoder reuses the cache; a truncated or corrupted cache
+is detected by its checksum and rebuilt.
+"""
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from tqdm import tqdm
+
+from lerobot_orbit.cli.common import parse, setup_logging
+from lerobot_orbit.data import open_dataset
+from lerobot_orbit.encode import encode_dataset
+from lerobot_orbit.encoders import FrozenEncoder, make_encoder
+
+
+@dataclass
+class DatasetArgs:
+    # Hub id (users with the hub) or the id of a local dataset under --dataset.root.
+    repo_id: str = "local/pusht_orbit"
+    root: str | None = None
+
+
+@dataclass
+class EncoderArgs:
+    # keypoints (PushT simulator state, CPU default) | ijepa | dinov2.
+    name: str = "keypoints"
+    # Hub id or local folder of the weights (ijepa: facebook/ijepa_vith14_1k).
+    name_or_path: str | None = None
+    camera_key: str = "observation.image"
+    image_size: int = 224
+    pooling: str = "mean_std"
+    layer: int = -4
+    # float16 on GPU as in the paper; float32 on CPU.
+    dtype: str | None = None
+
+
+@dataclass
+class EncodeConfig:
+    dataset: DatasetArgs = field(default_factory=DatasetArgs)
+    encoder: EncoderArgs = field(default_factory=EncoderArgs)
+    cache_dir: Path = Path("outputs/cache")
+    batch_size: int = 64
+    device: str = "cpu"
+
+
+def build_encoder(args: EncoderArgs, device: str) -> FrozenEncoder:
+    if args.name == "keypoints":
+        return make_encoder("keypoints")
+    dtype = args.dtype or ("float16" if device.startswith("cuda") else "float32")
+    return make_encoder(args.name, camera_key=args.camera_key, name_or_path=args.name_or_path,
+                        image_size=args.image_size, pooling=args.pooling, layer=args.layer,
+                        dtype=dtype).to(device)
+
+
+def run(cfg: EncodeConfig) -> dict:
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
+    encoder = build_encoder(cfg.encoder, cfg.device)
+    start = time.perf_counter()
+    with tqdm(total=dataset.num_frames, desc=f"encode ({cfg.encoder.name})", unit="frame") as bar:
+        cache, hit = encode_dataset(dataset, encoder, cfg.cache_dir, cfg.batch_size, progress=bar.update)
+    seconds = time.perf_counter() - start
+    return {"cache": str(cache.path), "hit": hit, "frames": len(cache.latents),
+            "latent_dim": int(cache.latents.shape[1]), "seconds": round(seconds, 3),
+            "frames_per_s": None if hit else round(len(cache.latents) / max(seconds, 1e-9), 1),
+            "encoder": cfg.encoder.name}
+
+
+def main(argv=None) -> None:
+    setup_logging()
+    cfg = parse(EncodeConfig, argv)
+    torch.set_grad_enabled(False)
+    try:
+        print(json.dumps(run(cfg), indent=2))
+    except (FileNotFoundError, RuntimeError, KeyError, ValueError) as e:
+        raise SystemExit(f"error: {e}") from e
+
+
+if __name__ == "__main__":
+    main()

@@ -232,3 +232,38 @@ def run_axes(
             if progress:
                 progress(f"axes seed {seed} {name}")
     return {k: aggregate(v) for k, v in out.items()}
+
+
+def export_policy(predictor, ds_meta, train: Pairs, path, mode: str, lambda_: float, settings: TrainSettings,
+                  encoder: dict) -> None:
+    """Save a protocol predictor as an `orbit_wm` checkpoint (usable by plan-eval and lerobot-eval).
+
+    The checkpoint is written to a temporary folder and renamed into place.
+    """
+    import shutil
+    from pathlib import Path
+
+    from lerobot.utils.feature_utils import dataset_to_policy_features
+
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
+    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
+
+    feats = dataset_to_policy_features(ds_meta.features)
+    config = OrbitWMConfig(
+        device="cpu", fps=ds_meta.fps, hidden_dim=settings.hidden_dim, depth=settings.depth,
+        activation=settings.activation, orbit=OrbitConfig(mode=mode, lambda_=lambda_), **encoder)
+    config.output_features = {k: f for k, f in feats.items() if k == "action"}
+    config.input_features = {k: f for k, f in feats.items() if k != "action"}
+    policy = OrbitWMPolicy(config)
+    policy.predictor.load_state_dict(predictor.state_dict())
+    policy.remember_windows(to_view(train.windows, train.state, "rel"))
+    path = Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    policy.save_pretrained(tmp)
+    from lerobot_orbit.policies.orbit_wm.processor_orbit_wm import make_orbit_wm_pre_post_processors
+
+    for pipeline in make_orbit_wm_pre_post_processors(config):
+        pipeline.save_pretrained(tmp)
+    shutil.rmtree(path, ignore_errors=True)
+    tmp.rename(path)

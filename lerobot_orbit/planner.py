@@ -49,6 +49,10 @@ class PlannerConfig:
     action_high: float = 512.0
     # Goal pose of the PushT block (x, y, theta) for the fixed-goal protocol.
     goal_pose: list[float] = field(default_factory=lambda: [256.0, 256.0, math.pi / 4])
+    # Latent dimensions the goal is scored on (None = all). For the keypoint encoder the
+    # fixed-goal protocol scores the block's 16 keypoint coordinates only: the goal pose says
+    # nothing about where the agent should be.
+    goal_dims: list[int] | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -60,29 +64,36 @@ class PlannerConfig:
                              f"{self.num_candidates=} {self.cem_elites=}.")
 
 
-def score_candidates(predict: PredictFn, z: Tensor, goal: Tensor, windows: Tensor, view: str) -> Tensor:
+def score_candidates(
+    predict: PredictFn, z: Tensor, goal: Tensor, windows: Tensor, view: str, dims: list[int] | None = None
+) -> Tensor:
     """Cosine to the goal of every candidate's predicted future, in one batched pass.
 
     Args:
         z: (D,) current latent (embedded); goal: (D,) goal latent (embedded).
         windows: (N, T, A) candidates already written in `view`.
+        dims: latent dimensions to compare (None = all).
     Returns:
         (N,) scores.
     """
     n = windows.shape[0]
     pred = predict(z.expand(n, -1), windows, view)
-    return F.cosine_similarity(pred, goal.expand_as(pred), dim=-1)
+    goal = goal.expand_as(pred)
+    if dims is not None:
+        pred, goal = pred[:, dims], goal[:, dims]
+    return F.cosine_similarity(pred, goal, dim=-1)
 
 
 def select_window(
-    predict: PredictFn, z: Tensor, goal: Tensor, candidates_abs: Tensor, state: Tensor, view: str
+    predict: PredictFn, z: Tensor, goal: Tensor, candidates_abs: Tensor, state: Tensor, view: str,
+    dims: list[int] | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Best of N absolute candidates (N, T, A) scored in `view` relative to `state` (S,).
 
     Returns (best window in `view` (T, A), best window absolute (T, A), all scores (N,)).
     """
     written = to_view(candidates_abs, state.expand(candidates_abs.shape[0], -1), view)
-    scores = score_candidates(predict, z, goal, written, view)
+    scores = score_candidates(predict, z, goal, written, view, dims)
     best = int(scores.argmax())
     return written[best], candidates_abs[best], scores
 
@@ -155,7 +166,7 @@ def plan(
     """
     generator = generator or torch.Generator().manual_seed(cfg.seed)
     candidates = draw_candidates(cfg, offsets, state, action_dim, bank_rel, generator)
-    best_view, best_abs, scores = select_window(predict, z, goal, candidates, state, cfg.notation)
+    best_view, best_abs, scores = select_window(predict, z, goal, candidates, state, cfg.notation, cfg.goal_dims)
     best_score = scores.max()
     for _ in range(cfg.cem_iterations):
         elites = candidates[scores.topk(cfg.cem_elites).indices]
@@ -163,7 +174,7 @@ def plan(
         noise = torch.randn(cfg.num_candidates, *mean.shape, generator=generator)
         candidates = (mean + std * noise).clamp(cfg.action_low, cfg.action_high)
         candidates[0] = best_abs  # keep the incumbent so a round never makes the decision worse
-        v, a, scores = select_window(predict, z, goal, candidates, state, cfg.notation)
+        v, a, scores = select_window(predict, z, goal, candidates, state, cfg.notation, cfg.goal_dims)
         if scores.max() >= best_score:
             best_view, best_abs, best_score = v, a, scores.max()
     return {"window": best_view, "window_abs": best_abs, "score": best_score}

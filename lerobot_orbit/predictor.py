@@ -14,8 +14,11 @@ from einops import rearrange
 from torch import Tensor, nn
 
 
-def mlp(in_dim: int, hidden_dim: int, depth: int, out_dim: int) -> nn.Sequential:
-    """`depth` linear layers (depth - 1 hidden layers of width `hidden_dim`, ReLU between).
+ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU, "silu": nn.SiLU}
+
+
+def mlp(in_dim: int, hidden_dim: int, depth: int, out_dim: int, activation: str = "gelu") -> nn.Sequential:
+    """`depth` linear layers (depth - 1 hidden layers of width `hidden_dim`, `activation` between).
 
     The paper's "hidden 1024, depth 2" is read as two linear layers, in -> 1024 -> out; its
     capacity axis "2048/3" is then in -> 2048 -> 2048 -> out.
@@ -27,7 +30,7 @@ def mlp(in_dim: int, hidden_dim: int, depth: int, out_dim: int) -> nn.Sequential
     for i, (a, b) in enumerate(zip(dims[:-1], dims[1:], strict=True)):
         layers.append(nn.Linear(a, b))
         if i < depth - 1:
-            layers.append(nn.ReLU())
+            layers.append(ACTIVATIONS[activation]())
     return nn.Sequential(*layers)
 
 
@@ -42,10 +45,13 @@ class OrbitPredictor(nn.Module):
         views: Sequence[str],
         hidden_dim: int = 1024,
         depth: int = 2,
+        activation: str = "gelu",
     ):
         super().__init__()
+        if activation not in ACTIVATIONS:
+            raise ValueError(f"unknown activation {activation!r}; expected one of {list(ACTIVATIONS)}.")
         self.views = list(views)
-        self.net = mlp(latent_dim + window_points * action_dim, hidden_dim, depth, latent_dim)
+        self.net = mlp(latent_dim + window_points * action_dim, hidden_dim, depth, latent_dim, activation)
         self.register_buffer("latent_mean", torch.zeros(latent_dim))
         self.register_buffer("view_mean", torch.zeros(len(self.views), action_dim))
         self.register_buffer("view_std", torch.ones(len(self.views), action_dim))

@@ -128,13 +128,14 @@ class TrainSettings:
     hidden_dim: int = 1024
     depth: int = 2
     temperature: float = 0.1
+    activation: str = "gelu"
 
 
 def new_predictor(train: Pairs, settings: TrainSettings, seed: int, views=VIEWS) -> OrbitPredictor:
     """A predictor initialised by `seed`, with train-split centring and per-view window statistics."""
     torch.manual_seed(seed)
     model = OrbitPredictor(train.z.shape[1], train.windows.shape[-1], train.windows.shape[1], views,
-                           settings.hidden_dim, settings.depth)
+                           settings.hidden_dim, settings.depth, settings.activation)
     written = {v: to_view(train.windows, train.state, v) for v in views}
     stats = {v: window_statistics(w) for v, w in written.items()}
     model.set_statistics(train.z.mean(0), {v: s[0] for v, s in stats.items()},

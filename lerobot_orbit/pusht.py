@@ -106,3 +106,36 @@ def goal_frames(goal_pose, state: torch.Tensor, config) -> dict[str, torch.Tenso
         out[config.camera_key].append(torch.from_numpy(obs["pixels"]).permute(2, 0, 1).float() / 255.0)
     env.close()
     return {k: torch.stack(v) for k, v in out.items()}
+
+
+_LOCAL_KEYPOINTS: np.ndarray | None = None
+
+
+def local_keypoints() -> np.ndarray:
+    """(8, 2) keypoints of the block in its body frame (pose 0, 0, 0)."""
+    global _LOCAL_KEYPOINTS
+    if _LOCAL_KEYPOINTS is None:
+        env = make_env("state")
+        env.reset(seed=0, options={"reset_to_state": [30.0, 30.0, 256.0, 300.0, 0.0]})
+        _LOCAL_KEYPOINTS = keypoints(env).reshape(8, 2) - block_pose(env)[:2]
+        env.close()
+    return _LOCAL_KEYPOINTS
+
+
+def pose_from_keypoints(kp: np.ndarray) -> np.ndarray:
+    """Block pose (x, y, theta) from its 16 keypoint coordinates (2-D rigid Procrustes fit).
+
+    Datasets store keypoints, not the pose the simulator needs for `reset_to_state`.
+    """
+    local, world = local_keypoints(), np.asarray(kp, dtype=np.float64).reshape(8, 2)
+    cl, cw = local.mean(0), world.mean(0)
+    h = (local - cl).T @ (world - cw)
+    theta = math.atan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1])
+    rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+    xy = cw - rot @ cl
+    return np.array([xy[0], xy[1], theta])
+
+
+def state_from_frame(agent: np.ndarray, kp: np.ndarray) -> np.ndarray:
+    """(5,) simulator state from a dataset frame's agent xy and keypoints."""
+    return np.concatenate([np.asarray(agent, dtype=np.float64), pose_from_keypoints(kp)])

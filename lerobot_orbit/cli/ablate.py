@@ -20,6 +20,7 @@ from lerobot_orbit import report
 from lerobot_orbit.ablate import (
     HEADLINE_MODELS,
     ProtocolData,
+    export_policy,
     load_protocol_data,
     parse_model,
     run_axes,
@@ -39,7 +40,7 @@ from lerobot_orbit.cli.common import (
 from lerobot_orbit.cli.encode import DatasetArgs, EncoderArgs, build_encoder
 from lerobot_orbit.data import open_dataset
 from lerobot_orbit.encode import encode_dataset
-from lerobot_orbit.protocol import TrainSettings, retrievals
+from lerobot_orbit.protocol import TrainSettings, retrievals, sample_split
 from lerobot_orbit.views import window_indices
 
 log = logging.getLogger(__name__)
@@ -81,6 +82,8 @@ class AblateConfig:
     long_steps: int = 8000
     # Rows of the retrieval montage (0 disables it).
     montage_rows: int = 3
+    # Save the first seed's teacher / lambda models as orbit_wm checkpoints under output_dir/checkpoints.
+    export_checkpoints: bool = True
     wandb: WandbArgs = field(default_factory=WandbArgs)
 
     def validate(self) -> None:
@@ -122,6 +125,25 @@ def montage_rows(dataset, data: ProtocolData, run: dict, rows: int, seed: int) -
                     "abs": frame(test.index[got["abs"][i]] + h), "rel": frame(test.index[got["rel"][i]] + h),
                     "abs_correct": True, "rel_correct": False})
     return out, counts
+
+
+def export_checkpoints(cfg: AblateConfig, dataset, data: ProtocolData, run_: dict, settings) -> dict[str, str]:
+    """The first seed's non-orbit-mean models as orbit_wm checkpoints: {model: folder}."""
+    seed = cfg.seeds[0]
+    tr, _ = sample_split(data.pairs, seed, cfg.n_train, cfg.n_test)
+    train = data.pairs.take(tr)
+    enc = {"encoder": cfg.encoder.name, "encoder_name_or_path": cfg.encoder.name_or_path,
+           "camera_key": cfg.encoder.camera_key, "image_size": cfg.encoder.image_size,
+           "pooling": cfg.encoder.pooling, "encoder_layer": cfg.encoder.layer}
+    out = {}
+    for name, predictor in run_["trained"][seed].items():
+        if name == "orbit_mean":
+            continue  # its training needs the teacher; it is an offline control, not a planner
+        mode, lam = parse_model(name)
+        path = Path(cfg.output_dir) / "checkpoints" / name
+        export_policy(predictor, dataset.meta, train, path, mode, lam, settings, enc)
+        out[name] = str(path)
+    return out
 
 
 def write_outputs(cfg: AblateConfig, results: dict, montage: list) -> list[Path]:
@@ -167,6 +189,7 @@ def run(cfg: AblateConfig) -> dict:
         with tqdm(total=3 * len(cfg.seeds), desc="steps/capacity axes", unit="model") as bar:
             sweeps["axes"] = run_axes(data, cfg.seeds, cfg.n_train, cfg.n_test, settings, cfg.long_steps,
                                       progress=lambda s: bar.update(1))
+    checkpoints = export_checkpoints(cfg, dataset, data, run_, settings) if cfg.export_checkpoints else {}
     montage, counts = ([], {})
     if "teacher" in cfg.models:
         montage, counts = montage_rows(dataset, data, run_, cfg.montage_rows, cfg.seeds[0])
@@ -174,7 +197,7 @@ def run(cfg: AblateConfig) -> dict:
         "models": run_["models"], "make_break": run_["make_break"],
         "certificate": run_certificate(data, cfg.seeds[0], cfg.n_train, cfg.n_test),
         "sweeps": sweeps, "montage": counts, **run_metadata("cpu"), "seeds": list(cfg.seeds),
-        "per_seed": run_["per_seed"], "wall_s": round(time.perf_counter() - start, 2),
+        "per_seed": run_["per_seed"], "checkpoints": checkpoints, "wall_s": round(time.perf_counter() - start, 2),
         "provenance": {"dataset": cfg.dataset.root or cfg.dataset.repo_id, "frames": dataset.num_frames,
                        "episodes": dataset.num_episodes, "encoder": cfg.encoder.name,
                        "encoder_note": ENCODER_NOTES[cfg.encoder.name], "cache": str(cache.path),

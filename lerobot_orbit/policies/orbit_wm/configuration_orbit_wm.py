@@ -81,7 +81,9 @@ class OrbitWMConfig(PreTrainedConfig):
 
     # Predictor.
     hidden_dim: int = 1024
+    # Linear layers of the MLP: 2 is in -> hidden -> out (the paper's "depth 2").
     depth: int = 2
+    activation: str = "gelu"
 
     # Planner (select_action, lerobot-eval).
     planner: PlannerConfig = field(default_factory=PlannerConfig)

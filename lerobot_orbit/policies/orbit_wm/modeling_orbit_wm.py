@@ -11,6 +11,7 @@ Verbs used by the loss, the metrics and the planner:
 
 import logging
 from collections import deque
+from dataclasses import replace
 
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
@@ -56,7 +57,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
         self.action_dim = config.action_feature.shape[0]
         self.predictor = OrbitPredictor(
             self.encoder.latent_dim, self.action_dim, config.window_points, VIEWS, config.hidden_dim,
-            config.depth,
+            config.depth, config.activation,
         )
         self.register_buffer("window_offsets", torch.tensor(config.window_offsets))
         self.register_buffer("goal_latent", torch.zeros(0))  # set by set_goal; empty = fixed goal pose
@@ -181,23 +182,38 @@ class OrbitWMPolicy(PreTrainedPolicy):
     def reset(self) -> None:
         self._queue: deque[Tensor] = deque()
         self._generator = torch.Generator().manual_seed(self.config.planner.seed)
+        self._fixed_goal: Tensor | None = None
 
     def set_goal(self, goal_frames: dict[str, Tensor] | None) -> None:
         """Fix the goal from goal observation frames {key: (1, ...)}; None returns to the goal pose."""
         self.goal_latent = torch.zeros(0) if goal_frames is None else self.encode(goal_frames)[0]
 
     def goal_for(self, batch: dict[str, Tensor]) -> Tensor:
+        """The goal latent: the one given to `set_goal`, else PushT's fixed goal pose (built once
+        per episode in the simulator, with the agent where it is at the first decision)."""
+        n = batch[OBS_STATE].shape[0]
         if self.goal_latent.numel():
-            return self.goal_latent.expand(batch[OBS_STATE].shape[0], -1)
-        from lerobot_orbit.pusht import goal_frames  # the simulator is needed only for this default
+            return self.goal_latent.expand(n, -1)
+        if self._fixed_goal is None or self._fixed_goal.shape[0] != n:
+            from lerobot_orbit.pusht import goal_frames  # the simulator is needed only for this default
 
-        frames = goal_frames(self.config.planner.goal_pose, batch[OBS_STATE].cpu(), self.config)
-        return self.encode({k: v.to(self.predictor.latent_mean.device) for k, v in frames.items()})
+            frames = goal_frames(self.config.planner.goal_pose, first_frame_state(batch[OBS_STATE]).cpu(),
+                                 self.config)
+            self._fixed_goal = self.encode({k: v.to(self.predictor.latent_mean.device) for k, v in frames.items()})
+        return self._fixed_goal
+
+    def planner_config(self):
+        """The planner settings; the fixed goal pose scores only the block keypoints (dims 0-15)
+        of the keypoint latent, since the goal pose says nothing about the agent."""
+        cfg = self.config.planner
+        if not self.goal_latent.numel() and self.config.encoder == "keypoints" and cfg.goal_dims is None:
+            cfg = replace(cfg, goal_dims=list(range(16)))
+        return cfg
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """Plan one window per batch row; returns absolute per-step targets (B, n_action_steps, A)."""
-        cfg = self.config.planner
+        cfg = self.planner_config()
         z = self.encode({k: batch[k] for k in self.encoder.input_keys})
         goal = self.goal_for(batch)
         state = first_frame_state(batch[OBS_STATE]).float()

@@ -1,0 +1,186 @@
+"""`lerobot-orbit-plan-eval`: closed-loop planning in gym-pusht with the repaired world model.
+
+    lerobot-orbit-plan-eval --checkpoints.teacher=outputs/ablate/checkpoints/teacher \\
+        --checkpoints.lambda_16=outputs/ablate/checkpoints/lambda_16 \\
+        --dataset.root=outputs/data/pusht_orbit --output_dir=outputs/plan_eval
+
+Rows: each checkpoint planning in `abs` and in `rel`, plus a random policy and (goal25) the
+replay of the dataset actions. Writes results.json shaped
+{PROTOCOL: {MODEL: {NOTATION: {"success", "success_ci", "decision_ms", "episodes"}}}} and a
+markdown table; `--videos=N` saves the first N episodes of each row as GIFs.
+"""
+
+import json
+import logging
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from lerobot_orbit.cache import atomic_write, atomic_write_json
+from lerobot_orbit.cli.audit import load_orbit_policy
+from lerobot_orbit.cli.common import parse, run_metadata, seed_everything, setup_logging
+from lerobot_orbit.cli.encode import DatasetArgs
+from lerobot_orbit.closed_loop import (
+    Goal25Pair,
+    PlannerAgent,
+    RandomAgent,
+    ReplayAgent,
+    fixed_goal_episode,
+    goal25_episode,
+    obs_type_for,
+    summarise,
+)
+from lerobot_orbit.data import open_dataset, read_columns
+from lerobot_orbit.protocol import split_episodes
+from lerobot_orbit.pusht import make_env, state_from_frame
+from lerobot_orbit.report import table
+
+log = logging.getLogger(__name__)
+PROTOCOLS = ("fixed_goal", "goal25")
+
+
+@dataclass
+class Checkpoints:
+    teacher: Path | None = None
+    lambda_0: Path | None = None
+    lambda_16: Path | None = None
+
+    def items(self) -> list[tuple[str, Path]]:
+        return [(k, Path(v)) for k, v in asdict(self).items() if v is not None]
+
+
+@dataclass
+class PlanEvalConfig:
+    checkpoints: Checkpoints = field(default_factory=Checkpoints)
+    # Dataset whose held-out episodes give the goal25 start/goal pairs.
+    dataset: DatasetArgs = field(default_factory=DatasetArgs)
+    output_dir: Path = Path("outputs/plan_eval")
+    protocols: list[str] = field(default_factory=lambda: list(PROTOCOLS))
+    notations: list[str] = field(default_factory=lambda: ["abs", "rel"])
+    episodes: int = 50
+    # fixed_goal: steps per episode; goal25: dataset steps between start and goal, and the step budget.
+    max_steps: int = 300
+    goal_offset: int = 25
+    goal_budget: int = 25
+    # Planner overrides applied to every checkpoint.
+    num_candidates: int = 32
+    cem_iterations: int = 0
+    n_action_steps: int = 8
+    sampler: str = "mixed"
+    videos: int = 0
+    seed: int = 0
+
+
+def goal25_pairs(cfg: PlanEvalConfig) -> list[Goal25Pair]:
+    """Start/goal pairs from the held-out episodes of the seed's split (DINO-WM's protocol)."""
+    ds = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
+    cols = read_columns(ds, ["observation.state", "observation.environment_state", "action", "episode_index"])
+    ep = cols["episode_index"].reshape(-1)
+    _, test_eps = split_episodes(ep, cfg.seed)
+    k = cfg.goal_offset
+    starts = [t for t in range(len(ep) - k) if ep[t] in test_eps and ep[t + k] == ep[t]]
+    rng = np.random.default_rng(cfg.seed)
+    pairs = []
+    for t in rng.choice(starts, min(cfg.episodes, len(starts)), replace=False):
+        frames = {"observation.state": torch.from_numpy(cols["observation.state"][t + k])[None].float(),
+                  "observation.environment_state":
+                      torch.from_numpy(cols["observation.environment_state"][t + k])[None].float()}
+        if ds.meta.camera_keys:
+            key = ds.meta.camera_keys[0]
+            frames[key] = ds[int(t + k)][key][None]
+        pairs.append(Goal25Pair(
+            state_from_frame(cols["observation.state"][t], cols["observation.environment_state"][t]),
+            state_from_frame(cols["observation.state"][t + k], cols["observation.environment_state"][t + k]),
+            frames, cols["action"][t : t + k].astype(np.float32)))
+    return pairs
+
+
+def save_gif(frames: list, path: Path) -> None:
+    from PIL import Image
+
+    images = [Image.fromarray(f).resize((256, 256)) for f in frames[::2]]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    images[0].save(path, save_all=True, append_images=images[1:], duration=200, loop=0)
+
+
+def evaluate_row(agent, protocol: str, cfg: PlanEvalConfig, pairs, name: str, bar) -> dict:
+    env = make_env(obs_type_for(agent), max_episode_steps=max(cfg.max_steps, cfg.goal_budget) + 1)
+    episodes = []
+    n = cfg.episodes if protocol == "fixed_goal" else len(pairs)
+    for i in range(n):
+        frames = [] if i < cfg.videos else None
+        if protocol == "fixed_goal":
+            episodes.append(fixed_goal_episode(agent, env, cfg.seed * 1000 + i, cfg.max_steps, frames))
+        else:
+            p = pairs[i]
+            episodes.append(goal25_episode(agent, env, p.start_state, p.goal_state, p.goal_frames, p.replay,
+                                           cfg.goal_budget, frames))
+        if frames:
+            save_gif(frames, Path(cfg.output_dir) / "videos" / f"{protocol}_{name}_{i}.gif")
+        bar.update(1)
+    env.close()
+    return summarise(episodes, agent.decision_ms, cfg.seed)
+
+
+def configure(policy, cfg: PlanEvalConfig):
+    p = policy.config.planner
+    p.num_candidates, p.cem_iterations, p.n_action_steps = cfg.num_candidates, cfg.cem_iterations, cfg.n_action_steps
+    p.sampler, p.seed = cfg.sampler, cfg.seed
+    return policy
+
+
+def run(cfg: PlanEvalConfig) -> dict:
+    bad = [p for p in cfg.protocols if p not in PROTOCOLS]
+    if bad:
+        raise ValueError(f"unknown --protocols {bad}; expected a subset of {list(PROTOCOLS)}.")
+    seed_everything(cfg.seed)
+    policies = {name: configure(load_orbit_policy(path), cfg) for name, path in cfg.checkpoints.items()}
+    if not policies:
+        raise ValueError("pass at least one checkpoint, e.g. --checkpoints.lambda_16=<folder>.")
+    pairs = goal25_pairs(cfg) if "goal25" in cfg.protocols else []
+    results: dict = {}
+    for protocol in cfg.protocols:
+        rows = [(m, nt, PlannerAgent(p, nt)) for m, p in policies.items() for nt in cfg.notations]
+        rows.append(("random", "abs", RandomAgent(cfg.seed)))
+        if protocol == "goal25":
+            rows.append(("replay", "abs", ReplayAgent()))
+        total = sum(cfg.episodes if protocol == "fixed_goal" else len(pairs) for _ in rows)
+        with tqdm(total=total, desc=protocol, unit="ep") as bar:
+            for model, notation, agent in rows:
+                bar.set_postfix_str(f"{model}/{notation}")
+                row = evaluate_row(agent, protocol, cfg, pairs, f"{model}_{notation}", bar)
+                results.setdefault(protocol, {}).setdefault(model, {})[notation] = row
+    out = {**results, "meta": {**run_metadata("cpu"), "seed": cfg.seed,
+                               "config": json.loads(json.dumps(asdict(cfg), default=str))}}
+    atomic_write_json(Path(cfg.output_dir) / "results.json", out)
+    atomic_write(Path(cfg.output_dir) / "report.md", lambda f: f.write(markdown(results)), mode="w")
+    return out
+
+
+def markdown(results: dict) -> str:
+    parts = []
+    for protocol, models in results.items():
+        rows = [[m, nt, f"{r['success']:.2f}", "[{:.2f}, {:.2f}]".format(*r["success_ci"]),
+                 f"{r.get('avg_max_coverage', float('nan')):.3f}", f"{r['decision_ms']:.2f}", str(r["episodes"]),
+                 str(r["env_steps"])] for m, per in models.items() for nt, r in per.items()]
+        parts += [f"### {protocol}", table(["model", "notation", "success", "95% CI", "avg max coverage",
+                                             "decision ms", "episodes", "env steps"], rows), ""]
+    return "\n".join(parts)
+
+
+def main(argv=None) -> None:
+    setup_logging()
+    cfg = parse(PlanEvalConfig, argv)
+    torch.set_grad_enabled(False)
+    try:
+        out = run(cfg)
+    except (FileNotFoundError, RuntimeError, KeyError, ValueError) as e:
+        raise SystemExit(f"error: {e}") from e
+    print(markdown({k: v for k, v in out.items() if k != "meta"}))
+
+
+if __name__ == "__main__":
+    main()

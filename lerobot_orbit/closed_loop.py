@@ -1,0 +1,153 @@
+"""Closed-loop evaluation in gym-pusht (`lerobot-orbit-plan-eval`).
+
+Two protocols:
+- `fixed_goal` (LeRobot's): random start, the env's goal pose, up to 300 steps, success =
+  coverage > 0.95 at any step; also the average max coverage;
+- `goal25` (DINO-WM's): start from a held-out dataset state, goal = the state reached by
+  replaying 25 dataset steps; success = agent and block xy within 20 px and angle within pi/9
+  at the end of the step budget.
+
+Agents: the world-model planner (through the policy's `select_action`, the same path
+`lerobot-eval` takes), a random policy, and the replay of the dataset actions (the oracle).
+What reaches the env is always an absolute target.
+"""
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from lerobot_orbit.metrics import bootstrap_ci
+from lerobot_orbit.pusht import agent_xy, block_pose, keypoints, make_env
+
+SUCCESS_XY_PX = 20.0
+SUCCESS_ANGLE = math.pi / 9
+
+
+def observe(env, obs, camera_key: str | None) -> dict[str, torch.Tensor]:
+    """A batch of one observation in LeRobot's keys."""
+    out = {"observation.state": torch.from_numpy(agent_xy(env))[None],
+           "observation.environment_state": torch.from_numpy(keypoints(env))[None]}
+    if camera_key is not None:
+        out[camera_key] = torch.from_numpy(obs["pixels"]).permute(2, 0, 1).float()[None] / 255.0
+    return out
+
+
+class PlannerAgent:
+    """The world-model planner in a given notation; records the time of every decision."""
+
+    def __init__(self, policy, notation: str):
+        self.policy, self.notation = policy, notation
+        self.camera_key = None if policy.config.encoder == "keypoints" else policy.config.camera_key
+        self.decision_ms: list[float] = []
+
+    def reset(self, goal_frames: dict[str, torch.Tensor] | None) -> None:
+        self.policy.config.planner.notation = self.notation
+        self.policy.reset()
+        self.policy.set_goal(goal_frames)
+
+    def act(self, env, obs) -> np.ndarray:
+        planning = not self.policy._queue
+        start = time.perf_counter()
+        action = self.policy.select_action(observe(env, obs, self.camera_key))
+        if planning:
+            self.decision_ms.append(1000 * (time.perf_counter() - start))
+        return action[0].numpy()
+
+
+class RandomAgent:
+    """Uniform random targets in the workspace, each held for `hold` steps (seeded)."""
+
+    camera_key = None
+
+    def __init__(self, seed: int, hold: int = 8):
+        self.rng, self.hold, self.decision_ms = np.random.default_rng(seed), hold, []
+        self.t, self.target = 0, None
+
+    def reset(self, goal_frames=None) -> None:
+        self.t = 0
+
+    def act(self, env, obs) -> np.ndarray:
+        if self.t % self.hold == 0:
+            self.target = self.rng.uniform(0, 512, size=2).astype(np.float32)
+        self.t += 1
+        return self.target
+
+
+class ReplayAgent:
+    """Replays the dataset's actions (the goal25 oracle)."""
+
+    camera_key = None
+    decision_ms: list[float] = []
+
+    def __init__(self):
+        self.actions, self.t = None, 0
+
+    def reset(self, goal_frames=None, actions=None) -> None:
+        self.actions, self.t = actions, 0
+
+    def act(self, env, obs) -> np.ndarray:
+        a = self.actions[min(self.t, len(self.actions) - 1)]
+        self.t += 1
+        return a
+
+
+def obs_type_for(agent) -> str:
+    return "pixels_agent_pos" if getattr(agent, "camera_key", None) else "environment_state_agent_pos"
+
+
+def reached(env, goal_state: np.ndarray) -> bool:
+    """DINO-WM's success: agent and block xy within 20 px, block angle within pi/9."""
+    a, b = agent_xy(env), block_pose(env)
+    angle = abs(math.remainder(b[2] - goal_state[4], 2 * math.pi))
+    return (np.linalg.norm(a - goal_state[:2]) < SUCCESS_XY_PX and np.linalg.norm(b[:2] - goal_state[2:4])
+            < SUCCESS_XY_PX and angle < SUCCESS_ANGLE)
+
+
+def fixed_goal_episode(agent, env, seed: int, max_steps: int, frames: list | None = None) -> dict:
+    obs, _ = env.reset(seed=seed)
+    agent.reset(None)
+    max_cov, success, t = 0.0, False, 0
+    for t in range(max_steps):  # noqa: B007
+        obs, _, terminated, _, info = env.step(agent.act(env, obs))
+        max_cov = max(max_cov, float(info["coverage"]))
+        if frames is not None:
+            frames.append(env.render())
+        if terminated:
+            success = True
+            break
+    return {"success": success, "max_coverage": max_cov, "steps": t + 1}
+
+
+def goal25_episode(agent, env, start_state, goal_state, goal_frames, replay, budget, frames=None) -> dict:
+    obs, _ = env.reset(seed=0, options={"reset_to_state": start_state})
+    if isinstance(agent, ReplayAgent):
+        agent.reset(actions=replay)
+        budget = len(replay)
+    else:
+        agent.reset(goal_frames if isinstance(agent, PlannerAgent) else None)
+    for _ in range(budget):
+        obs, *_ = env.step(agent.act(env, obs))
+        if frames is not None:
+            frames.append(env.render())
+    return {"success": reached(env, goal_state), "steps": budget}
+
+
+def summarise(episodes: list[dict], decision_ms: list[float], seed: int) -> dict:
+    success = np.array([e["success"] for e in episodes], dtype=np.float64)
+    out = {"success": float(success.mean()), "success_ci": list(bootstrap_ci(success, seed=seed)),
+           "decision_ms": float(np.mean(decision_ms)) if decision_ms else 0.0,
+           "episodes": len(episodes), "env_steps": int(sum(e["steps"] for e in episodes))}
+    if "max_coverage" in episodes[0]:
+        out["avg_max_coverage"] = float(np.mean([e["max_coverage"] for e in episodes]))
+    return out
+
+
+@dataclass
+class Goal25Pair:
+    start_state: np.ndarray  # (5,)
+    goal_state: np.ndarray  # (5,)
+    goal_frames: dict  # {key: (1, ...)} what the encoder reads at the goal
+    replay: np.ndarray  # (25, 2) dataset actions from start to goal

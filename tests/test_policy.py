@@ -1,0 +1,117 @@
+import pytest
+import torch
+from lerobot.datasets.factory import resolve_delta_timestamps
+from lerobot.policies.factory import make_policy, make_pre_post_processors
+from torch.testing import assert_close
+from transformers import IJepaConfig
+
+from lerobot_orbit.data import open_dataset
+from lerobot_orbit.encoders import HFVisionEncoder
+from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
+from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
+
+
+def training_batch(root, cfg, n=32):
+    ds = open_dataset("local/pusht_tiny", root)
+    ds = open_dataset("local/pusht_tiny", root, delta_timestamps=resolve_delta_timestamps(cfg, ds.meta))
+    loader = torch.utils.data.DataLoader(ds, batch_size=n, shuffle=True, generator=torch.Generator().manual_seed(0))
+    return ds, next(iter(loader))
+
+
+@pytest.fixture(scope="module")
+def policy_and_batch(tiny_dataset):
+    cfg = OrbitWMConfig(device="cpu", hidden_dim=64)
+    ds = open_dataset("local/pusht_tiny", tiny_dataset)
+    policy = make_policy(cfg, ds_meta=ds.meta)
+    pre, _ = make_pre_post_processors(cfg, dataset_stats=ds.meta.stats)
+    _, batch = training_batch(tiny_dataset, cfg)
+    return policy, pre, batch
+
+
+def test_views_reach_forward_and_info_has_each_view(policy_and_batch):
+    policy, pre, batch = policy_and_batch
+    processed = pre(batch)
+    assert "action.abs" in processed and "action.rel" in processed
+    loss, info = policy.forward(processed)
+    assert torch.isfinite(loss)
+    assert {"task_loss_v0", "task_loss_v1", "agreement", "disagreement"} <= set(info)
+    with pytest.raises(KeyError, match="orbit_action_views"):
+        policy.forward({k: v for k, v in processed.items() if k != "action.rel"})
+
+
+def test_forward_does_not_mutate_batch(policy_and_batch):
+    policy, pre, batch = policy_and_batch
+    processed = pre(batch)
+    before = {k: v.clone() for k, v in processed.items() if isinstance(v, torch.Tensor)}
+    policy.forward(processed)
+    for k, v in before.items():
+        assert_close(processed[k], v)
+
+
+def test_statistics_from_dataset_stats(policy_and_batch, tiny_dataset):
+    policy = policy_and_batch[0]
+    stats = open_dataset("local/pusht_tiny", tiny_dataset).meta.stats
+    p = policy.predictor
+    a_mean = torch.as_tensor(stats["action"]["mean"]).float()
+    s_mean = torch.as_tensor(stats["observation.state"]["mean"]).float()
+    assert_close(p.view_mean[0], a_mean)
+    assert_close(p.view_mean[1], a_mean - s_mean)  # exact by linearity
+    kp_mean = torch.as_tensor(stats["observation.environment_state"]["mean"]).float()
+    assert_close(p.latent_mean[:16], (kp_mean - 256.0) / 128.0)
+
+
+def test_save_load_gives_identical_predictions(policy_and_batch, tmp_path):
+    policy, pre, batch = policy_and_batch
+    processed = pre(batch)
+    policy.save_pretrained(tmp_path)
+    loaded = OrbitWMPolicy.from_pretrained(tmp_path).eval()
+    policy.eval()
+    z, _, _ = policy.training_latents(processed)
+    for view in ("abs", "rel"):
+        assert_close(loaded.predict(z, processed[f"action.{view}"], view),
+                     policy.predict(z, processed[f"action.{view}"], view))
+
+
+def test_rollout_feeds_predictions_back(policy_and_batch):
+    policy, pre, batch = policy_and_batch
+    processed = pre(batch)
+    z, _, _ = policy.training_latents(processed)
+    w = processed["action.abs"]
+    out = policy.rollout(z, torch.stack([w, w], 1), "abs")
+    assert out.shape == (z.shape[0], 2, z.shape[1])
+    assert_close(out[:, 1], policy.predict(policy.predict(z, w, "abs"), w, "abs"))
+    assert_close(out.norm(dim=-1), torch.ones(out.shape[:2]))
+
+
+def test_vision_encoder_policy_trains_a_step(tiny_dataset):
+    """A tiny randomly initialised I-JEPA stands in for the hub weights (none are reachable here)."""
+    cfg = OrbitWMConfig(device="cpu", encoder="ijepa", hidden_dim=32, image_size=32,
+                        orbit=OrbitConfig(mode="pooled", lambda_=0.0))
+    ds = open_dataset("local/pusht_tiny", tiny_dataset)
+    tiny = IJepaConfig(hidden_size=32, num_hidden_layers=6, num_attention_heads=2, intermediate_size=64,
+                       image_size=32, patch_size=8)
+    enc = HFVisionEncoder("ijepa", config=tiny, image_size=32)
+    cfg.input_features, cfg.output_features = {}, {}
+    from lerobot.utils.feature_utils import dataset_to_policy_features
+
+    feats = dataset_to_policy_features(ds.meta.features)
+    cfg.output_features = {k: f for k, f in feats.items() if k == "action"}
+    cfg.input_features = {k: f for k, f in feats.items() if k != "action"}
+    policy = OrbitWMPolicy(cfg, dataset_stats=ds.meta.stats, encoder=enc)
+    pre, _ = make_pre_post_processors(cfg, dataset_stats=ds.meta.stats)
+    _, batch = training_batch(tiny_dataset, cfg, n=8)
+    loss, info = policy.forward(pre(batch))
+    loss.backward()
+    assert torch.isfinite(loss) and policy.predictor.net[0].weight.grad is not None
+    assert all(p.grad is None for p in enc.parameters())  # the encoder stays frozen
+    assert "encoder" not in "".join(policy.state_dict())  # checkpoints hold the predictor only
+
+
+def test_keypoint_policy_requires_environment_state():
+    cfg = OrbitWMConfig(device="cpu")
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    cfg.input_features = {"observation.state": PolicyFeature(FeatureType.STATE, (2,))}
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (2,))}
+    with pytest.raises(ValueError, match="environment_state"):
+        OrbitWMPolicy(cfg)

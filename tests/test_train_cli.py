@@ -1,0 +1,97 @@
+"""lerobot-orbit-train and stock lerobot-train, run as a user would, with a tiny budget."""
+
+import re
+
+import pytest
+import torch
+from conftest import run_cli
+from lerobot.datasets.factory import resolve_delta_timestamps
+from lerobot.policies.factory import make_pre_post_processors
+
+from lerobot_orbit.data import open_dataset
+from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
+
+COMMON = ["--steps=120", "--batch_size=64", "--num_workers=0", "--log_freq=20", "--save_freq=120",
+          "--policy.device=cpu", "--policy.hidden_dim=256", "--seed=0"]
+
+
+def losses(log: str) -> list[float]:
+    return [float(x) for x in re.findall(r" loss:([0-9.]+)", log)]
+
+
+def agreement(ckpt, root) -> float:
+    policy = OrbitWMPolicy.from_pretrained(str(ckpt)).eval()
+    ds = open_dataset("local/pusht_tiny", root)
+    ds = open_dataset("local/pusht_tiny", root, delta_timestamps=resolve_delta_timestamps(policy.config, ds.meta))
+    batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=256, shuffle=False)))
+    pre, _ = make_pre_post_processors(policy.config, dataset_stats=ds.meta.stats)
+    b = pre(batch)
+    z, _, valid = policy.training_latents(b)
+    with torch.no_grad():
+        pa = policy.predict(z[valid], b["action.abs"][valid], "abs")
+        pr = policy.predict(z[valid], b["action.rel"][valid], "rel")
+    return float(torch.nn.functional.cosine_similarity(pa, pr).mean())
+
+
+@pytest.fixture(scope="module")
+def trained(tiny_dataset, tmp_path_factory):
+    out = {}
+    for lam in ("0", "16"):
+        d = tmp_path_factory.mktemp(f"train_l{lam}") / "run"
+        mode = "pooled" if lam == "0" else "repaired"
+        proc = run_cli("lerobot-orbit-train", "--dataset.repo_id=local/pusht_tiny", f"--dataset.root={tiny_dataset}",
+                       f"--orbit.lambda={lam}", f"--orbit.mode={mode}", f"--output_dir={d}", *COMMON)
+        out[lam] = (d, proc.stdout + proc.stderr)
+    return out
+
+
+def test_loss_falls_and_checkpoint_reloads(trained, tiny_dataset):
+    for lam, (d, log) in trained.items():
+        values = losses(log)
+        assert len(values) >= 3, log[-2000:]
+        assert values[-1] < values[0], (lam, values)
+        ckpt = d / "checkpoints" / "last" / "pretrained_model"
+        policy = OrbitWMPolicy.from_pretrained(str(ckpt))
+        assert policy.config.orbit.lambda_ == float(lam)
+        assert policy.config.push_to_hub is False
+
+
+def test_lambda_16_agrees_more_than_lambda_0(trained, tiny_dataset):
+    ckpt = {lam: d / "checkpoints" / "last" / "pretrained_model" for lam, (d, _) in trained.items()}
+    a0, a16 = agreement(ckpt["0"], tiny_dataset), agreement(ckpt["16"], tiny_dataset)
+    assert a16 > a0, (a0, a16)
+    assert a16 > 0.95
+
+
+def test_stock_lerobot_train_discovers_the_plugin(tiny_dataset, tmp_path):
+    proc = run_cli("lerobot-train", "--policy.type=orbit_wm", "--policy.orbit.lambda_=4",
+                   "--dataset.repo_id=local/pusht_tiny", f"--dataset.root={tiny_dataset}",
+                   "--dataset.video_backend=pyav", f"--output_dir={tmp_path / 'run'}", "--steps=3",
+                   "--batch_size=16", "--num_workers=0", "--policy.device=cpu", "--policy.push_to_hub=false",
+                   "--save_freq=3")
+    assert "End of training" in proc.stdout + proc.stderr
+    assert (tmp_path / "run" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
+
+
+@pytest.mark.parametrize(
+    "flag,message",
+    [
+        ("--orbit.lambda=-1", "--orbit.lambda must be a finite number >= 0"),
+        ("--orbit.lambda=abc", "--orbit.lambda must be a number"),
+        ("--orbit.views=[abs,delta]", "unknown view(s) ['delta'] in --orbit.views"),
+        ("--orbit.mode=median", "unknown --orbit.mode"),
+    ],
+)
+def test_invalid_orbit_flags_fail_before_work(tiny_dataset, tmp_path, flag, message):
+    proc = run_cli("lerobot-orbit-train", "--dataset.repo_id=local/pusht_tiny", f"--dataset.root={tiny_dataset}",
+                   flag, f"--output_dir={tmp_path / 'run'}", check=False, timeout=60)
+    assert proc.returncode != 0
+    assert message in proc.stderr
+    assert not (tmp_path / "run").exists()
+
+
+def test_missing_dataset_root_names_the_path(tmp_path):
+    missing = tmp_path / "nowhere"
+    proc = run_cli("lerobot-orbit-train", "--dataset.repo_id=local/x", f"--dataset.root={missing}",
+                   check=False, timeout=60)
+    assert proc.returncode != 0 and f"--dataset.root={missing}" in proc.stderr

@@ -1,0 +1,105 @@
+"""ablate -> audit -> plan-eval -> lerobot-eval on the tiny dataset, as subprocesses with tiny budgets."""
+
+import json
+
+import pytest
+from conftest import run_cli
+
+TINY = ["--n_train=300", "--n_test=64", "--steps=60", "--batch_size=64", "--hidden_dim=64", "--hops=1",
+        "--wandb.enable=false", "--montage_rows=1"]
+
+
+@pytest.fixture(scope="module")
+def ablated(tiny_dataset, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ablate")
+    cache = tmp_path_factory.mktemp("cache")
+    args = [f"--dataset.root={tiny_dataset}", "--dataset.repo_id=local/pusht_tiny", f"--cache_dir={cache}", *TINY,
+            "--seeds=[0,1]", "--sweeps=[n]", "--ns=[100,300]", "--lambdas=[0,16]"]
+    run_cli("lerobot-orbit-ablate", *args, f"--output_dir={out / 'a'}", "--wandb.enable=true")
+    run_cli("lerobot-orbit-ablate", *args, f"--output_dir={out / 'b'}", "--sweeps=[]")
+    return out, cache
+
+
+def load(path):
+    return json.loads(path.read_text())
+
+
+def test_results_json_shape_and_report(ablated):
+    out, _ = ablated
+    res = load(out / "a" / "results.json")
+    for model in ("teacher", "orbit_mean", "lambda_0", "lambda_1", "lambda_4", "lambda_16"):
+        m = res["models"][model]
+        for metric in ("rank_canon", "rank_heldout", "collapse", "r10_canon", "r10_heldout", "cos_mean",
+                       "cos_worst", "select_canon", "select_heldout"):
+            assert set(m[metric]) == {"mean", "std"}, (model, metric)
+        assert len(m["rollout"]["mean"]["mean"]) == 1
+    assert res["seeds"] == [0, 1] and "device" in res and "torch" in res["versions"]
+    assert res["certificate"]["abs_rel"]["verdict"] == "bijective"
+    assert res["certificate"]["abs_rel"]["r2_joint"] > 0.99 > res["certificate"]["abs_rel"]["r2_action_only"]
+    assert res["certificate"]["window_mean"]["verdict"] == "rejected"
+    report = (out / "a" / "report.md").read_text()
+    assert "keypoint" in report and "| Teacher |" in report
+    for fig in res["figures"]:
+        assert (out / "a" / fig).stat().st_size > 1000
+    assert list((out / "a" / "wandb").glob("offline-run-*"))
+
+
+def test_same_seed_gives_identical_results(ablated):
+    out, _ = ablated
+    a, b = load(out / "a" / "results.json"), load(out / "b" / "results.json")
+    assert a["per_seed"] == b["per_seed"]
+    seed0, seed1 = a["per_seed"]["teacher"]
+    assert seed0 != seed1  # different seeds, different splits
+
+
+def test_audit_a_checkpoint_against_the_teacher(ablated, tiny_dataset, tmp_path):
+    out, cache = ablated
+    ck = out / "a" / "checkpoints"
+    run_cli("lerobot-orbit-audit", f"--policy_path={ck / 'lambda_16'}", f"--reference_path={ck / 'teacher'}",
+            f"--dataset.root={tiny_dataset}", "--dataset.repo_id=local/pusht_tiny", f"--cache_dir={cache}",
+            f"--output_dir={tmp_path}", "--n_test=64", "--hops=1", "--episodes=all")
+    res = load(tmp_path / "results.json")
+    assert res["make_break"]["model"]["verdict"] in ("MAKE", "BREAK")
+    assert res["models"]["model"]["cos_worst"]["mean"] <= res["models"]["model"]["cos_mean"]["mean"]
+    assert (tmp_path / "report.md").is_file()
+
+
+def test_audit_refuses_another_policy_type(tmp_path, tiny_dataset):
+    (tmp_path / "config.json").write_text(json.dumps({"type": "act"}))
+    proc = run_cli("lerobot-orbit-audit", f"--policy_path={tmp_path}", f"--dataset.root={tiny_dataset}",
+                   check=False, timeout=120)
+    assert proc.returncode != 0 and "'act' policy" in proc.stderr
+
+
+def test_plan_eval_smoke_and_determinism(ablated, tiny_dataset, tmp_path):
+    out, _ = ablated
+    ck = out / "a" / "checkpoints"
+    args = [f"--checkpoints.teacher={ck / 'teacher'}", f"--checkpoints.lambda_16={ck / 'lambda_16'}",
+            f"--dataset.root={tiny_dataset}", "--dataset.repo_id=local/pusht_tiny", "--episodes=2",
+            "--max_steps=20", "--goal_budget=10"]
+    run_cli("lerobot-orbit-plan-eval", *args, f"--output_dir={tmp_path / 'x'}", "--videos=1")
+    run_cli("lerobot-orbit-plan-eval", *args, f"--output_dir={tmp_path / 'y'}")
+    x, y = load(tmp_path / "x" / "results.json"), load(tmp_path / "y" / "results.json")
+    for protocol in ("fixed_goal", "goal25"):
+        for model in ("teacher", "lambda_16"):
+            for notation in ("abs", "rel"):
+                row = x[protocol][model][notation]
+                assert {"success", "success_ci", "decision_ms", "episodes"} <= set(row)
+                assert row["decision_ms"] > 0
+    assert x["goal25"]["replay"]["abs"]["episodes"] == 2 and "random" in x["fixed_goal"]
+
+    def strip(r):  # decision times differ run to run; outcomes must not (rendering GIFs aside, to 1e-9)
+        return {p: {m: {n: {k: (round(v, 9) if isinstance(v, float) else v) for k, v in row.items()
+                            if k != "decision_ms"} for n, row in d.items()} for m, d in r[p].items()}
+                for p in ("fixed_goal", "goal25")}
+
+    assert strip(x) == strip(y)  # same seed, same closed-loop outcome
+    assert list((tmp_path / "x" / "videos").glob("*.gif"))
+
+
+def test_stock_lerobot_eval_runs_the_planner(ablated, tmp_path):
+    out, _ = ablated
+    proc = run_cli("lerobot-eval", f"--policy.path={out / 'a' / 'checkpoints' / 'lambda_16'}", "--env.type=pusht",
+                   "--env.obs_type=environment_state_agent_pos", "--eval.n_episodes=1", "--eval.batch_size=1",
+                   "--policy.device=cpu", "--env.episode_length=20", f"--output_dir={tmp_path}")
+    assert "pc_success" in proc.stdout + proc.stderr

@@ -1,0 +1,124 @@
+import json
+import multiprocessing as mp
+
+import numpy as np
+import pytest
+import torch
+from torch.testing import assert_close
+from transformers import Dinov2Config, IJepaConfig
+
+from lerobot_orbit.cache import CacheMismatchError, get_or_build, load_cache
+from lerobot_orbit.data import open_dataset
+from lerobot_orbit.encode import cache_fingerprint, encode_dataset
+from lerobot_orbit.encoders import HFVisionEncoder, KeypointEncoder, pool_tokens
+
+
+def tiny_ijepa():
+    return IJepaConfig(hidden_size=32, num_hidden_layers=6, num_attention_heads=2, intermediate_size=64,
+                       image_size=32, patch_size=8)
+
+
+def test_keypoint_encoder_is_fixed_affine():
+    enc = KeypointEncoder()
+    frames = {"observation.environment_state": torch.full((2, 16), 256.0),
+              "observation.state": torch.tensor([[384.0, 128.0], [256.0, 256.0]])}
+    z = enc(frames)
+    assert z.shape == (2, 18)
+    assert_close(z[:, :16], torch.zeros(2, 16))
+    assert_close(z[0, 16:], torch.tensor([1.0, -1.0]))
+    assert not any(p.requires_grad for p in enc.parameters())
+
+
+def test_pooling_hand_computation():
+    tokens = torch.tensor([[[9.0, 9.0], [1.0, 2.0], [3.0, 6.0]]])  # CLS first
+    assert_close(pool_tokens(tokens, "mean_std", has_cls=True), torch.tensor([[2.0, 4.0, 1.0, 2.0]]))
+    assert_close(pool_tokens(tokens, "mean", has_cls=False), torch.tensor([[13 / 3, 17 / 3]]))
+    assert_close(pool_tokens(tokens, "cls", has_cls=True), torch.tensor([[9.0, 9.0]]))
+    with pytest.raises(ValueError, match="CLS"):
+        pool_tokens(tokens, "cls", has_cls=False)
+
+
+@pytest.mark.parametrize("kind,config", [("ijepa", tiny_ijepa()),
+                                         ("dinov2", Dinov2Config(hidden_size=32, num_hidden_layers=6,
+                                                                 num_attention_heads=2, intermediate_size=64,
+                                                                 image_size=32, patch_size=8))])
+def test_vision_encoders_pool_the_fourth_from_last_block(kind, config):
+    enc = HFVisionEncoder(kind, config=config, image_size=32)
+    frames = torch.rand(3, 3, 96, 96)
+    z = enc({"observation.image": frames})
+    assert z.shape == (3, 64)
+    x = torch.nn.functional.interpolate(frames, size=(32, 32), mode="bilinear", align_corners=False)
+    x = (x - enc.pixel_mean) / enc.pixel_std
+    hidden = enc.backbone(pixel_values=x, output_hidden_states=True).hidden_states[-4]
+    patches = hidden[:, 1:] if kind == "dinov2" else hidden
+    assert_close(z, torch.cat([patches.mean(1), patches.std(1, unbiased=False)], -1))
+    assert enc.training is False and not any(p.requires_grad for p in enc.parameters())
+    enc.train()
+    assert enc.training is False  # stays frozen
+
+
+def test_missing_weights_offline_say_how_to_pass_a_local_path():
+    with pytest.raises(RuntimeError, match="--encoder.name_or_path"):
+        HFVisionEncoder("ijepa", name_or_path="facebook/ijepa_vith14_1k")
+
+
+def test_fingerprint_changes_with_weights():
+    a = HFVisionEncoder("ijepa", config=tiny_ijepa(), image_size=32)
+    torch.manual_seed(1)
+    b = HFVisionEncoder("ijepa", config=tiny_ijepa(), image_size=32)
+    assert a.fingerprint()["weights_sha256"] != b.fingerprint()["weights_sha256"]
+    assert a.fingerprint() == a.fingerprint()
+
+
+def test_cache_reuse_refusal_and_corruption(tiny_dataset, tmp_path):
+    ds = open_dataset("local/pusht_tiny", tiny_dataset)
+    enc = KeypointEncoder()
+    cache, hit = encode_dataset(ds, enc, tmp_path)
+    assert not hit and cache.latents.shape == (ds.num_frames, 18)
+    again, hit = encode_dataset(ds, enc, tmp_path)
+    assert hit
+    assert_close(again.latents, cache.latents)
+    # a different fingerprint is refused, never mixed
+    other = {**cache.fingerprint, "encoder": {**cache.fingerprint["encoder"], "scale": 1.0}}
+    with pytest.raises(CacheMismatchError, match="scale"):
+        load_cache(cache.path, other)
+    # truncation is detected by the checksum and the cache is rebuilt
+    path = cache.path / "latents.npy"
+    path.write_bytes(path.read_bytes()[:100])
+    rebuilt, hit = encode_dataset(ds, enc, tmp_path)
+    assert not hit
+    assert_close(rebuilt.latents, cache.latents)
+    # a build that died before its meta.json is an unfinished cache, rebuilt on the next call
+    (cache.path / "meta.json").unlink()
+    _, hit = encode_dataset(ds, enc, tmp_path)
+    assert not hit
+
+
+def test_vision_cache_matches_direct_encoding(tiny_dataset, tmp_path):
+    ds = open_dataset("local/pusht_tiny", tiny_dataset)
+    enc = HFVisionEncoder("ijepa", config=tiny_ijepa(), image_size=32)
+    cache, _ = encode_dataset(ds, enc, tmp_path, batch_size=200)
+    direct = enc({"observation.image": torch.stack([ds[i]["observation.image"] for i in (0, 5)])})
+    assert_close(cache.latents[[0, 5]], direct, rtol=1e-4, atol=1e-5)
+    assert json.loads((cache.path / "meta.json").read_text())["fingerprint"] == cache_fingerprint(ds, enc)
+
+
+def _build_in_process(args):
+    root, fp, value = args
+    calls = []
+
+    def build():
+        calls.append(1)
+        return np.full((50, 4), value, np.float32), {"episode_index": np.zeros(50, np.int64),
+                                                    "frame_index": np.arange(50), "episode_last": np.full(50, 49)}
+
+    cache, hit = get_or_build(root, fp, build)
+    return hit, float(cache.latents.mean())
+
+
+def test_two_processes_building_one_cache_do_not_corrupt_it(tmp_path):
+    fp = {"dataset": "x", "encoder": "y"}
+    with mp.get_context("spawn").Pool(2) as pool:
+        results = pool.map(_build_in_process, [(str(tmp_path), fp, 1.0), (str(tmp_path), fp, 1.0)])
+    assert sorted(h for h, _ in results) == [False, True]  # the lock lets exactly one build
+    assert all(v == 1.0 for _, v in results)

@@ -1,21 +1,16 @@
 """Pre- and post-processors of `orbit_wm`.
 
-Pre: rename -> add batch dim -> device -> orbit_action_views (adds `action.abs`, `action.rel`).
-The model standardises each view itself, so no normaliser is needed on the way in; the planner
-returns absolute targets, so the way out only moves actions to the CPU.
+Pre: rename -> add batch dim -> device -> orbit_action_views (adds `action.abs`, `action.rel`)
+-> normaliser. Post: unnormaliser -> cpu. The model standardises each view itself and the
+planner returns absolute targets, so the (un)normaliser runs with the IDENTITY mapping of the
+config; it is kept so LeRobot's resume and `--policy.path` overrides find the steps they expect.
 """
 
 from typing import Any
 
 import torch
-from lerobot.processor import (
-    AddBatchDimensionProcessorStep,
-    DeviceProcessorStep,
-    PolicyAction,
-    PolicyProcessorPipeline,
-    RenameObservationsProcessorStep,
-)
-from lerobot.processor.factory import make_policy_processor_pipelines
+from lerobot.processor import PolicyAction, PolicyProcessorPipeline
+from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
 
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 from lerobot_orbit.processor import OrbitActionViewsStep
@@ -34,12 +29,8 @@ def make_orbit_wm_pre_post_processors(
         views=list(orbit.views), stored=orbit.stored, exclude_dims=list(orbit.exclude_dims),
         action_to_state=orbit.action_to_state,
     )
+    s = make_default_policy_processor_steps(config, dataset_stats)
     return make_policy_processor_pipelines(
-        input_steps=[
-            RenameObservationsProcessorStep(rename_map={}),
-            AddBatchDimensionProcessorStep(),
-            DeviceProcessorStep(device=config.device),
-            views,
-        ],
-        output_steps=[DeviceProcessorStep(device="cpu")],
+        input_steps=[s.rename_observations, s.add_batch_dim, s.to_device, views, s.normalize],
+        output_steps=[s.unnormalize, s.to_cpu],
     )

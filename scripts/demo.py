@@ -1,0 +1,72 @@
+"""`make demo`: the whole pipeline on the embedded default, in a few minutes on 2 CPU cores.
+
+collect (120 scripted PushT episodes) -> encode (keypoint encoder) -> ablate (headline models,
+3 seeds) -> audit (repaired vs teacher) -> plan-eval (both protocols, short) -> outputs/demo/.
+Idempotent: an existing dataset and latent cache are reused; results are recomputed.
+"""
+
+import argparse
+import json
+import logging
+import time
+from pathlib import Path
+
+from lerobot_orbit.cli import ablate, audit, plan_eval
+from lerobot_orbit.cli.common import setup_logging
+from lerobot_orbit.cli.encode import DatasetArgs
+from lerobot_orbit.collect import collect, summarize
+
+
+def step(name: str, fn):
+    start = time.perf_counter()
+    print(f"\n== {name}", flush=True)
+    out = fn()
+    print(f"== {name}: {time.perf_counter() - start:.1f} s", flush=True)
+    return out
+
+
+def ensure_dataset(root: Path, episodes: int, seed: int) -> dict:
+    if (root / "meta" / "info.json").is_file():
+        print(f"reusing the dataset at {root}")
+        meta = root / "meta" / "orbit_collect.json"
+        return json.loads(meta.read_text())["summary"] if meta.is_file() else {}
+    summary = summarize(collect("local/pusht_orbit_demo", root, episodes, seed))
+    (root / "meta" / "orbit_collect.json").write_text(json.dumps({"summary": summary}, indent=2))
+    print(json.dumps(summary, indent=2))
+    return summary
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
+    parser.add_argument("--episodes", type=int, default=120)
+    parser.add_argument("--plan_episodes", type=int, default=10)
+    args = parser.parse_args()
+    setup_logging(logging.WARNING)
+    out, data_root = args.out, args.out / "data" / "pusht_orbit_demo"
+    dataset = DatasetArgs(repo_id="local/pusht_orbit_demo", root=str(data_root))
+    summary = step("collect", lambda: ensure_dataset(data_root, args.episodes, seed=0))
+    acfg = ablate.AblateConfig(dataset=dataset, cache_dir=out / "cache", output_dir=out, sweeps=[])
+    results = step("encode + ablate (headline models x 3 seeds)", lambda: ablate.run(acfg))
+    ck = results["checkpoints"]
+    audit_cfg = audit.AuditConfig(policy_path=Path(ck["lambda_16"]), reference_path=Path(ck["teacher"]),
+                                  dataset=dataset, cache_dir=out / "cache", output_dir=out / "audit")
+    audited = step("audit lambda_16 against the teacher", lambda: audit.run(audit_cfg))
+    pcfg = plan_eval.PlanEvalConfig(
+        checkpoints=plan_eval.Checkpoints(teacher=Path(ck["teacher"]), lambda_0=Path(ck["lambda_0"]),
+                                          lambda_16=Path(ck["lambda_16"])),
+        dataset=dataset, output_dir=out / "plan_eval", episodes=args.plan_episodes)
+    planned = step("closed-loop plan-eval", lambda: plan_eval.run(pcfg))
+    with open(out / "report.md", "a") as f:
+        f.write("\n## Audit of the λ=16 checkpoint against the teacher\n")
+        f.write(ablate.report.make_break_table(audited["make_break"]) + "\n")
+        f.write(f"\n## Closed loop in gym-pusht ({args.plan_episodes} episodes per row)\n")
+        f.write(plan_eval.markdown({k: v for k, v in planned.items() if k != "meta"}))
+        f.write(f"\n## Dataset\n```\n{json.dumps(summary, indent=2)}\n```\n")
+    print(ablate.report.repair_table(results["models"]))
+    print(plan_eval.markdown({k: v for k, v in planned.items() if k != "meta"}))
+    print(f"\nreport: {out / 'report.md'}")
+
+
+if __name__ == "__main__":
+    main()

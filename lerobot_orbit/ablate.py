@@ -73,15 +73,20 @@ def load_protocol_data(
         if not torch.isfinite(x).all():
             raise ValueError(f"dataset column {key} contains NaN or inf values; clean the dataset first.")
     if len(cache.latents) != len(actions):
-        raise ValueError(f"latent cache has {len(cache.latents)} frames but the dataset has {len(actions)}: "
-                         "rebuild it with lerobot-orbit-encode.")
+        raise ValueError(
+            f"latent cache has {len(cache.latents)} frames but the dataset has {len(actions)}: "
+            "rebuild it with lerobot-orbit-encode."
+        )
     episode, last = cache.episode_index.numpy(), cache.episode_last.numpy()
     short = int((np.bincount(episode)[np.unique(episode)] <= horizon).sum())
     if short:
         log.warning("%d episode(s) are not longer than Delta = %d frames and give no pairs.", short, horizon)
-    pairs, chain_ok = build_pairs(cache.latents.float(), actions, states, episode, last, horizon, offsets, hops)
-    return ProtocolData(cache.latents.float(), actions, states, episode, last, pairs, chain_ok, horizon,
-                        list(offsets), hops)
+    pairs, chain_ok = build_pairs(
+        cache.latents.float(), actions, states, episode, last, horizon, offsets, hops
+    )
+    return ProtocolData(
+        cache.latents.float(), actions, states, episode, last, pairs, chain_ok, horizon, list(offsets), hops
+    )
 
 
 def heldout_chains(data: ProtocolData, seed: int, n: int) -> Chains | None:
@@ -117,16 +122,26 @@ def aggregate(per_seed: list[dict]) -> dict[str, dict]:
     for key in per_seed[0]:
         values = [r[key] for r in per_seed]
         if isinstance(values[0], dict):  # rollout: {"mean": [...], "worst": [...]}
-            out[key] = {k: {"mean": np.mean([v[k] for v in values], 0).tolist(),
-                            "std": np.std([v[k] for v in values], 0).tolist()} for k in values[0]}
+            out[key] = {
+                k: {
+                    "mean": np.mean([v[k] for v in values], 0).tolist(),
+                    "std": np.std([v[k] for v in values], 0).tolist(),
+                }
+                for k in values[0]
+            }
         else:
             out[key] = {"mean": float(np.mean(values)), "std": float(np.std(values))}
     return out
 
 
 def run_headline(
-    data: ProtocolData, models: Sequence[str], seeds: Sequence[int], n_train: int, n_test: int,
-    settings: TrainSettings, progress: Progress | None = None,
+    data: ProtocolData,
+    models: Sequence[str],
+    seeds: Sequence[int],
+    n_train: int,
+    n_test: int,
+    settings: TrainSettings,
+    progress: Progress | None = None,
 ) -> dict[str, dict]:
     """Headline table: every model x seed.
 
@@ -145,8 +160,13 @@ def run_headline(
         for name, model in trained[seed].items():
             per_model[name].append(evaluate(model, test, chains, seed))
             samples[name].append(per_sample(model, test))
-    return {"models": {m: aggregate(v) for m, v in per_model.items()}, "make_break": make_break_table(samples),
-            "per_seed": per_model, "trained": trained, "tests": tests}
+    return {
+        "models": {m: aggregate(v) for m, v in per_model.items()},
+        "make_break": make_break_table(samples),
+        "per_seed": per_model,
+        "trained": trained,
+        "tests": tests,
+    }
 
 
 def make_break_table(samples: dict[str, list], epsilon_fraction: float = 0.02) -> dict:
@@ -187,8 +207,13 @@ def run_certificate(data: ProtocolData, seed: int, n_train: int, n_test: int) ->
 
 
 def run_n_sweep(
-    data: ProtocolData, ns: Sequence[int], lambdas: Sequence[float], seeds: Sequence[int], n_test: int,
-    settings: TrainSettings, progress: Progress | None = None,
+    data: ProtocolData,
+    ns: Sequence[int],
+    lambdas: Sequence[float],
+    seeds: Sequence[int],
+    n_test: int,
+    settings: TrainSettings,
+    progress: Progress | None = None,
 ) -> dict:
     """Teacher collapse/cos against n, and rank cost of each lambda relative to lambda 0 at each n.
 
@@ -214,8 +239,14 @@ def run_n_sweep(
 
 
 def run_axes(
-    data: ProtocolData, seeds: Sequence[int], n_train: int, n_test: int, settings: TrainSettings,
-    long_steps: int = 8000, big: tuple[int, int] = (2048, 3), progress: Progress | None = None,
+    data: ProtocolData,
+    seeds: Sequence[int],
+    n_train: int,
+    n_test: int,
+    settings: TrainSettings,
+    long_steps: int = 8000,
+    big: tuple[int, int] = (2048, 3),
+    progress: Progress | None = None,
 ) -> dict:
     """Optimisation (800 vs 8000 steps) and capacity (1024/2 vs 2048/3) axes for the teacher."""
     variants = {
@@ -234,8 +265,9 @@ def run_axes(
     return {k: aggregate(v) for k, v in out.items()}
 
 
-def export_policy(predictor, ds_meta, train: Pairs, path, mode: str, lambda_: float, settings: TrainSettings,
-                  encoder: dict) -> None:
+def export_policy(
+    predictor, ds_meta, train: Pairs, path, mode: str, lambda_: float, settings: TrainSettings, encoder: dict
+) -> None:
     """Save a protocol predictor as an `orbit_wm` checkpoint (usable by plan-eval and lerobot-eval).
 
     The checkpoint is written to a temporary folder and renamed into place.
@@ -250,8 +282,14 @@ def export_policy(predictor, ds_meta, train: Pairs, path, mode: str, lambda_: fl
 
     feats = dataset_to_policy_features(ds_meta.features)
     config = OrbitWMConfig(
-        device="cpu", fps=ds_meta.fps, hidden_dim=settings.hidden_dim, depth=settings.depth,
-        activation=settings.activation, orbit=OrbitConfig(mode=mode, lambda_=lambda_), **encoder)
+        device="cpu",
+        fps=ds_meta.fps,
+        hidden_dim=settings.hidden_dim,
+        depth=settings.depth,
+        activation=settings.activation,
+        orbit=OrbitConfig(mode=mode, lambda_=lambda_),
+        **encoder,
+    )
     config.output_features = {k: f for k, f in feats.items() if k == "action"}
     config.input_features = {k: f for k, f in feats.items() if k != "action"}
     policy = OrbitWMPolicy(config)

@@ -109,8 +109,11 @@ class LatentCache:
 
 def describe_mismatch(expected: dict[str, Any], found: dict[str, Any]) -> str:
     fields = sorted(set(expected) | set(found))
-    diffs = [f"{k}: cache has {found.get(k)!r}, requested {expected.get(k)!r}"
-             for k in fields if expected.get(k) != found.get(k)]
+    diffs = [
+        f"{k}: cache has {found.get(k)!r}, requested {expected.get(k)!r}"
+        for k in fields
+        if expected.get(k) != found.get(k)
+    ]
     return "; ".join(diffs)
 
 
@@ -119,8 +122,9 @@ def load_cache(path: str | Path, expected: dict[str, Any] | None = None) -> Late
     path = Path(path)
     meta_path = path / META
     if not meta_path.is_file():
-        raise CacheCorruptError(f"{path} is not a finished latent cache (no {META}); rebuild it with "
-                                "lerobot-orbit-encode.")
+        raise CacheCorruptError(
+            f"{path} is not a finished latent cache (no {META}); rebuild it with lerobot-orbit-encode."
+        )
     meta = json.loads(meta_path.read_text())
     if expected is not None and meta["fingerprint"] != expected:
         raise CacheMismatchError(
@@ -152,8 +156,7 @@ def write_cache(
     atomic_write(path / "latents.npy", lambda f: np.save(f, latents.astype(np.float32)))
     atomic_write(path / "frames.npz", lambda f: np.savez(f, **frames))
     sha = {name: file_sha256(path / name) for name in ("latents.npy", "frames.npz")}
-    atomic_write_json(path / META, {"fingerprint": fingerprint, "sha256": sha,
-                                    "shape": list(latents.shape)})
+    atomic_write_json(path / META, {"fingerprint": fingerprint, "sha256": sha, "shape": list(latents.shape)})
 
 
 def get_or_build(

@@ -60,8 +60,10 @@ def predictive_parity(
 ) -> dict[str, float]:
     """Task R^2 of predicting y from [z, view] for each view alone, and the gap (max - min)."""
     (z_tr, z_te), (y_tr, y_te) = (flat(z[0]), flat(z[1])), (flat(y[0]), flat(y[1]))
-    r2 = {v: ridge_fit_r2(torch.cat([z_tr, flat(tr)], 1), y_tr, torch.cat([z_te, flat(te)], 1), y_te)
-          for v, (tr, te) in views.items()}
+    r2 = {
+        v: ridge_fit_r2(torch.cat([z_tr, flat(tr)], 1), y_tr, torch.cat([z_te, flat(te)], 1), y_te)
+        for v, (tr, te) in views.items()
+    }
     return {**{f"task_r2_{v}": r for v, r in r2.items()}, "task_r2_gap": max(r2.values()) - min(r2.values())}
 
 
@@ -82,8 +84,12 @@ def certify(
     (name_a, a), (name_b, b) = view_a, view_b
     parity = predictive_parity(z, y, {name_a: a, name_b: b})
     recon = reconstructibility(a, b, state)
-    return {"axis": f"{name_a}<->{name_b}", **parity, **recon,
-            "verdict": verdict(parity["task_r2_gap"], recon["r2_joint"])}
+    return {
+        "axis": f"{name_a}<->{name_b}",
+        **parity,
+        **recon,
+        "verdict": verdict(parity["task_r2_gap"], recon["r2_joint"]),
+    }
 
 
 def summarise_window(windows: Tensor, how: str) -> Tensor:

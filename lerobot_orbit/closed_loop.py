@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from lerobot_orbit.metrics import bootstrap_ci
-from lerobot_orbit.pusht import agent_xy, block_pose, keypoints, make_env
+from lerobot_orbit.pusht import agent_xy, block_pose, keypoints
 
 SUCCESS_XY_PX = 20.0
 SUCCESS_ANGLE = math.pi / 9
@@ -28,8 +28,10 @@ SUCCESS_ANGLE = math.pi / 9
 
 def observe(env, obs, camera_key: str | None) -> dict[str, torch.Tensor]:
     """A batch of one observation in LeRobot's keys."""
-    out = {"observation.state": torch.from_numpy(agent_xy(env))[None],
-           "observation.environment_state": torch.from_numpy(keypoints(env))[None]}
+    out = {
+        "observation.state": torch.from_numpy(agent_xy(env))[None],
+        "observation.environment_state": torch.from_numpy(keypoints(env))[None],
+    }
     if camera_key is not None:
         out[camera_key] = torch.from_numpy(obs["pixels"]).permute(2, 0, 1).float()[None] / 255.0
     return out
@@ -102,8 +104,11 @@ def reached(env, goal_state: np.ndarray) -> bool:
     """DINO-WM's success: agent and block xy within 20 px, block angle within pi/9."""
     a, b = agent_xy(env), block_pose(env)
     angle = abs(math.remainder(b[2] - goal_state[4], 2 * math.pi))
-    return (np.linalg.norm(a - goal_state[:2]) < SUCCESS_XY_PX and np.linalg.norm(b[:2] - goal_state[2:4])
-            < SUCCESS_XY_PX and angle < SUCCESS_ANGLE)
+    return (
+        np.linalg.norm(a - goal_state[:2]) < SUCCESS_XY_PX
+        and np.linalg.norm(b[:2] - goal_state[2:4]) < SUCCESS_XY_PX
+        and angle < SUCCESS_ANGLE
+    )
 
 
 def fixed_goal_episode(agent, env, seed: int, max_steps: int, frames: list | None = None) -> dict:
@@ -137,9 +142,13 @@ def goal25_episode(agent, env, start_state, goal_state, goal_frames, replay, bud
 
 def summarise(episodes: list[dict], decision_ms: list[float], seed: int) -> dict:
     success = np.array([e["success"] for e in episodes], dtype=np.float64)
-    out = {"success": float(success.mean()), "success_ci": list(bootstrap_ci(success, seed=seed)),
-           "decision_ms": float(np.mean(decision_ms)) if decision_ms else 0.0,
-           "episodes": len(episodes), "env_steps": int(sum(e["steps"] for e in episodes))}
+    out = {
+        "success": float(success.mean()),
+        "success_ci": list(bootstrap_ci(success, seed=seed)),
+        "decision_ms": float(np.mean(decision_ms)) if decision_ms else 0.0,
+        "episodes": len(episodes),
+        "env_steps": int(sum(e["steps"] for e in episodes)),
+    }
     if "max_coverage" in episodes[0]:
         out["avg_max_coverage"] = float(np.mean([e["max_coverage"] for e in episodes]))
     return out

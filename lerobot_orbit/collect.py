@@ -52,11 +52,18 @@ def rollout_episode(
         success = bool(info["is_success"])
         contacts += int(info["n_contacts"] > 0)
         done = terminated or t == length - 1
-        add_frame({
-            "observation.image": image, "observation.state": state, "observation.environment_state": env_state,
-            "action": action, "next.reward": np.array([reward], np.float32),
-            "next.success": np.array([success]), "next.done": np.array([done]), "task": TASK,
-        })
+        add_frame(
+            {
+                "observation.image": image,
+                "observation.state": state,
+                "observation.environment_state": env_state,
+                "action": action,
+                "next.reward": np.array([reward], np.float32),
+                "next.success": np.array([success]),
+                "next.done": np.array([done]),
+                "task": TASK,
+            }
+        )
         if terminated:
             break
     end = block_pose(env)
@@ -84,8 +91,15 @@ def collect(
     features = dict(FEATURES)
     if not use_videos:
         features["observation.image"] = {**FEATURES["observation.image"], "dtype": "image"}
-    ds = LeRobotDataset.create(repo_id, fps=10, features=features, root=partial, use_videos=use_videos,
-                               robot_type="pusht", video_backend="pyav")
+    ds = LeRobotDataset.create(
+        repo_id,
+        fps=10,
+        features=features,
+        root=partial,
+        use_videos=use_videos,
+        robot_type="pusht",
+        video_backend="pyav",
+    )
     env = make_env("pixels_agent_pos", image_size=96, max_episode_steps=max_steps + 1)
     stats = []
     for ep in range(num_episodes):

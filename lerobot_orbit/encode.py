@@ -39,8 +39,11 @@ def encode_frames(
 def frame_table(dataset: LeRobotDataset) -> dict[str, np.ndarray]:
     cols = read_columns(dataset, ["episode_index", "frame_index"])
     ep = cols["episode_index"].astype(np.int64).reshape(-1)
-    return {"episode_index": ep, "frame_index": cols["frame_index"].astype(np.int64).reshape(-1),
-            "episode_last": episode_last_index(ep)}
+    return {
+        "episode_index": ep,
+        "frame_index": cols["frame_index"].astype(np.int64).reshape(-1),
+        "episode_last": episode_last_index(ep),
+    }
 
 
 def encode_dataset(

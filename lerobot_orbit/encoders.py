@@ -62,13 +62,19 @@ class KeypointEncoder(FrozenEncoder):
         x = torch.cat([frames[k].float() for k in self.input_keys], dim=-1)
         if x.shape[-1] != self.latent_dim:
             raise ValueError(
-                f"keypoints encoder expects {self.input_keys} of widths 16 + 2, got total width {x.shape[-1]}."
+                f"keypoints encoder expects {self.input_keys} of widths 16 + 2, got total width "
+                f"{x.shape[-1]}."
             )
         return (x - self.CENTER) / self.SCALE
 
     def fingerprint(self) -> dict[str, Any]:
-        return {"encoder": "keypoints", "inputs": list(self.input_keys), "center": self.CENTER,
-                "scale": self.SCALE, "version": 1}
+        return {
+            "encoder": "keypoints",
+            "inputs": list(self.input_keys),
+            "center": self.CENTER,
+            "scale": self.SCALE,
+            "version": 1,
+        }
 
 
 def pool_tokens(tokens: Tensor, pooling: str, has_cls: bool) -> Tensor:
@@ -147,9 +153,16 @@ class HFVisionEncoder(FrozenEncoder):
         return self._weights_hash
 
     def fingerprint(self) -> dict[str, Any]:
-        return {"encoder": self.kind, "weights": self.name_or_path, "weights_sha256": self.weights_hash(),
-                "camera": self.input_keys[0], "resize": self.image_size, "pooling": self.pooling,
-                "layer": self.layer, "version": 1}
+        return {
+            "encoder": self.kind,
+            "weights": self.name_or_path,
+            "weights_sha256": self.weights_hash(),
+            "camera": self.input_keys[0],
+            "resize": self.image_size,
+            "pooling": self.pooling,
+            "layer": self.layer,
+            "version": 1,
+        }
 
 
 def load_backbone(kind: str, name_or_path: str, config: Any = None) -> nn.Module:
@@ -164,7 +177,9 @@ def load_backbone(kind: str, name_or_path: str, config: Any = None) -> nn.Module
     try:
         return cls.from_pretrained(name_or_path)
     except OSError as e:
-        raise hub_error(f"weights of the {kind} encoder", name_or_path, "--encoder.name_or_path=/local/folder") from e
+        raise hub_error(
+            f"weights of the {kind} encoder", name_or_path, "--encoder.name_or_path=/local/folder"
+        ) from e
 
 
 def make_encoder(name: str = "keypoints", **kwargs: Any) -> FrozenEncoder:

@@ -5,7 +5,10 @@ import os
 
 def offline() -> bool:
     """True when the Hugging Face hub is switched off by the usual environment variables."""
-    return any(os.environ.get(k, "").lower() in ("1", "true", "yes") for k in ("HF_HUB_OFFLINE", "HF_DATASETS_OFFLINE"))
+    return any(
+        os.environ.get(k, "").lower() in ("1", "true", "yes")
+        for k in ("HF_HUB_OFFLINE", "HF_DATASETS_OFFLINE")
+    )
 
 
 def hub_error(what: str, repo_id: str, flag: str) -> RuntimeError:

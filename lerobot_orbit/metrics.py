@@ -124,6 +124,11 @@ def make_break(
     ci_m = bootstrap_ci(delta_metric, seed=seed)
     ci_a = bootstrap_ci(delta_dispersion, seed=seed + 1)
     verdict = "MAKE" if ci_a[1] < 0 and ci_m[0] >= -epsilon else "BREAK"
-    return {"verdict": verdict, "delta_metric_ci": list(ci_m), "delta_dispersion_ci": list(ci_a),
-            "delta_metric_mean": float(np.mean(delta_metric)),
-            "delta_dispersion_mean": float(np.mean(delta_dispersion)), "epsilon": epsilon}
+    return {
+        "verdict": verdict,
+        "delta_metric_ci": list(ci_m),
+        "delta_dispersion_ci": list(ci_a),
+        "delta_metric_mean": float(np.mean(delta_metric)),
+        "delta_dispersion_mean": float(np.mean(delta_dispersion)),
+        "epsilon": epsilon,
+    }

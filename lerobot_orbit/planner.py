@@ -60,8 +60,10 @@ class PlannerConfig:
         if self.sampler not in SAMPLERS:
             raise ValueError(f"Unknown planner sampler {self.sampler!r}; expected one of {list(SAMPLERS)}.")
         if self.num_candidates < 2 or not 1 <= self.cem_elites <= self.num_candidates:
-            raise ValueError(f"need num_candidates >= 2 and 1 <= cem_elites <= num_candidates, got "
-                             f"{self.num_candidates=} {self.cem_elites=}.")
+            raise ValueError(
+                f"need num_candidates >= 2 and 1 <= cem_elites <= num_candidates, got "
+                f"{self.num_candidates=} {self.cem_elites=}."
+            )
 
 
 def score_candidates(
@@ -85,7 +87,12 @@ def score_candidates(
 
 
 def select_window(
-    predict: PredictFn, z: Tensor, goal: Tensor, candidates_abs: Tensor, state: Tensor, view: str,
+    predict: PredictFn,
+    z: Tensor,
+    goal: Tensor,
+    candidates_abs: Tensor,
+    state: Tensor,
+    view: str,
     dims: list[int] | None = None,
 ) -> tuple[Tensor, Tensor, Tensor]:
     """Best of N absolute candidates (N, T, A) scored in `view` relative to `state` (S,).
@@ -140,8 +147,17 @@ def draw_candidates(
     if n_data:
         parts.append(sample_from_bank(n_data, bank_rel, state, generator))
     if n - n_data:
-        parts.append(sample_smooth(n - n_data, offsets, state[:action_dim], cfg.action_low, cfg.action_high,
-                                   cfg.smooth_knots, generator))
+        parts.append(
+            sample_smooth(
+                n - n_data,
+                offsets,
+                state[:action_dim],
+                cfg.action_low,
+                cfg.action_high,
+                cfg.smooth_knots,
+                generator,
+            )
+        )
     return torch.cat(parts).clamp(cfg.action_low, cfg.action_high)
 
 
@@ -166,7 +182,9 @@ def plan(
     """
     generator = generator or torch.Generator().manual_seed(cfg.seed)
     candidates = draw_candidates(cfg, offsets, state, action_dim, bank_rel, generator)
-    best_view, best_abs, scores = select_window(predict, z, goal, candidates, state, cfg.notation, cfg.goal_dims)
+    best_view, best_abs, scores = select_window(
+        predict, z, goal, candidates, state, cfg.notation, cfg.goal_dims
+    )
     best_score = scores.max()
     for _ in range(cfg.cem_iterations):
         elites = candidates[scores.topk(cfg.cem_elites).indices]

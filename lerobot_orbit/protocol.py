@@ -43,8 +43,14 @@ class Pairs:
     index: np.ndarray  # (N,) global frame index of t
 
     def take(self, idx: np.ndarray) -> "Pairs":
-        return Pairs(self.z[idx], self.z_next[idx], self.windows[idx], self.state[idx], self.episode[idx],
-                     self.index[idx])
+        return Pairs(
+            self.z[idx],
+            self.z_next[idx],
+            self.windows[idx],
+            self.state[idx],
+            self.episode[idx],
+            self.index[idx],
+        )
 
     def __len__(self) -> int:
         return len(self.index)
@@ -61,8 +67,14 @@ class Chains:
 
 
 def build_pairs(
-    latents: Tensor, actions: Tensor, states: Tensor, episode: np.ndarray, episode_last: np.ndarray,
-    horizon: int, offsets: Sequence[int], hops: int = 1,
+    latents: Tensor,
+    actions: Tensor,
+    states: Tensor,
+    episode: np.ndarray,
+    episode_last: np.ndarray,
+    horizon: int,
+    offsets: Sequence[int],
+    hops: int = 1,
 ) -> tuple[Pairs, np.ndarray]:
     """Every frame t with t + hops * horizon inside its episode, for windows at t + offsets.
 
@@ -110,8 +122,13 @@ def sample_split(
 
 
 def make_chains(
-    latents: Tensor, actions: Tensor, states: Tensor, starts: np.ndarray, horizon: int,
-    offsets: Sequence[int], hops: int,
+    latents: Tensor,
+    actions: Tensor,
+    states: Tensor,
+    starts: np.ndarray,
+    horizon: int,
+    offsets: Sequence[int],
+    hops: int,
 ) -> Chains:
     """Rollout chains from global start frames: hop h covers [t + h*Delta, t + (h+1)*Delta]."""
     off = torch.as_tensor(list(offsets))
@@ -134,13 +151,53 @@ class TrainSettings:
 def new_predictor(train: Pairs, settings: TrainSettings, seed: int, views=VIEWS) -> OrbitPredictor:
     """A predictor initialised by `seed`, with train-split centring and per-view window statistics."""
     torch.manual_seed(seed)
-    model = OrbitPredictor(train.z.shape[1], train.windows.shape[-1], train.windows.shape[1], views,
-                           settings.hidden_dim, settings.depth, settings.activation)
+    model = OrbitPredictor(
+        train.z.shape[1],
+        train.windows.shape[-1],
+        train.windows.shape[1],
+        views,
+        settings.hidden_dim,
+        settings.depth,
+        settings.activation,
+    )
     written = {v: to_view(train.windows, train.state, v) for v in views}
     stats = {v: window_statistics(w) for v, w in written.items()}
-    model.set_statistics(train.z.mean(0), {v: s[0] for v, s in stats.items()},
-                         {v: s[1] for v, s in stats.items()})
+    model.set_statistics(
+        train.z.mean(0), {v: s[0] for v, s in stats.items()}, {v: s[1] for v, s in stats.items()}
+    )
     return model
+
+
+def batch_objective(
+    model: OrbitPredictor,
+    teacher: OrbitPredictor | None,
+    z: Tensor,
+    y: Tensor,
+    w: Tensor,
+    views: list[str],
+    mode: str,
+    lambda_: float,
+    temperature: float,
+) -> Tensor:
+    """Eq. (repair) on one batch; all trained views go through the MLP in one batched pass.
+
+    w: (K, B, T, A) windows written in VIEWS order.
+    """
+    if mode == "teacher":
+
+        def predict(v):
+            return model(z, w[VIEWS.index(v)], v)
+    else:
+        preds = model.forward_views(z, w[: len(views)], views)
+
+        def predict(v):
+            return preds[views.index(v)]
+
+    teacher_predict = None if teacher is None else (lambda v: teacher(z, w[VIEWS.index(v)], v))
+    loss, _ = orbit_objective(
+        predict, y, views, "abs", mode, lambda_, "infonce", temperature, teacher_predict
+    )
+    return loss
 
 
 def train_predictor(
@@ -162,13 +219,17 @@ def train_predictor(
     bs = min(settings.batch_size, len(train))
     for step in range(settings.steps):
         idx = torch.randperm(len(train), generator=gen)[:bs]
-        z, y, w = z_all[idx], y_all[idx], written[:, idx]
-        preds = model.forward_views(z, w[: len(views)], views) if mode != "teacher" else None
-        predict = (lambda v: model(z, w[VIEWS.index(v)], v)) if preds is None else (
-            lambda v: preds[views.index(v)])
-        teacher_predict = None if teacher is None else (lambda v: teacher(z, w[VIEWS.index(v)], v))
-        loss, _ = orbit_objective(predict, y, views, "abs", mode, lambda_, "infonce", settings.temperature,
-                                  teacher_predict)
+        loss = batch_objective(
+            model,
+            teacher,
+            z_all[idx],
+            y_all[idx],
+            written[:, idx],
+            views,
+            mode,
+            lambda_,
+            settings.temperature,
+        )
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
@@ -179,8 +240,13 @@ def train_predictor(
 
 @torch.no_grad()
 def evaluate(
-    model: OrbitPredictor, test: Pairs, chains: Chains | None, seed: int, n_candidates: int = 32,
-    canonical: str = "abs", heldout: str = "rel",
+    model: OrbitPredictor,
+    test: Pairs,
+    chains: Chains | None,
+    seed: int,
+    n_candidates: int = 32,
+    canonical: str = "abs",
+    heldout: str = "rel",
 ) -> dict[str, object]:
     """Every per-model metric of the protocol on the test pool."""
     z, y = model.embed(test.z), model.embed(test.z_next)
@@ -198,8 +264,9 @@ def evaluate(
     }
     out["collapse"] = out["rank_heldout"] / out["rank_canon"]
     if chains is not None:
-        out["rollout"] = rollout_agreement(model, model.embed(chains.z0), chains.windows, chains.state,
-                                           (canonical, heldout))
+        out["rollout"] = rollout_agreement(
+            model, model.embed(chains.z0), chains.windows, chains.state, (canonical, heldout)
+        )
     return out
 
 
@@ -220,6 +287,9 @@ def retrievals(model: OrbitPredictor, test: Pairs) -> dict[str, np.ndarray]:
     out = {}
     for v in VIEWS:
         p = model(z, to_view(test.windows, test.state, v), v)
-        out[v] = (torch.nn.functional.normalize(p, dim=-1) @ torch.nn.functional.normalize(y, dim=-1).T
-                  ).argmax(1).numpy()
+        out[v] = (
+            (torch.nn.functional.normalize(p, dim=-1) @ torch.nn.functional.normalize(y, dim=-1).T)
+            .argmax(1)
+            .numpy()
+        )
     return out

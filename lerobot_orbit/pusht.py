@@ -20,8 +20,13 @@ TASK = "Push the T-shaped block onto the T-shaped target."
 
 
 def make_env(obs_type: str = "pixels_agent_pos", image_size: int = 96, max_episode_steps: int = 300):
-    return gym.make(ENV_ID, obs_type=obs_type, observation_width=image_size, observation_height=image_size,
-                    max_episode_steps=max_episode_steps)
+    return gym.make(
+        ENV_ID,
+        obs_type=obs_type,
+        observation_width=image_size,
+        observation_height=image_size,
+        max_episode_steps=max_episode_steps,
+    )
 
 
 def keypoints(env) -> np.ndarray:
@@ -59,7 +64,11 @@ class ScriptedPusher:
         """Plan waypoints: around the block to a side, then through it."""
         goal = np.array([256.0, 256.0])
         to_goal = goal - block[:2]
-        base = math.atan2(to_goal[1], to_goal[0]) if np.linalg.norm(to_goal) > 30 else self.rng.uniform(-np.pi, np.pi)
+        base = (
+            math.atan2(to_goal[1], to_goal[0])
+            if np.linalg.norm(to_goal) > 30
+            else self.rng.uniform(-np.pi, np.pi)
+        )
         angle = base + self.rng.normal(0, 0.6)
         d = np.array([math.cos(angle), math.sin(angle)])
         lateral = np.array([-d[1], d[0]]) * self.rng.uniform(-35, 35)
@@ -98,7 +107,11 @@ def goal_frames(goal_pose, state: torch.Tensor, config) -> dict[str, torch.Tenso
     and agent xy, and the rendered camera frame for vision encoders.
     """
     env = make_env("pixels_agent_pos", image_size=96)
-    out: dict[str, list] = {"observation.environment_state": [], "observation.state": [], config.camera_key: []}
+    out: dict[str, list] = {
+        "observation.environment_state": [],
+        "observation.state": [],
+        config.camera_key: [],
+    }
     for s in state.reshape(-1, state.shape[-1]).numpy():
         obs, _ = env.reset(seed=0, options={"reset_to_state": [s[0], s[1], *goal_pose]})
         out["observation.environment_state"].append(torch.from_numpy(keypoints(env)))

@@ -32,17 +32,50 @@ def table(header: list[str], rows: list[list[str]]) -> str:
 def gap_table(models: dict) -> str:
     name = "teacher" if "teacher" in models else next(iter(models))
     t = models[name]
-    return table(["model", "rank canon", "rank held-out", "collapse", "cos mean", "cos worst"],
-                 [[label(name), fmt(t["rank_canon"], 1), fmt(t["rank_heldout"], 1),
-                   fmt(t["collapse"], 2) + "×", fmt(t["cos_mean"]), fmt(t["cos_worst"])]])
+    return table(
+        ["model", "rank canon", "rank held-out", "collapse", "cos mean", "cos worst"],
+        [
+            [
+                label(name),
+                fmt(t["rank_canon"], 1),
+                fmt(t["rank_heldout"], 1),
+                fmt(t["collapse"], 2) + "×",
+                fmt(t["cos_mean"]),
+                fmt(t["cos_worst"]),
+            ]
+        ],
+    )
 
 
 def repair_table(models: dict) -> str:
-    rows = [[label(m), fmt(r["rank_canon"], 1), fmt(r["rank_heldout"], 1), fmt(r["r10_canon"]),
-             fmt(r["r10_heldout"]), fmt(r["cos_mean"]), fmt(r["cos_worst"]), fmt(r["select_canon"]),
-             fmt(r["select_heldout"])] for m, r in models.items()]
-    return table(["model", "rank canon", "rank held-out", "R@10 canon", "R@10 held-out", "cos mean",
-                  "cos worst", "select canon", "select held-out"], rows)
+    rows = [
+        [
+            label(m),
+            fmt(r["rank_canon"], 1),
+            fmt(r["rank_heldout"], 1),
+            fmt(r["r10_canon"]),
+            fmt(r["r10_heldout"]),
+            fmt(r["cos_mean"]),
+            fmt(r["cos_worst"]),
+            fmt(r["select_canon"]),
+            fmt(r["select_heldout"]),
+        ]
+        for m, r in models.items()
+    ]
+    return table(
+        [
+            "model",
+            "rank canon",
+            "rank held-out",
+            "R@10 canon",
+            "R@10 held-out",
+            "cos mean",
+            "cos worst",
+            "select canon",
+            "select held-out",
+        ],
+        rows,
+    )
 
 
 def rollout_table(models: dict) -> str:
@@ -55,29 +88,53 @@ def rollout_table(models: dict) -> str:
     if not rows:
         return "_no rollout chains (episodes too short)_"
     hops = (len(rows[0]) - 1) // 2
-    return table(["model"] + [f"mean hop {h + 1}" for h in range(hops)] + [f"worst hop {h + 1}" for h in range(hops)],
-                 rows)
+    return table(
+        ["model"] + [f"mean hop {h + 1}" for h in range(hops)] + [f"worst hop {h + 1}" for h in range(hops)],
+        rows,
+    )
 
 
 def certificate_table(cert: dict) -> str:
-    rows = [[c["axis"], f"{c['r2_joint']:.4f}", f"{c['r2_action_only']:.4f}",
-             " / ".join(f"{v:.4f}" for k, v in c.items() if k.startswith("task_r2_") and k != "task_r2_gap"),
-             f"{c['task_r2_gap']:.4f}", f"**{c['verdict']}**"] for c in cert.values()]
-    return table(["axis", "R² joint (view+state)", "R² action only", "task R² per view", "parity gap",
-                  "verdict"], rows)
+    rows = [
+        [
+            c["axis"],
+            f"{c['r2_joint']:.4f}",
+            f"{c['r2_action_only']:.4f}",
+            " / ".join(f"{v:.4f}" for k, v in c.items() if k.startswith("task_r2_") and k != "task_r2_gap"),
+            f"{c['task_r2_gap']:.4f}",
+            f"**{c['verdict']}**",
+        ]
+        for c in cert.values()
+    ]
+    return table(
+        ["axis", "R² joint (view+state)", "R² action only", "task R² per view", "parity gap", "verdict"], rows
+    )
 
 
 def make_break_table(mb: dict) -> str:
-    rows = [[label(m), f"{v['delta_metric_mean']:.2f}", "[{:.2f}, {:.2f}]".format(*v["delta_metric_ci"]),
-             f"{v['delta_dispersion_mean']:.4f}", "[{:.4f}, {:.4f}]".format(*v["delta_dispersion_ci"]),
-             f"{v['epsilon']:.1f}", f"**{v['verdict']}**"] for m, v in mb.items()]
-    return table(["model vs teacher", "Δ metric (−rank)", "95% CI", "Δ dispersion (1−cos)", "95% CI", "ε",
-                  "verdict"], rows)
+    rows = [
+        [
+            label(m),
+            f"{v['delta_metric_mean']:.2f}",
+            "[{:.2f}, {:.2f}]".format(*v["delta_metric_ci"]),
+            f"{v['delta_dispersion_mean']:.4f}",
+            "[{:.4f}, {:.4f}]".format(*v["delta_dispersion_ci"]),
+            f"{v['epsilon']:.1f}",
+            f"**{v['verdict']}**",
+        ]
+        for m, v in mb.items()
+    ]
+    return table(
+        ["model vs teacher", "Δ metric (−rank)", "95% CI", "Δ dispersion (1−cos)", "95% CI", "ε", "verdict"],
+        rows,
+    )
 
 
 def n_sweep_table(sweep: dict) -> str:
-    rows = [[n, fmt(r["rank_canon"], 1), fmt(r["rank_heldout"], 1), fmt(r["collapse"], 2), fmt(r["cos_mean"])]
-            for n, r in sweep["teacher"].items()]
+    rows = [
+        [n, fmt(r["rank_canon"], 1), fmt(r["rank_heldout"], 1), fmt(r["collapse"], 2), fmt(r["cos_mean"])]
+        for n, r in sweep["teacher"].items()
+    ]
     return table(["n", "teacher rank canon", "rank held-out", "collapse", "cos mean"], rows)
 
 
@@ -93,36 +150,65 @@ def lambda_cost(sweep: dict) -> dict[str, dict[str, float]]:
 def lambda_table(sweep: dict) -> str:
     cost = lambda_cost(sweep)
     lams = sorted({lam for v in cost.values() for lam in v}, key=float)
-    return table(["n"] + [f"Δrank λ={lam}" for lam in lams],
-                 [[n] + [f"{v.get(lam, float('nan')):+.2f}" for lam in lams] for n, v in cost.items()])
+    return table(
+        ["n"] + [f"Δrank λ={lam}" for lam in lams],
+        [[n] + [f"{v.get(lam, float('nan')):+.2f}" for lam in lams] for n, v in cost.items()],
+    )
 
 
 def axes_table(axes: dict) -> str:
-    rows = [[k, fmt(r["rank_canon"], 1), fmt(r["rank_heldout"], 1), fmt(r["collapse"], 2), fmt(r["cos_mean"]),
-             fmt(r["cos_worst"])] for k, r in axes.items()]
-    return table(["teacher variant", "rank canon", "rank held-out", "collapse", "cos mean", "cos worst"], rows)
+    rows = [
+        [
+            k,
+            fmt(r["rank_canon"], 1),
+            fmt(r["rank_heldout"], 1),
+            fmt(r["collapse"], 2),
+            fmt(r["cos_mean"]),
+            fmt(r["cos_worst"]),
+        ]
+        for k, r in axes.items()
+    ]
+    return table(
+        ["teacher variant", "rank canon", "rank held-out", "collapse", "cos mean", "cos worst"], rows
+    )
 
 
 def markdown_report(results: dict) -> str:
     """The full report: provenance, then one section per table present in results."""
     meta = results["provenance"]
     parts = [
-        "# lerobot-orbit audit report", "",
+        "# lerobot-orbit audit report",
+        "",
         f"- dataset: `{meta['dataset']}` ({meta['frames']} frames, {meta['episodes']} episodes)",
         f"- encoder: **{meta['encoder']}** — {meta['encoder_note']}",
-        f"- device: {results['device']}; seeds: {results['seeds']}; n_train {meta['n_train']}, pool {meta['n_test']}, "
-        f"{meta['steps']} steps; values are mean ± std over seeds", "",
-        "## Admissibility certificate", certificate_table(results["certificate"]), "",
-        "## Orbit dispersion of the teacher (paper Table 2)", gap_table(results["models"]), "",
-        "## Repair (paper Table 3)", repair_table(results["models"]), "",
-        "## Latent rollout, cross-view cosine per hop (paper Tables 4-5)", rollout_table(results["models"]), "",
+        f"- device: {results['device']}; seeds: {results['seeds']}; n_train {meta['n_train']}, "
+        f"pool {meta['n_test']}, {meta['steps']} steps; values are mean ± std over seeds",
+        "",
+        "## Admissibility certificate",
+        certificate_table(results["certificate"]),
+        "",
+        "## Orbit dispersion of the teacher (paper Table 2)",
+        gap_table(results["models"]),
+        "",
+        "## Repair (paper Table 3)",
+        repair_table(results["models"]),
+        "",
+        "## Latent rollout, cross-view cosine per hop (paper Tables 4-5)",
+        rollout_table(results["models"]),
+        "",
     ]
     if results.get("make_break"):
         parts += ["## Make/break (Definition 1)", make_break_table(results["make_break"]), ""]
     sweeps = results.get("sweeps", {})
     if "n" in sweeps:
-        parts += ["## n sweep (teacher)", n_sweep_table(sweeps["n"]), "",
-                  "## Cost of orbit-constancy vs λ (mean rank relative to λ=0)", lambda_table(sweeps["n"]), ""]
+        parts += [
+            "## n sweep (teacher)",
+            n_sweep_table(sweeps["n"]),
+            "",
+            "## Cost of orbit-constancy vs λ (mean rank relative to λ=0)",
+            lambda_table(sweeps["n"]),
+            "",
+        ]
     if "axes" in sweeps:
         parts += ["## Optimisation and capacity axes (teacher)", axes_table(sweeps["axes"]), ""]
     figures = results.get("figures", [])
@@ -140,14 +226,32 @@ def figure_main(models: dict, path: Path) -> Path:
     """Left: rank per view; right: agreement mean and worst, per model."""
     names = list(models)
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
-    for key, off, color, nm in (("rank_canon", -0.2, "#1f77b4", "abs (canonical)"),
-                                ("rank_heldout", 0.2, "#d62728", "rel (held out)")):
-        bar_with_err(a, names, [models[m][key]["mean"] for m in names], [models[m][key]["std"] for m in names],
-                     0.4, off, color, nm)
+    for key, off, color, nm in (
+        ("rank_canon", -0.2, "#1f77b4", "abs (canonical)"),
+        ("rank_heldout", 0.2, "#d62728", "rel (held out)"),
+    ):
+        bar_with_err(
+            a,
+            names,
+            [models[m][key]["mean"] for m in names],
+            [models[m][key]["std"] for m in names],
+            0.4,
+            off,
+            color,
+            nm,
+        )
     a.set_ylabel("retrieval mean rank (lower is better)")
     for key, off, color, nm in (("cos_mean", -0.2, GREEN, "mean"), ("cos_worst", 0.2, ORANGE, "worst")):
-        bar_with_err(b, names, [models[m][key]["mean"] for m in names], [models[m][key]["std"] for m in names],
-                     0.4, off, color, nm)
+        bar_with_err(
+            b,
+            names,
+            [models[m][key]["mean"] for m in names],
+            [models[m][key]["std"] for m in names],
+            0.4,
+            off,
+            color,
+            nm,
+        )
     b.axhline(0, color="k", lw=0.6)
     b.set_ylabel("cross-view cosine")
     for ax in (a, b):
@@ -163,13 +267,29 @@ def figure_n_sweep(sweep: dict, path: Path) -> Path:
     ns = [int(n) for n in sweep["teacher"]]
     t = sweep["teacher"]
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 3.8))
-    for key, color, nm in (("rank_canon", "#1f77b4", "abs (trained)"), ("rank_heldout", "#d62728", "rel (held out)")):
-        a.errorbar(ns, [t[str(n)][key]["mean"] for n in ns], [t[str(n)][key]["std"] for n in ns], marker="o",
-                   color=color, label=nm, capsize=3)
+    for key, color, nm in (
+        ("rank_canon", "#1f77b4", "abs (trained)"),
+        ("rank_heldout", "#d62728", "rel (held out)"),
+    ):
+        a.errorbar(
+            ns,
+            [t[str(n)][key]["mean"] for n in ns],
+            [t[str(n)][key]["std"] for n in ns],
+            marker="o",
+            color=color,
+            label=nm,
+            capsize=3,
+        )
     a.set(xscale="log", xlabel="n_train", ylabel="teacher mean rank", title="a. rank per view")
     a.legend()
-    b.errorbar(ns, [t[str(n)]["collapse"]["mean"] for n in ns], [t[str(n)]["collapse"]["std"] for n in ns],
-               marker="o", color="k", capsize=3)
+    b.errorbar(
+        ns,
+        [t[str(n)]["collapse"]["mean"] for n in ns],
+        [t[str(n)]["collapse"]["std"] for n in ns],
+        marker="o",
+        color="k",
+        capsize=3,
+    )
     b.set(xscale="log", xlabel="n_train", ylabel="collapse (held-out / canonical rank)", title="b. collapse")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -184,8 +304,12 @@ def figure_lambda(sweep: dict, path: Path) -> Path:
         lams = sorted(vals, key=float)
         ax.plot([max(float(x), 0.5) for x in lams], [vals[x] for x in lams], marker="o", label=f"n={n}")
     ax.axhline(0, color="k", lw=0.6)
-    ax.set(xscale="log", xlabel="λ (0 drawn at 0.5)", ylabel="Δ mean rank vs λ=0 (negative is better)",
-           title="cost of orbit-constancy")
+    ax.set(
+        xscale="log",
+        xlabel="λ (0 drawn at 0.5)",
+        ylabel="Δ mean rank vs λ=0 (negative is better)",
+        title="cost of orbit-constancy",
+    )
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -200,8 +324,14 @@ def figure_rollout(models: dict, path: Path) -> Path:
             continue
         hops = np.arange(1, len(r["rollout"]["mean"]["mean"]) + 1)
         for ax, key in ((a, "mean"), (b, "worst")):
-            ax.errorbar(hops, r["rollout"][key]["mean"], r["rollout"][key]["std"], marker="o", label=label(m),
-                        capsize=3)
+            ax.errorbar(
+                hops,
+                r["rollout"][key]["mean"],
+                r["rollout"][key]["std"],
+                marker="o",
+                label=label(m),
+                capsize=3,
+            )
     a.set(xlabel="hop (Δ each)", ylabel="cross-view cosine", title="mean")
     b.set(xlabel="hop (Δ each)", title="worst")
     b.legend(fontsize=8)

@@ -66,8 +66,9 @@ def anchor_state(state: Tensor, action_dim: int, action_to_state: Sequence[int] 
             f"action_to_state has {len(action_to_state)} entries but the action has {action_dim} dimensions."
         )
     if max(action_to_state) >= state.shape[-1] or min(action_to_state) < 0:
-        raise ValueError(f"action_to_state {list(action_to_state)} indexes outside a state of width "
-                         f"{state.shape[-1]}.")
+        raise ValueError(
+            f"action_to_state {list(action_to_state)} indexes outside a state of width {state.shape[-1]}."
+        )
     return state[..., list(action_to_state)]
 
 

@@ -49,13 +49,22 @@ def main() -> None:
     acfg = ablate.AblateConfig(dataset=dataset, cache_dir=out / "cache", output_dir=out, sweeps=[])
     results = step("encode + ablate (headline models x 3 seeds)", lambda: ablate.run(acfg))
     ck = results["checkpoints"]
-    audit_cfg = audit.AuditConfig(policy_path=Path(ck["lambda_16"]), reference_path=Path(ck["teacher"]),
-                                  dataset=dataset, cache_dir=out / "cache", output_dir=out / "audit")
+    audit_cfg = audit.AuditConfig(
+        policy_path=Path(ck["lambda_16"]),
+        reference_path=Path(ck["teacher"]),
+        dataset=dataset,
+        cache_dir=out / "cache",
+        output_dir=out / "audit",
+    )
     audited = step("audit lambda_16 against the teacher", lambda: audit.run(audit_cfg))
     pcfg = plan_eval.PlanEvalConfig(
-        checkpoints=plan_eval.Checkpoints(teacher=Path(ck["teacher"]), lambda_0=Path(ck["lambda_0"]),
-                                          lambda_16=Path(ck["lambda_16"])),
-        dataset=dataset, output_dir=out / "plan_eval", episodes=args.plan_episodes)
+        checkpoints=plan_eval.Checkpoints(
+            teacher=Path(ck["teacher"]), lambda_0=Path(ck["lambda_0"]), lambda_16=Path(ck["lambda_16"])
+        ),
+        dataset=dataset,
+        output_dir=out / "plan_eval",
+        episodes=args.plan_episodes,
+    )
     planned = step("closed-loop plan-eval", lambda: plan_eval.run(pcfg))
     with open(out / "report.md", "a") as f:
         f.write("\n## Audit of the λ=16 checkpoint against the teacher\n")

@@ -28,8 +28,11 @@ def tiny_dataset(tmp_path_factory) -> Path:
 def run_cli(name: str, *args: str, timeout: int = 600, check: bool = True) -> subprocess.CompletedProcess:
     """Run an installed console script as a user would, returning the finished process."""
     env = {**os.environ, "WANDB_MODE": "offline", "HF_HUB_OFFLINE": "1", "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.run([str(BIN / name), *args], capture_output=True, text=True, timeout=timeout, env=env,
-                          cwd=REPO)
+    proc = subprocess.run(
+        [str(BIN / name), *args], capture_output=True, text=True, timeout=timeout, env=env, cwd=REPO
+    )
     if check and proc.returncode != 0:
-        raise AssertionError(f"{name} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}")
+        raise AssertionError(
+            f"{name} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
+        )
     return proc

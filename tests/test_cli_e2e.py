@@ -5,16 +5,32 @@ import json
 import pytest
 from conftest import run_cli
 
-TINY = ["--n_train=300", "--n_test=64", "--steps=60", "--batch_size=64", "--hidden_dim=64", "--hops=1",
-        "--wandb.enable=false", "--montage_rows=1"]
+TINY = [
+    "--n_train=300",
+    "--n_test=64",
+    "--steps=60",
+    "--batch_size=64",
+    "--hidden_dim=64",
+    "--hops=1",
+    "--wandb.enable=false",
+    "--montage_rows=1",
+]
 
 
 @pytest.fixture(scope="module")
 def ablated(tiny_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("ablate")
     cache = tmp_path_factory.mktemp("cache")
-    args = [f"--dataset.root={tiny_dataset}", "--dataset.repo_id=local/pusht_tiny", f"--cache_dir={cache}", *TINY,
-            "--seeds=[0,1]", "--sweeps=[n]", "--ns=[100,300]", "--lambdas=[0,16]"]
+    args = [
+        f"--dataset.root={tiny_dataset}",
+        "--dataset.repo_id=local/pusht_tiny",
+        f"--cache_dir={cache}",
+        *TINY,
+        "--seeds=[0,1]",
+        "--sweeps=[n]",
+        "--ns=[100,300]",
+        "--lambdas=[0,16]",
+    ]
     run_cli("lerobot-orbit-ablate", *args, f"--output_dir={out / 'a'}", "--wandb.enable=true")
     run_cli("lerobot-orbit-ablate", *args, f"--output_dir={out / 'b'}", "--sweeps=[]")
     return out, cache
@@ -29,8 +45,17 @@ def test_results_json_shape_and_report(ablated):
     res = load(out / "a" / "results.json")
     for model in ("teacher", "orbit_mean", "lambda_0", "lambda_1", "lambda_4", "lambda_16"):
         m = res["models"][model]
-        for metric in ("rank_canon", "rank_heldout", "collapse", "r10_canon", "r10_heldout", "cos_mean",
-                       "cos_worst", "select_canon", "select_heldout"):
+        for metric in (
+            "rank_canon",
+            "rank_heldout",
+            "collapse",
+            "r10_canon",
+            "r10_heldout",
+            "cos_mean",
+            "cos_worst",
+            "select_canon",
+            "select_heldout",
+        ):
             assert set(m[metric]) == {"mean", "std"}, (model, metric)
         assert len(m["rollout"]["mean"]["mean"]) == 1
     assert res["seeds"] == [0, 1] and "device" in res and "torch" in res["versions"]
@@ -55,9 +80,18 @@ def test_same_seed_gives_identical_results(ablated):
 def test_audit_a_checkpoint_against_the_teacher(ablated, tiny_dataset, tmp_path):
     out, cache = ablated
     ck = out / "a" / "checkpoints"
-    run_cli("lerobot-orbit-audit", f"--policy_path={ck / 'lambda_16'}", f"--reference_path={ck / 'teacher'}",
-            f"--dataset.root={tiny_dataset}", "--dataset.repo_id=local/pusht_tiny", f"--cache_dir={cache}",
-            f"--output_dir={tmp_path}", "--n_test=64", "--hops=1", "--episodes=all")
+    run_cli(
+        "lerobot-orbit-audit",
+        f"--policy_path={ck / 'lambda_16'}",
+        f"--reference_path={ck / 'teacher'}",
+        f"--dataset.root={tiny_dataset}",
+        "--dataset.repo_id=local/pusht_tiny",
+        f"--cache_dir={cache}",
+        f"--output_dir={tmp_path}",
+        "--n_test=64",
+        "--hops=1",
+        "--episodes=all",
+    )
     res = load(tmp_path / "results.json")
     assert res["make_break"]["model"]["verdict"] in ("MAKE", "BREAK")
     assert res["models"]["model"]["cos_worst"]["mean"] <= res["models"]["model"]["cos_mean"]["mean"]
@@ -66,17 +100,28 @@ def test_audit_a_checkpoint_against_the_teacher(ablated, tiny_dataset, tmp_path)
 
 def test_audit_refuses_another_policy_type(tmp_path, tiny_dataset):
     (tmp_path / "config.json").write_text(json.dumps({"type": "act"}))
-    proc = run_cli("lerobot-orbit-audit", f"--policy_path={tmp_path}", f"--dataset.root={tiny_dataset}",
-                   check=False, timeout=120)
+    proc = run_cli(
+        "lerobot-orbit-audit",
+        f"--policy_path={tmp_path}",
+        f"--dataset.root={tiny_dataset}",
+        check=False,
+        timeout=120,
+    )
     assert proc.returncode != 0 and "'act' policy" in proc.stderr
 
 
 def test_plan_eval_smoke_and_determinism(ablated, tiny_dataset, tmp_path):
     out, _ = ablated
     ck = out / "a" / "checkpoints"
-    args = [f"--checkpoints.teacher={ck / 'teacher'}", f"--checkpoints.lambda_16={ck / 'lambda_16'}",
-            f"--dataset.root={tiny_dataset}", "--dataset.repo_id=local/pusht_tiny", "--episodes=2",
-            "--max_steps=20", "--goal_budget=10"]
+    args = [
+        f"--checkpoints.teacher={ck / 'teacher'}",
+        f"--checkpoints.lambda_16={ck / 'lambda_16'}",
+        f"--dataset.root={tiny_dataset}",
+        "--dataset.repo_id=local/pusht_tiny",
+        "--episodes=2",
+        "--max_steps=20",
+        "--goal_budget=10",
+    ]
     run_cli("lerobot-orbit-plan-eval", *args, f"--output_dir={tmp_path / 'x'}", "--videos=1")
     run_cli("lerobot-orbit-plan-eval", *args, f"--output_dir={tmp_path / 'y'}")
     x, y = load(tmp_path / "x" / "results.json"), load(tmp_path / "y" / "results.json")
@@ -89,9 +134,20 @@ def test_plan_eval_smoke_and_determinism(ablated, tiny_dataset, tmp_path):
     assert x["goal25"]["replay"]["abs"]["episodes"] == 2 and "random" in x["fixed_goal"]
 
     def strip(r):  # decision times differ run to run; outcomes must not (rendering GIFs aside, to 1e-9)
-        return {p: {m: {n: {k: (round(v, 9) if isinstance(v, float) else v) for k, v in row.items()
-                            if k != "decision_ms"} for n, row in d.items()} for m, d in r[p].items()}
-                for p in ("fixed_goal", "goal25")}
+        return {
+            p: {
+                m: {
+                    n: {
+                        k: (round(v, 9) if isinstance(v, float) else v)
+                        for k, v in row.items()
+                        if k != "decision_ms"
+                    }
+                    for n, row in d.items()
+                }
+                for m, d in r[p].items()
+            }
+            for p in ("fixed_goal", "goal25")
+        }
 
     assert strip(x) == strip(y)  # same seed, same closed-loop outcome
     assert list((tmp_path / "x" / "videos").glob("*.gif"))
@@ -99,7 +155,15 @@ def test_plan_eval_smoke_and_determinism(ablated, tiny_dataset, tmp_path):
 
 def test_stock_lerobot_eval_runs_the_planner(ablated, tmp_path):
     out, _ = ablated
-    proc = run_cli("lerobot-eval", f"--policy.path={out / 'a' / 'checkpoints' / 'lambda_16'}", "--env.type=pusht",
-                   "--env.obs_type=environment_state_agent_pos", "--eval.n_episodes=1", "--eval.batch_size=1",
-                   "--policy.device=cpu", "--env.episode_length=20", f"--output_dir={tmp_path}")
+    proc = run_cli(
+        "lerobot-eval",
+        f"--policy.path={out / 'a' / 'checkpoints' / 'lambda_16'}",
+        "--env.type=pusht",
+        "--env.obs_type=environment_state_agent_pos",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        "--policy.device=cpu",
+        "--env.episode_length=20",
+        f"--output_dir={tmp_path}",
+    )
     assert "pc_success" in proc.stdout + proc.stderr

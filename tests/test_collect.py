@@ -1,4 +1,3 @@
-
 import signal
 import subprocess
 import time
@@ -9,7 +8,7 @@ from conftest import BIN, REPO, run_cli
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_orbit.collect import collect, summarize
-from lerobot_orbit.data import read_columns
+from lerobot_orbit.data import open_dataset, read_columns
 from lerobot_orbit.pusht import keypoints, make_env, pose_from_keypoints, sim_state
 
 
@@ -25,8 +24,9 @@ def test_dataset_loads_with_stock_lerobot(tiny_dataset):
 
 
 def test_scripted_policy_moves_the_block(tmp_path):
-    stats = collect("local/t", tmp_path / "d", num_episodes=4, seed=3, min_steps=100, max_steps=100,
-                    use_videos=False)
+    stats = collect(
+        "local/t", tmp_path / "d", num_episodes=4, seed=3, min_steps=100, max_steps=100, use_videos=False
+    )
     s = summarize(stats)
     assert s["frames"] == sum(x.frames for x in stats)
     assert s["contact_fraction"] > 0.1
@@ -36,24 +36,36 @@ def test_scripted_policy_moves_the_block(tmp_path):
 def test_same_seed_same_data(tmp_path):
     cols = []
     for name in ("a", "b"):
-        collect("local/t", tmp_path / name, num_episodes=2, seed=7, min_steps=60, max_steps=70, use_videos=False)
-        cols.append(read_columns(LeRobotDataset("local/t", root=tmp_path / name), ["action", "observation.state"]))
+        collect(
+            "local/t", tmp_path / name, num_episodes=2, seed=7, min_steps=60, max_steps=70, use_videos=False
+        )
+        cols.append(
+            read_columns(LeRobotDataset("local/t", root=tmp_path / name), ["action", "observation.state"])
+        )
     np.testing.assert_array_equal(cols[0]["action"], cols[1]["action"])
     collect("local/t", tmp_path / "c", num_episodes=2, seed=8, min_steps=60, max_steps=70, use_videos=False)
     other = read_columns(LeRobotDataset("local/t", root=tmp_path / "c"), ["action"])
-    assert other["action"].shape != cols[0]["action"].shape or not np.array_equal(other["action"], cols[0]["action"])
+    assert other["action"].shape != cols[0]["action"].shape or not np.array_equal(
+        other["action"], cols[0]["action"]
+    )
 
 
 def test_refuses_to_overwrite_without_flag(tiny_dataset):
-    proc = run_cli("lerobot-orbit-collect", f"--root={tiny_dataset}", "--num_episodes=1", check=False, timeout=120)
+    proc = run_cli(
+        "lerobot-orbit-collect", f"--root={tiny_dataset}", "--num_episodes=1", check=False, timeout=120
+    )
     assert proc.returncode != 0 and "--overwrite=true" in proc.stderr
     assert LeRobotDataset("local/pusht_tiny", root=tiny_dataset).num_episodes == 8  # untouched
 
 
 def test_killed_collect_leaves_no_complete_dataset(tmp_path):
     root = tmp_path / "killed"
-    proc = subprocess.Popen([str(BIN / "lerobot-orbit-collect"), f"--root={root}", "--num_episodes=50",
-                             "--use_videos=false"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [str(BIN / "lerobot-orbit-collect"), f"--root={root}", "--num_episodes=50", "--use_videos=false"],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     partial = root.with_name(root.name + ".partial")
     deadline = time.time() + 120
     while time.time() < deadline and not (partial / "data").exists():
@@ -62,8 +74,8 @@ def test_killed_collect_leaves_no_complete_dataset(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     assert not root.exists()  # only a .partial folder, which no reader takes for a dataset
-    with pytest.raises(Exception):
-        LeRobotDataset("local/x", root=root)
+    with pytest.raises(FileNotFoundError):
+        open_dataset("local/x", root)
 
 
 def test_pose_recovered_from_keypoints():
@@ -74,7 +86,11 @@ def test_pose_recovered_from_keypoints():
 
 
 def test_hub_id_offline_names_the_root_flag(tmp_path):
-    proc = run_cli("lerobot-orbit-encode", "--dataset.repo_id=lerobot/pusht", f"--cache_dir={tmp_path}",
-                   check=False, timeout=120)
+    proc = run_cli(
+        "lerobot-orbit-encode",
+        "--dataset.repo_id=lerobot/pusht",
+        f"--cache_dir={tmp_path}",
+        check=False,
+        timeout=120,
+    )
     assert proc.returncode != 0 and "--dataset.root" in proc.stderr
-

@@ -14,14 +14,22 @@ from lerobot_orbit.encoders import HFVisionEncoder, KeypointEncoder, pool_tokens
 
 
 def tiny_ijepa():
-    return IJepaConfig(hidden_size=32, num_hidden_layers=6, num_attention_heads=2, intermediate_size=64,
-                       image_size=32, patch_size=8)
+    return IJepaConfig(
+        hidden_size=32,
+        num_hidden_layers=6,
+        num_attention_heads=2,
+        intermediate_size=64,
+        image_size=32,
+        patch_size=8,
+    )
 
 
 def test_keypoint_encoder_is_fixed_affine():
     enc = KeypointEncoder()
-    frames = {"observation.environment_state": torch.full((2, 16), 256.0),
-              "observation.state": torch.tensor([[384.0, 128.0], [256.0, 256.0]])}
+    frames = {
+        "observation.environment_state": torch.full((2, 16), 256.0),
+        "observation.state": torch.tensor([[384.0, 128.0], [256.0, 256.0]]),
+    }
     z = enc(frames)
     assert z.shape == (2, 18)
     assert_close(z[:, :16], torch.zeros(2, 16))
@@ -38,10 +46,23 @@ def test_pooling_hand_computation():
         pool_tokens(tokens, "cls", has_cls=False)
 
 
-@pytest.mark.parametrize("kind,config", [("ijepa", tiny_ijepa()),
-                                         ("dinov2", Dinov2Config(hidden_size=32, num_hidden_layers=6,
-                                                                 num_attention_heads=2, intermediate_size=64,
-                                                                 image_size=32, patch_size=8))])
+@pytest.mark.parametrize(
+    "kind,config",
+    [
+        ("ijepa", tiny_ijepa()),
+        (
+            "dinov2",
+            Dinov2Config(
+                hidden_size=32,
+                num_hidden_layers=6,
+                num_attention_heads=2,
+                intermediate_size=64,
+                image_size=32,
+                patch_size=8,
+            ),
+        ),
+    ],
+)
 def test_vision_encoders_pool_the_fourth_from_last_block(kind, config):
     enc = HFVisionEncoder(kind, config=config, image_size=32)
     frames = torch.rand(3, 3, 96, 96)
@@ -109,8 +130,11 @@ def _build_in_process(args):
 
     def build():
         calls.append(1)
-        return np.full((50, 4), value, np.float32), {"episode_index": np.zeros(50, np.int64),
-                                                    "frame_index": np.arange(50), "episode_last": np.full(50, 49)}
+        return np.full((50, 4), value, np.float32), {
+            "episode_index": np.zeros(50, np.int64),
+            "frame_index": np.arange(50),
+            "episode_last": np.full(50, 49),
+        }
 
     cache, hit = get_or_build(root, fp, build)
     return hit, float(cache.latents.mean())

@@ -45,7 +45,8 @@ def test_eq_repair_value():
     y = unit(6, 4, seed=4)
     loss, _ = orbit_consistency_loss(preds, y, lambda_=4.0, temperature=0.1)
     expected = (info_nce(preds[0], y) + info_nce(preds[1], y)) / 2 + 4.0 * (
-        1 - F.cosine_similarity(preds[0], preds[1]).mean())
+        1 - F.cosine_similarity(preds[0], preds[1]).mean()
+    )
     assert_close(loss, expected)
 
 

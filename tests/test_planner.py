@@ -45,8 +45,9 @@ def test_cem_never_makes_the_decision_worse():
     state, z = torch.tensor([128.0, 128.0]), torch.tensor([0.5, 0.5, 1.0])
     goal = F.normalize(torch.tensor([1.2, 0.3, 1.0]), dim=0)
     base = plan(linear_world_model, z, goal, state, PlannerConfig(sampler="smooth"), OFFSETS, 2)
-    refined = plan(linear_world_model, z, goal, state, PlannerConfig(sampler="smooth", cem_iterations=3),
-                   OFFSETS, 2)
+    refined = plan(
+        linear_world_model, z, goal, state, PlannerConfig(sampler="smooth", cem_iterations=3), OFFSETS, 2
+    )
     assert float(refined["score"]) >= float(base["score"]) - 1e-6
 
 
@@ -55,8 +56,16 @@ def test_data_sampler_reanchors_bank_windows_at_the_current_state():
     bank[:, :, 0] = torch.arange(16.0)  # rel windows moving +x
     state = torch.tensor([100.0, 50.0])
     cfg = PlannerConfig(sampler="data", num_candidates=8)
-    out = plan(linear_world_model, torch.tensor([0.4, 0.2, 1.0]), F.normalize(torch.ones(3), dim=0), state,
-               cfg, OFFSETS, 2, bank_rel=bank)
+    out = plan(
+        linear_world_model,
+        torch.tensor([0.4, 0.2, 1.0]),
+        F.normalize(torch.ones(3), dim=0),
+        state,
+        cfg,
+        OFFSETS,
+        2,
+        bank_rel=bank,
+    )
     assert_close(out["window_abs"], bank[0] + state)
 
 
@@ -68,8 +77,10 @@ def test_window_to_steps_interpolates_between_points():
 
 def test_interpolate_hand_case():
     values = torch.tensor([[[0.0], [10.0]]])
-    assert_close(interpolate_window(values, torch.tensor([0.0, 10.0]), torch.tensor([0.0, 2.5, 10.0])),
-                 torch.tensor([[[0.0], [2.5], [10.0]]]))
+    assert_close(
+        interpolate_window(values, torch.tensor([0.0, 10.0]), torch.tensor([0.0, 2.5, 10.0])),
+        torch.tensor([[[0.0], [2.5], [10.0]]]),
+    )
 
 
 def test_notation_round_trip_for_candidates():
@@ -84,5 +95,9 @@ def test_goal_dims_ignore_other_dims():
     windows = torch.rand(4, 16, 2) * 512
     scores = score_candidates(linear_world_model, z, goal, windows, "abs", dims=[0, 1])
     assert torch.isfinite(scores).all() and np.allclose(
-        scores.numpy(), F.cosine_similarity(linear_world_model(z.expand(4, -1), windows, "abs")[:, :2],
-                                            goal[:2].expand(4, -1), dim=-1).numpy(), atol=1e-6)
+        scores.numpy(),
+        F.cosine_similarity(
+            linear_world_model(z.expand(4, -1), windows, "abs")[:, :2], goal[:2].expand(4, -1), dim=-1
+        ).numpy(),
+        atol=1e-6,
+    )

@@ -14,7 +14,9 @@ from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 def training_batch(root, cfg, n=32):
     ds = open_dataset("local/pusht_tiny", root)
     ds = open_dataset("local/pusht_tiny", root, delta_timestamps=resolve_delta_timestamps(cfg, ds.meta))
-    loader = torch.utils.data.DataLoader(ds, batch_size=n, shuffle=True, generator=torch.Generator().manual_seed(0))
+    loader = torch.utils.data.DataLoader(
+        ds, batch_size=n, shuffle=True, generator=torch.Generator().manual_seed(0)
+    )
     return ds, next(iter(loader))
 
 
@@ -68,8 +70,10 @@ def test_save_load_gives_identical_predictions(policy_and_batch, tmp_path):
     policy.eval()
     z, _, _ = policy.training_latents(processed)
     for view in ("abs", "rel"):
-        assert_close(loaded.predict(z, processed[f"action.{view}"], view),
-                     policy.predict(z, processed[f"action.{view}"], view))
+        assert_close(
+            loaded.predict(z, processed[f"action.{view}"], view),
+            policy.predict(z, processed[f"action.{view}"], view),
+        )
 
 
 def test_rollout_feeds_predictions_back(policy_and_batch):
@@ -85,11 +89,22 @@ def test_rollout_feeds_predictions_back(policy_and_batch):
 
 def test_vision_encoder_policy_trains_a_step(tiny_dataset):
     """A tiny randomly initialised I-JEPA stands in for the hub weights (none are reachable here)."""
-    cfg = OrbitWMConfig(device="cpu", encoder="ijepa", hidden_dim=32, image_size=32,
-                        orbit=OrbitConfig(mode="pooled", lambda_=0.0))
+    cfg = OrbitWMConfig(
+        device="cpu",
+        encoder="ijepa",
+        hidden_dim=32,
+        image_size=32,
+        orbit=OrbitConfig(mode="pooled", lambda_=0.0),
+    )
     ds = open_dataset("local/pusht_tiny", tiny_dataset)
-    tiny = IJepaConfig(hidden_size=32, num_hidden_layers=6, num_attention_heads=2, intermediate_size=64,
-                       image_size=32, patch_size=8)
+    tiny = IJepaConfig(
+        hidden_size=32,
+        num_hidden_layers=6,
+        num_attention_heads=2,
+        intermediate_size=64,
+        image_size=32,
+        patch_size=8,
+    )
     enc = HFVisionEncoder("ijepa", config=tiny, image_size=32)
     cfg.input_features, cfg.output_features = {}, {}
     from lerobot.utils.feature_utils import dataset_to_policy_features

@@ -13,8 +13,11 @@ from lerobot_orbit.views import to_view
 
 def batch(b=4, t=16, a=2, s=2, seed=0):
     g = torch.Generator().manual_seed(seed)
-    return {"observation.state": torch.rand(b, 2, s, generator=g) * 500,
-            "action": torch.rand(b, t, a, generator=g) * 500, "index": torch.arange(b)}
+    return {
+        "observation.state": torch.rand(b, 2, s, generator=g) * 500,
+        "action": torch.rand(b, t, a, generator=g) * 500,
+        "index": torch.arange(b),
+    }
 
 
 def test_views_survive_lerobot_converters():
@@ -34,7 +37,8 @@ def test_step_does_not_mutate_and_copies_transition():
     out = OrbitActionViewsStep()(transition)
     assert out is not transition
     assert TransitionKey.COMPLEMENTARY_DATA not in transition or "action.rel" not in (
-        transition[TransitionKey.COMPLEMENTARY_DATA] or {})
+        transition[TransitionKey.COMPLEMENTARY_DATA] or {}
+    )
     for k in b:
         assert_close(b[k], before[k])
 
@@ -81,8 +85,9 @@ def test_inverse_uses_the_planning_time_state_for_a_whole_chunk():
     step = OrbitAbsoluteActionsStep(view="rel")
     executed = []
     for tick in range(3):  # the robot moves while the chunk executes; the anchor must not follow it
-        transition = create_transition(observation={"observation.state": s_plan + 7.0 * tick},
-                                       action=chunk_rel[:, tick])
+        transition = create_transition(
+            observation={"observation.state": s_plan + 7.0 * tick}, action=chunk_rel[:, tick]
+        )
         executed.append(step(attach_anchor(transition, s_plan))[TransitionKey.ACTION])
     assert_close(torch.stack(executed, 1), chunk_abs)
 

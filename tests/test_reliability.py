@@ -20,7 +20,9 @@ from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 from lerobot_orbit.protocol import build_pairs
 
 
-def write_dataset(root: Path, episodes: list[int], nan_at: int | None = None, with_state: bool = True) -> Path:
+def write_dataset(
+    root: Path, episodes: list[int], nan_at: int | None = None, with_state: bool = True
+) -> Path:
     feats = {k: v for k, v in FEATURES.items() if k != "observation.image"}
     if not with_state:
         feats.pop("observation.state")
@@ -29,10 +31,14 @@ def write_dataset(root: Path, episodes: list[int], nan_at: int | None = None, wi
     i = 0
     for length in episodes:
         for t in range(length):
-            frame = {"observation.environment_state": rng.uniform(0, 512, 16).astype(np.float32),
-                     "action": rng.uniform(0, 512, 2).astype(np.float32),
-                     "next.reward": np.zeros(1, np.float32), "next.success": np.zeros(1, bool),
-                     "next.done": np.array([t == length - 1]), "task": "push"}
+            frame = {
+                "observation.environment_state": rng.uniform(0, 512, 16).astype(np.float32),
+                "action": rng.uniform(0, 512, 2).astype(np.float32),
+                "next.reward": np.zeros(1, np.float32),
+                "next.success": np.zeros(1, bool),
+                "next.done": np.array([t == length - 1]),
+                "task": "push",
+            }
             if with_state:
                 frame["observation.state"] = rng.uniform(0, 512, 2).astype(np.float32)
             if nan_at == i:
@@ -47,9 +53,11 @@ def write_dataset(root: Path, episodes: list[int], nan_at: int | None = None, wi
 @pytest.fixture(scope="module")
 def bad_datasets(tmp_path_factory):
     base = tmp_path_factory.mktemp("bad")
-    return {"nan": write_dataset(base / "nan", [60, 60], nan_at=70),
-            "no_state": write_dataset(base / "no_state", [60], with_state=False),
-            "short": write_dataset(base / "short", [30, 30, 90])}
+    return {
+        "nan": write_dataset(base / "nan", [60, 60], nan_at=70),
+        "no_state": write_dataset(base / "no_state", [60], with_state=False),
+        "short": write_dataset(base / "short", [30, 30, 90]),
+    }
 
 
 @pytest.mark.parametrize(
@@ -59,17 +67,36 @@ def bad_datasets(tmp_path_factory):
         ("no_state", ["lerobot-orbit-train", "--steps=1"], "needs 'observation.state'"),
         ("short", ["lerobot-orbit-ablate", "--n_train=10", "--n_test=32"], "not enough pairs"),
         ("short", ["lerobot-orbit-encode", "--encoder.name=pixels"], "Unknown encoder 'pixels'"),
-        ("no_state", ["lerobot-orbit-train", "--steps=1", "--policy.encoder=ijepa",
-                      "--policy.camera_key=observation.imag"], "observation.state"),
+        (
+            "no_state",
+            [
+                "lerobot-orbit-train",
+                "--steps=1",
+                "--policy.encoder=ijepa",
+                "--policy.camera_key=observation.imag",
+            ],
+            "observation.state",
+        ),
     ],
 )
 def test_bad_dataset_input_is_named(bad_datasets, tmp_path, case, args, message):
     root = bad_datasets[case]
     out = [] if args[0] == "lerobot-orbit-encode" else ["--output_dir=" + str(tmp_path / "out")]
-    extra = [f"--cache_dir={tmp_path / 'cache'}"] if args[0] != "lerobot-orbit-train" else [
-        "--num_workers=0", "--policy.device=cpu", "--batch_size=4"]
-    proc = run_cli(args[0], "--dataset.repo_id=local/bad", f"--dataset.root={root}", *args[1:], *out, *extra,
-                   check=False, timeout=300)
+    extra = (
+        [f"--cache_dir={tmp_path / 'cache'}"]
+        if args[0] != "lerobot-orbit-train"
+        else ["--num_workers=0", "--policy.device=cpu", "--batch_size=4"]
+    )
+    proc = run_cli(
+        args[0],
+        "--dataset.repo_id=local/bad",
+        f"--dataset.root={root}",
+        *args[1:],
+        *out,
+        *extra,
+        check=False,
+        timeout=300,
+    )
     assert proc.returncode != 0
     assert message in proc.stderr + proc.stdout, (proc.stdout[-2000:], proc.stderr[-3000:])
 
@@ -77,11 +104,13 @@ def test_bad_dataset_input_is_named(bad_datasets, tmp_path, case, args, message)
 def test_short_episodes_are_skipped_with_a_count(caplog):
     episode = np.array([0] * 30 + [1] * 90)
     last = np.array([29] * 30 + [119] * 90)
-    pairs, _ = build_pairs(torch.zeros(120, 3), torch.zeros(120, 2), torch.zeros(120, 2), episode, last, 40,
-                           [0, 39])
+    pairs, _ = build_pairs(
+        torch.zeros(120, 3), torch.zeros(120, 2), torch.zeros(120, 2), episode, last, 40, [0, 39]
+    )
     assert set(pairs.episode.tolist()) == {1} and len(pairs) == 50
-    cache = LatentCache(Path("."), {}, torch.zeros(120, 3), torch.as_tensor(episode), torch.arange(120),
-                        torch.as_tensor(last))
+    cache = LatentCache(
+        Path("."), {}, torch.zeros(120, 3), torch.as_tensor(episode), torch.arange(120), torch.as_tensor(last)
+    )
 
     class Fake:
         hf_dataset = None
@@ -89,8 +118,10 @@ def test_short_episodes_are_skipped_with_a_count(caplog):
     import lerobot_orbit.ablate as ab
 
     original = ab.read_columns
-    ab.read_columns = lambda ds, keys: {"action": np.zeros((120, 2), np.float32),
-                                         "observation.state": np.zeros((120, 2), np.float32)}
+    ab.read_columns = lambda ds, keys: {
+        "action": np.zeros((120, 2), np.float32),
+        "observation.state": np.zeros((120, 2), np.float32),
+    }
     try:
         with caplog.at_level("WARNING"):
             load_protocol_data(Fake(), cache, 40, [0, 39], 1)
@@ -101,9 +132,19 @@ def test_short_episodes_are_skipped_with_a_count(caplog):
 
 def test_killed_training_keeps_last_checkpoint_and_resumes(tiny_dataset, tmp_path):
     out = tmp_path / "run"
-    cmd = [str(BIN / "lerobot-orbit-train"), "--dataset.repo_id=local/pusht_tiny", f"--dataset.root={tiny_dataset}",
-           "--steps=100000", "--save_freq=5", "--batch_size=8", "--num_workers=0", "--policy.device=cpu",
-           "--policy.hidden_dim=32", f"--output_dir={out}", "--log_freq=5"]
+    cmd = [
+        str(BIN / "lerobot-orbit-train"),
+        "--dataset.repo_id=local/pusht_tiny",
+        f"--dataset.root={tiny_dataset}",
+        "--steps=100000",
+        "--save_freq=5",
+        "--batch_size=8",
+        "--num_workers=0",
+        "--policy.device=cpu",
+        "--policy.hidden_dim=32",
+        f"--output_dir={out}",
+        "--log_freq=5",
+    ]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240
     while time.time() < deadline and not (out / "checkpoints" / "000015").exists():
@@ -114,8 +155,13 @@ def test_killed_training_keeps_last_checkpoint_and_resumes(tiny_dataset, tmp_pat
     step = int(last.name)
     assert step >= 10
     OrbitWMPolicy.from_pretrained(str(last / "pretrained_model"))  # intact
-    run_cli("lerobot-orbit-train", f"--config_path={last / 'pretrained_model' / 'train_config.json'}",
-            "--resume=true", f"--steps={step + 5}", timeout=300)
+    run_cli(
+        "lerobot-orbit-train",
+        f"--config_path={last / 'pretrained_model' / 'train_config.json'}",
+        "--resume=true",
+        f"--steps={step + 5}",
+        timeout=300,
+    )
     assert int((out / "checkpoints" / "last").resolve().name) == step + 5
 
 
@@ -139,8 +185,11 @@ def test_killed_cache_build_is_detected_and_rebuilt(tmp_path):
         load_cache(folder)
 
     def build():
-        return np.ones((4, 2), np.float32), {"episode_index": np.zeros(4, np.int64), "frame_index": np.arange(4),
-                                             "episode_last": np.full(4, 3)}
+        return np.ones((4, 2), np.float32), {
+            "episode_index": np.zeros(4, np.int64),
+            "frame_index": np.arange(4),
+            "episode_last": np.full(4, 3),
+        }
 
     cache, hit = get_or_build(tmp_path, {"k": 1}, build)  # the lock of the dead process was released
     assert not hit and float(cache.latents.sum()) == 8.0

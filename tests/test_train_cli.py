@@ -11,8 +11,16 @@ from lerobot.policies.factory import make_pre_post_processors
 from lerobot_orbit.data import open_dataset
 from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
-COMMON = ["--steps=120", "--batch_size=64", "--num_workers=0", "--log_freq=20", "--save_freq=120",
-          "--policy.device=cpu", "--policy.hidden_dim=256", "--seed=0"]
+COMMON = [
+    "--steps=120",
+    "--batch_size=64",
+    "--num_workers=0",
+    "--log_freq=20",
+    "--save_freq=120",
+    "--policy.device=cpu",
+    "--policy.hidden_dim=256",
+    "--seed=0",
+]
 
 
 def losses(log: str) -> list[float]:
@@ -22,7 +30,9 @@ def losses(log: str) -> list[float]:
 def agreement(ckpt, root) -> float:
     policy = OrbitWMPolicy.from_pretrained(str(ckpt)).eval()
     ds = open_dataset("local/pusht_tiny", root)
-    ds = open_dataset("local/pusht_tiny", root, delta_timestamps=resolve_delta_timestamps(policy.config, ds.meta))
+    ds = open_dataset(
+        "local/pusht_tiny", root, delta_timestamps=resolve_delta_timestamps(policy.config, ds.meta)
+    )
     batch = next(iter(torch.utils.data.DataLoader(ds, batch_size=256, shuffle=False)))
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=ds.meta.stats)
     b = pre(batch)
@@ -39,8 +49,15 @@ def trained(tiny_dataset, tmp_path_factory):
     for lam in ("0", "16"):
         d = tmp_path_factory.mktemp(f"train_l{lam}") / "run"
         mode = "pooled" if lam == "0" else "repaired"
-        proc = run_cli("lerobot-orbit-train", "--dataset.repo_id=local/pusht_tiny", f"--dataset.root={tiny_dataset}",
-                       f"--orbit.lambda={lam}", f"--orbit.mode={mode}", f"--output_dir={d}", *COMMON)
+        proc = run_cli(
+            "lerobot-orbit-train",
+            "--dataset.repo_id=local/pusht_tiny",
+            f"--dataset.root={tiny_dataset}",
+            f"--orbit.lambda={lam}",
+            f"--orbit.mode={mode}",
+            f"--output_dir={d}",
+            *COMMON,
+        )
         out[lam] = (d, proc.stdout + proc.stderr)
     return out
 
@@ -64,11 +81,21 @@ def test_lambda_16_agrees_more_than_lambda_0(trained, tiny_dataset):
 
 
 def test_stock_lerobot_train_discovers_the_plugin(tiny_dataset, tmp_path):
-    proc = run_cli("lerobot-train", "--policy.type=orbit_wm", "--policy.orbit.lambda_=4",
-                   "--dataset.repo_id=local/pusht_tiny", f"--dataset.root={tiny_dataset}",
-                   "--dataset.video_backend=pyav", f"--output_dir={tmp_path / 'run'}", "--steps=3",
-                   "--batch_size=16", "--num_workers=0", "--policy.device=cpu", "--policy.push_to_hub=false",
-                   "--save_freq=3")
+    proc = run_cli(
+        "lerobot-train",
+        "--policy.type=orbit_wm",
+        "--policy.orbit.lambda_=4",
+        "--dataset.repo_id=local/pusht_tiny",
+        f"--dataset.root={tiny_dataset}",
+        "--dataset.video_backend=pyav",
+        f"--output_dir={tmp_path / 'run'}",
+        "--steps=3",
+        "--batch_size=16",
+        "--num_workers=0",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--save_freq=3",
+    )
     assert "End of training" in proc.stdout + proc.stderr
     assert (tmp_path / "run" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
 
@@ -83,8 +110,15 @@ def test_stock_lerobot_train_discovers_the_plugin(tiny_dataset, tmp_path):
     ],
 )
 def test_invalid_orbit_flags_fail_before_work(tiny_dataset, tmp_path, flag, message):
-    proc = run_cli("lerobot-orbit-train", "--dataset.repo_id=local/pusht_tiny", f"--dataset.root={tiny_dataset}",
-                   flag, f"--output_dir={tmp_path / 'run'}", check=False, timeout=60)
+    proc = run_cli(
+        "lerobot-orbit-train",
+        "--dataset.repo_id=local/pusht_tiny",
+        f"--dataset.root={tiny_dataset}",
+        flag,
+        f"--output_dir={tmp_path / 'run'}",
+        check=False,
+        timeout=60,
+    )
     assert proc.returncode != 0
     assert message in proc.stderr
     assert not (tmp_path / "run").exists()
@@ -92,6 +126,11 @@ def test_invalid_orbit_flags_fail_before_work(tiny_dataset, tmp_path, flag, mess
 
 def test_missing_dataset_root_names_the_path(tmp_path):
     missing = tmp_path / "nowhere"
-    proc = run_cli("lerobot-orbit-train", "--dataset.repo_id=local/x", f"--dataset.root={missing}",
-                   check=False, timeout=60)
+    proc = run_cli(
+        "lerobot-orbit-train",
+        "--dataset.repo_id=local/x",
+        f"--dataset.root={missing}",
+        check=False,
+        timeout=60,
+    )
     assert proc.returncode != 0 and f"--dataset.root={missing}" in proc.stderr

@@ -67,7 +67,10 @@ def test_window_indices_match_paper_at_10fps():
 
 @settings(max_examples=60, deadline=None)
 @given(
-    b=st.integers(1, 5), t=st.integers(1, 6), a=st.integers(1, 5), extra=st.integers(0, 3),
+    b=st.integers(1, 5),
+    t=st.integers(1, 6),
+    a=st.integers(1, 5),
+    extra=st.integers(0, 3),
     data=st.data(),
 )
 def test_abs_rel_abs_round_trip(b, t, a, extra, data):

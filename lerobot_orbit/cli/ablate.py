@@ -47,7 +47,7 @@ log = logging.getLogger(__name__)
 SWEEPS = ("n", "axes")
 ENCODER_NOTES = {
     "keypoints": "PushT simulator keypoint state (16) + agent xy (2), standardised; reads simulator state, "
-                 "not pixels (the CPU default, not the paper's I-JEPA)",
+    "not pixels (the CPU default, not the paper's I-JEPA)",
     "ijepa": "frozen I-JEPA ViT, concat(mean, std) of patch tokens of the 4th-from-last block",
     "dinov2": "frozen DINOv2 ViT, pooled patch tokens of the 4th-from-last block",
 }
@@ -110,7 +110,11 @@ def montage_rows(dataset, data: ProtocolData, run: dict, rows: int, seed: int) -
     abs_ok, rel_ok = got["abs"] == np.arange(n), got["rel"] == np.arange(n)
     flip = np.flatnonzero(abs_ok & ~rel_ok)
     other = flip[test.episode[got["rel"][flip]] != test.episode[flip]]
-    counts = {"test_instances": n, "abs_correct_rel_wrong": int(len(flip)), "of_which_other_episode": int(len(other))}
+    counts = {
+        "test_instances": n,
+        "abs_correct_rel_wrong": int(len(flip)),
+        "of_which_other_episode": int(len(other)),
+    }
     key = dataset.meta.camera_keys[0] if dataset.meta.camera_keys else None
     if key is None or rows == 0:
         return [], counts
@@ -121,20 +125,34 @@ def montage_rows(dataset, data: ProtocolData, run: dict, rows: int, seed: int) -
     h = data.horizon
     out = []
     for i in other[:rows]:
-        out.append({"obs": frame(test.index[i]), "true": frame(test.index[i] + h),
-                    "abs": frame(test.index[got["abs"][i]] + h), "rel": frame(test.index[got["rel"][i]] + h),
-                    "abs_correct": True, "rel_correct": False})
+        out.append(
+            {
+                "obs": frame(test.index[i]),
+                "true": frame(test.index[i] + h),
+                "abs": frame(test.index[got["abs"][i]] + h),
+                "rel": frame(test.index[got["rel"][i]] + h),
+                "abs_correct": True,
+                "rel_correct": False,
+            }
+        )
     return out, counts
 
 
-def export_checkpoints(cfg: AblateConfig, dataset, data: ProtocolData, run_: dict, settings) -> dict[str, str]:
+def export_checkpoints(
+    cfg: AblateConfig, dataset, data: ProtocolData, run_: dict, settings
+) -> dict[str, str]:
     """The first seed's non-orbit-mean models as orbit_wm checkpoints: {model: folder}."""
     seed = cfg.seeds[0]
     tr, _ = sample_split(data.pairs, seed, cfg.n_train, cfg.n_test)
     train = data.pairs.take(tr)
-    enc = {"encoder": cfg.encoder.name, "encoder_name_or_path": cfg.encoder.name_or_path,
-           "camera_key": cfg.encoder.camera_key, "image_size": cfg.encoder.image_size,
-           "pooling": cfg.encoder.pooling, "encoder_layer": cfg.encoder.layer}
+    enc = {
+        "encoder": cfg.encoder.name,
+        "encoder_name_or_path": cfg.encoder.name_or_path,
+        "camera_key": cfg.encoder.camera_key,
+        "image_size": cfg.encoder.image_size,
+        "pooling": cfg.encoder.pooling,
+        "encoder_layer": cfg.encoder.layer,
+    }
     out = {}
     for name, predictor in run_["trained"][seed].items():
         if name == "orbit_mean":
@@ -178,31 +196,60 @@ def run(cfg: AblateConfig) -> dict:
     start = time.perf_counter()
     total = len(cfg.models) * len(cfg.seeds)
     with tqdm(total=total, desc="headline grid", unit="model") as bar:
-        run_ = run_headline(data, cfg.models, cfg.seeds, cfg.n_train, cfg.n_test, settings,
-                            progress=lambda s: (bar.set_postfix_str(s), bar.update(1)))
+        run_ = run_headline(
+            data,
+            cfg.models,
+            cfg.seeds,
+            cfg.n_train,
+            cfg.n_test,
+            settings,
+            progress=lambda s: (bar.set_postfix_str(s), bar.update(1)),
+        )
     sweeps = {}
     if "n" in cfg.sweeps:
         with tqdm(total=len(cfg.seeds) * len(cfg.ns), desc="n x lambda sweep", unit="n") as bar:
-            sweeps["n"] = run_n_sweep(data, cfg.ns, cfg.lambdas, cfg.seeds, cfg.n_test, settings,
-                                      progress=lambda s: bar.update(1))
+            sweeps["n"] = run_n_sweep(
+                data, cfg.ns, cfg.lambdas, cfg.seeds, cfg.n_test, settings, progress=lambda s: bar.update(1)
+            )
     if "axes" in cfg.sweeps:
         with tqdm(total=3 * len(cfg.seeds), desc="steps/capacity axes", unit="model") as bar:
-            sweeps["axes"] = run_axes(data, cfg.seeds, cfg.n_train, cfg.n_test, settings, cfg.long_steps,
-                                      progress=lambda s: bar.update(1))
+            sweeps["axes"] = run_axes(
+                data,
+                cfg.seeds,
+                cfg.n_train,
+                cfg.n_test,
+                settings,
+                cfg.long_steps,
+                progress=lambda s: bar.update(1),
+            )
     checkpoints = export_checkpoints(cfg, dataset, data, run_, settings) if cfg.export_checkpoints else {}
     montage, counts = ([], {})
     if "teacher" in cfg.models:
         montage, counts = montage_rows(dataset, data, run_, cfg.montage_rows, cfg.seeds[0])
     results = {
-        "models": run_["models"], "make_break": run_["make_break"],
+        "models": run_["models"],
+        "make_break": run_["make_break"],
         "certificate": run_certificate(data, cfg.seeds[0], cfg.n_train, cfg.n_test),
-        "sweeps": sweeps, "montage": counts, **run_metadata("cpu"), "seeds": list(cfg.seeds),
-        "per_seed": run_["per_seed"], "checkpoints": checkpoints, "wall_s": round(time.perf_counter() - start, 2),
-        "provenance": {"dataset": cfg.dataset.root or cfg.dataset.repo_id, "frames": dataset.num_frames,
-                       "episodes": dataset.num_episodes, "encoder": cfg.encoder.name,
-                       "encoder_note": ENCODER_NOTES[cfg.encoder.name], "cache": str(cache.path),
-                       "n_train": cfg.n_train, "n_test": cfg.n_test, "steps": cfg.steps,
-                       "horizon_steps": horizon, "pairs": len(data.pairs)},
+        "sweeps": sweeps,
+        "montage": counts,
+        **run_metadata("cpu"),
+        "seeds": list(cfg.seeds),
+        "per_seed": run_["per_seed"],
+        "checkpoints": checkpoints,
+        "wall_s": round(time.perf_counter() - start, 2),
+        "provenance": {
+            "dataset": cfg.dataset.root or cfg.dataset.repo_id,
+            "frames": dataset.num_frames,
+            "episodes": dataset.num_episodes,
+            "encoder": cfg.encoder.name,
+            "encoder_note": ENCODER_NOTES[cfg.encoder.name],
+            "cache": str(cache.path),
+            "n_train": cfg.n_train,
+            "n_test": cfg.n_test,
+            "steps": cfg.steps,
+            "horizon_steps": horizon,
+            "pairs": len(data.pairs),
+        },
         "config": json.loads(json.dumps(asdict(cfg), default=str)),
     }
     figs = write_outputs(cfg, results, montage)
@@ -212,14 +259,31 @@ def run(cfg: AblateConfig) -> dict:
 
 def log_wandb(cfg: AblateConfig, results: dict, figs: list[Path]) -> None:
     """One wandb run per (model, seed) cell of the headline grid, the figures on a summary run."""
-    base = {"dataset": results["provenance"]["dataset"], "encoder": cfg.encoder.name, "n_train": cfg.n_train,
-            "steps": cfg.steps}
+    base = {
+        "dataset": results["provenance"]["dataset"],
+        "encoder": cfg.encoder.name,
+        "n_train": cfg.n_train,
+        "steps": cfg.steps,
+    }
     for model, per_seed in results["per_seed"].items():
         for seed, metrics in zip(cfg.seeds, per_seed, strict=True):
-            wandb_cell(cfg.wandb, cfg.output_dir, "headline", f"{model}-seed{seed}",
-                       {**base, "model": model, "seed": seed}, metrics)
-    wandb_cell(cfg.wandb, cfg.output_dir, "summary", "summary", base,
-               {"models": results["models"]}, {f.stem: f for f in figs})
+            wandb_cell(
+                cfg.wandb,
+                cfg.output_dir,
+                "headline",
+                f"{model}-seed{seed}",
+                {**base, "model": model, "seed": seed},
+                metrics,
+            )
+    wandb_cell(
+        cfg.wandb,
+        cfg.output_dir,
+        "summary",
+        "summary",
+        base,
+        {"models": results["models"]},
+        {f.stem: f for f in figs},
+    )
 
 
 def main(argv=None) -> None:

@@ -52,8 +52,10 @@ def load_orbit_policy(path: Path):
         raise FileNotFoundError(f"no checkpoint at --policy_path={path} (missing {config_file}).")
     policy_type = json.loads(config_file.read_text()).get("type")
     if policy_type != "orbit_wm":
-        raise ValueError(f"checkpoint {path} is a {policy_type!r} policy; lerobot-orbit-audit audits orbit_wm "
-                         "world models (train one with lerobot-orbit-train).")
+        raise ValueError(
+            f"checkpoint {path} is a {policy_type!r} policy; lerobot-orbit-audit audits orbit_wm "
+            "world models (train one with lerobot-orbit-train)."
+        )
     from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
     return OrbitWMPolicy.from_pretrained(str(path)).eval()
@@ -79,30 +81,55 @@ def run(cfg: AuditConfig) -> dict:
     policy = load_orbit_policy(cfg.policy_path)
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
     if dataset.fps != policy.config.fps:
-        raise ValueError(f"dataset fps {dataset.fps} != policy fps {policy.config.fps}: audit on data at the "
-                         "frame rate the model was trained on.")
+        raise ValueError(
+            f"dataset fps {dataset.fps} != policy fps {policy.config.fps}: audit on data at the "
+            "frame rate the model was trained on."
+        )
     with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
         cache, _ = encode_dataset(dataset, policy.encoder, cfg.cache_dir, progress=bar.update)
-    data = load_protocol_data(dataset, cache, policy.config.horizon_steps, policy.config.window_offsets, cfg.hops)
+    data = load_protocol_data(
+        dataset, cache, policy.config.horizon_steps, policy.config.window_offsets, cfg.hops
+    )
     test = data.pairs.take(pool_rows(data.pairs, cfg))
     chains = heldout_chains(data, cfg.seed, cfg.n_test)
-    metrics = evaluate(policy.predictor, test, chains, cfg.seed, canonical=policy.config.orbit.canonical,
-                       heldout="rel" if policy.config.orbit.canonical == "abs" else "abs")
+    metrics = evaluate(
+        policy.predictor,
+        test,
+        chains,
+        cfg.seed,
+        canonical=policy.config.orbit.canonical,
+        heldout="rel" if policy.config.orbit.canonical == "abs" else "abs",
+    )
     samples = {"model": [per_sample(policy.predictor, test)]}
     if cfg.reference_path is not None:
         samples["teacher"] = [per_sample(load_orbit_policy(cfg.reference_path).predictor, test)]
     results = {
-        "models": {"model": {k: ({"mean": v, "std": 0.0} if not isinstance(v, dict) else
-                                 {kk: {"mean": vv, "std": [0.0] * len(vv)} for kk, vv in v.items()})
-                             for k, v in metrics.items()}},
+        "models": {
+            "model": {
+                k: (
+                    {"mean": v, "std": 0.0}
+                    if not isinstance(v, dict)
+                    else {kk: {"mean": vv, "std": [0.0] * len(vv)} for kk, vv in v.items()}
+                )
+                for k, v in metrics.items()
+            }
+        },
         "make_break": make_break_table(samples) if "teacher" in samples else {},
         "certificate": run_certificate(data, cfg.seed, 1200, cfg.n_test),
-        **run_metadata(str(policy.config.device)), "seeds": [cfg.seed],
-        "provenance": {"dataset": cfg.dataset.root or cfg.dataset.repo_id, "frames": dataset.num_frames,
-                       "episodes": dataset.num_episodes, "encoder": policy.config.encoder,
-                       "encoder_note": f"checkpoint {cfg.policy_path}", "n_train": "n/a (trained checkpoint)",
-                       "n_test": len(test), "steps": "n/a", "mode": policy.config.orbit.mode,
-                       "lambda": policy.config.orbit.lambda_},
+        **run_metadata(str(policy.config.device)),
+        "seeds": [cfg.seed],
+        "provenance": {
+            "dataset": cfg.dataset.root or cfg.dataset.repo_id,
+            "frames": dataset.num_frames,
+            "episodes": dataset.num_episodes,
+            "encoder": policy.config.encoder,
+            "encoder_note": f"checkpoint {cfg.policy_path}",
+            "n_train": "n/a (trained checkpoint)",
+            "n_test": len(test),
+            "steps": "n/a",
+            "mode": policy.config.orbit.mode,
+            "lambda": policy.config.orbit.lambda_,
+        },
         "config": json.loads(json.dumps(asdict(cfg), default=str)),
     }
     out = Path(cfg.output_dir)

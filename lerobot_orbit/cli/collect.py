@@ -1,6 +1,6 @@
 """`lerobot-orbit-collect`: scripted PushT rollouts written as a LeRobot dataset.
 
-    lerobot-orbit-collect --repo_id=local/pusht_orbit --root=outputs/data/pusht_orbit --num_episodes=200
+lerobot-orbit-collect --repo_id=local/pusht_orbit --root=outputs/data/pusht_orbit --num_episodes=200
 """
 
 import json
@@ -35,22 +35,36 @@ def main(argv=None) -> None:
     setup_logging()
     cfg = parse(CollectConfig, argv)
     if cfg.root is None:
-        raise SystemExit("error: pass --root=<folder> for the new dataset (hub datasets are read with "
-                         "--dataset.repo_id by lerobot-orbit-encode/train/audit, not collected).")
+        raise SystemExit(
+            "error: pass --root=<folder> for the new dataset (hub datasets are read with "
+            "--dataset.repo_id by lerobot-orbit-encode/train/audit, not collected)."
+        )
     if cfg.num_episodes < 1 or cfg.min_steps < 50 or cfg.max_steps < cfg.min_steps:
-        raise SystemExit(f"error: need --num_episodes >= 1 and 50 <= --min_steps <= --max_steps, got "
-                         f"{cfg.num_episodes=} {cfg.min_steps=} {cfg.max_steps=}.")
+        raise SystemExit(
+            f"error: need --num_episodes >= 1 and 50 <= --min_steps <= --max_steps, got "
+            f"{cfg.num_episodes=} {cfg.min_steps=} {cfg.max_steps=}."
+        )
     seed_everything(cfg.seed)
     with tqdm(total=cfg.num_episodes, desc="collect", unit="ep") as bar:
         try:
-            stats = collect(cfg.repo_id, cfg.root, cfg.num_episodes, cfg.seed, cfg.min_steps, cfg.max_steps,
-                            cfg.use_videos, cfg.overwrite, on_episode=lambda s: bar.update(1))
+            stats = collect(
+                cfg.repo_id,
+                cfg.root,
+                cfg.num_episodes,
+                cfg.seed,
+                cfg.min_steps,
+                cfg.max_steps,
+                cfg.use_videos,
+                cfg.overwrite,
+                on_episode=lambda s: bar.update(1),
+            )
         except FileExistsError as e:
             raise SystemExit(f"error: {e}") from e
     summary = summarize(stats)
     print(json.dumps({"root": str(cfg.root), **summary}, indent=2))
-    (Path(cfg.root) / "meta" / "orbit_collect.json").write_text(json.dumps(
-        {"config": {k: str(v) for k, v in asdict(cfg).items()}, "summary": summary}, indent=2))
+    (Path(cfg.root) / "meta" / "orbit_collect.json").write_text(
+        json.dumps({"config": {k: str(v) for k, v in asdict(cfg).items()}, "summary": summary}, indent=2)
+    )
 
 
 if __name__ == "__main__":

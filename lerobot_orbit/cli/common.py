@@ -15,8 +15,8 @@ import torch
 T = TypeVar("T")
 
 
-def parse(config_class: type[T], argv: Sequence[str] | None = None) -> T:
-    """Parse `--field=value` flags into `config_class` with draccus, exiting with the message on error."""
+def parse[T](config_class: type[T], argv: Sequence[str] | None = None) -> T:
+    """Parse `--field=value` flags into `config_class` with draccus; exit with the message on error."""
     args = list(sys.argv[1:] if argv is None else argv)
     try:
         cfg = draccus.parse(config_class=config_class, args=args)
@@ -27,7 +27,9 @@ def parse(config_class: type[T], argv: Sequence[str] | None = None) -> T:
 
 
 def setup_logging(level: int = logging.INFO) -> None:
-    logging.basicConfig(level=level, format="%(levelname)s %(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
+    logging.basicConfig(
+        level=level, format="%(levelname)s %(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S"
+    )
 
 
 def seed_everything(seed: int) -> None:
@@ -50,9 +52,13 @@ def run_metadata(device: str) -> dict:
         pass
     return {
         "device": device if device != "cpu" else f"cpu ({cpu}, {torch.get_num_threads()} threads)",
-        "versions": {"python": platform.python_version(), "torch": torch.__version__,
-                     "lerobot": lerobot.__version__, "transformers": transformers.__version__,
-                     "numpy": np.__version__},
+        "versions": {
+            "python": platform.python_version(),
+            "torch": torch.__version__,
+            "lerobot": lerobot.__version__,
+            "transformers": transformers.__version__,
+            "numpy": np.__version__,
+        },
     }
 
 
@@ -67,8 +73,9 @@ class WandbArgs:
     entity: str | None = None
 
 
-def wandb_cell(args: WandbArgs, out_dir, group: str, name: str, config: dict, metrics: dict,
-               images: dict | None = None) -> None:
+def wandb_cell(
+    args: WandbArgs, out_dir, group: str, name: str, config: dict, metrics: dict, images: dict | None = None
+) -> None:
     """Log one grid cell as its own wandb run (offline unless asked otherwise)."""
     if not args.enable:
         return
@@ -77,9 +84,17 @@ def wandb_cell(args: WandbArgs, out_dir, group: str, name: str, config: dict, me
     import wandb
 
     os.environ.setdefault("WANDB_SILENT", "true")
-    run = wandb.init(project=args.project, entity=args.entity, mode=args.mode, dir=str(out_dir), group=group,
-                     name=name, config=config, reinit="create_new",
-                     settings=wandb.Settings(console="off", x_disable_stats=True))
+    run = wandb.init(
+        project=args.project,
+        entity=args.entity,
+        mode=args.mode,
+        dir=str(out_dir),
+        group=group,
+        name=name,
+        config=config,
+        reinit="create_new",
+        settings=wandb.Settings(console="off", x_disable_stats=True),
+    )
     run.log({k: v for k, v in flatten(metrics).items()})
     for key, path in (images or {}).items():
         run.log({key: wandb.Image(str(path))})

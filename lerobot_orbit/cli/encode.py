@@ -55,9 +55,15 @@ def build_encoder(args: EncoderArgs, device: str) -> FrozenEncoder:
     if args.name == "keypoints":
         return make_encoder("keypoints")
     dtype = args.dtype or ("float16" if device.startswith("cuda") else "float32")
-    return make_encoder(args.name, camera_key=args.camera_key, name_or_path=args.name_or_path,
-                        image_size=args.image_size, pooling=args.pooling, layer=args.layer,
-                        dtype=dtype).to(device)
+    return make_encoder(
+        args.name,
+        camera_key=args.camera_key,
+        name_or_path=args.name_or_path,
+        image_size=args.image_size,
+        pooling=args.pooling,
+        layer=args.layer,
+        dtype=dtype,
+    ).to(device)
 
 
 def run(cfg: EncodeConfig) -> dict:
@@ -67,10 +73,15 @@ def run(cfg: EncodeConfig) -> dict:
     with tqdm(total=dataset.num_frames, desc=f"encode ({cfg.encoder.name})", unit="frame") as bar:
         cache, hit = encode_dataset(dataset, encoder, cfg.cache_dir, cfg.batch_size, progress=bar.update)
     seconds = time.perf_counter() - start
-    return {"cache": str(cache.path), "hit": hit, "frames": len(cache.latents),
-            "latent_dim": int(cache.latents.shape[1]), "seconds": round(seconds, 3),
-            "frames_per_s": None if hit else round(len(cache.latents) / max(seconds, 1e-9), 1),
-            "encoder": cfg.encoder.name}
+    return {
+        "cache": str(cache.path),
+        "hit": hit,
+        "frames": len(cache.latents),
+        "latent_dim": int(cache.latents.shape[1]),
+        "seconds": round(seconds, 3),
+        "frames_per_s": None if hit else round(len(cache.latents) / max(seconds, 1e-9), 1),
+        "encoder": cfg.encoder.name,
+    }
 
 
 def main(argv=None) -> None:

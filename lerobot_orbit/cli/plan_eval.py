@@ -85,16 +85,25 @@ def goal25_pairs(cfg: PlanEvalConfig) -> list[Goal25Pair]:
     rng = np.random.default_rng(cfg.seed)
     pairs = []
     for t in rng.choice(starts, min(cfg.episodes, len(starts)), replace=False):
-        frames = {"observation.state": torch.from_numpy(cols["observation.state"][t + k])[None].float(),
-                  "observation.environment_state":
-                      torch.from_numpy(cols["observation.environment_state"][t + k])[None].float()}
+        frames = {
+            "observation.state": torch.from_numpy(cols["observation.state"][t + k])[None].float(),
+            "observation.environment_state": torch.from_numpy(cols["observation.environment_state"][t + k])[
+                None
+            ].float(),
+        }
         if ds.meta.camera_keys:
             key = ds.meta.camera_keys[0]
             frames[key] = ds[int(t + k)][key][None]
-        pairs.append(Goal25Pair(
-            state_from_frame(cols["observation.state"][t], cols["observation.environment_state"][t]),
-            state_from_frame(cols["observation.state"][t + k], cols["observation.environment_state"][t + k]),
-            frames, cols["action"][t : t + k].astype(np.float32)))
+        pairs.append(
+            Goal25Pair(
+                state_from_frame(cols["observation.state"][t], cols["observation.environment_state"][t]),
+                state_from_frame(
+                    cols["observation.state"][t + k], cols["observation.environment_state"][t + k]
+                ),
+                frames,
+                cols["action"][t : t + k].astype(np.float32),
+            )
+        )
     return pairs
 
 
@@ -116,8 +125,11 @@ def evaluate_row(agent, protocol: str, cfg: PlanEvalConfig, pairs, name: str, ba
             episodes.append(fixed_goal_episode(agent, env, cfg.seed * 1000 + i, cfg.max_steps, frames))
         else:
             p = pairs[i]
-            episodes.append(goal25_episode(agent, env, p.start_state, p.goal_state, p.goal_frames, p.replay,
-                                           cfg.goal_budget, frames))
+            episodes.append(
+                goal25_episode(
+                    agent, env, p.start_state, p.goal_state, p.goal_frames, p.replay, cfg.goal_budget, frames
+                )
+            )
         if frames:
             save_gif(frames, Path(cfg.output_dir) / "videos" / f"{protocol}_{name}_{i}.gif")
         bar.update(1)
@@ -127,7 +139,11 @@ def evaluate_row(agent, protocol: str, cfg: PlanEvalConfig, pairs, name: str, ba
 
 def configure(policy, cfg: PlanEvalConfig):
     p = policy.config.planner
-    p.num_candidates, p.cem_iterations, p.n_action_steps = cfg.num_candidates, cfg.cem_iterations, cfg.n_action_steps
+    p.num_candidates, p.cem_iterations, p.n_action_steps = (
+        cfg.num_candidates,
+        cfg.cem_iterations,
+        cfg.n_action_steps,
+    )
     p.sampler, p.seed = cfg.sampler, cfg.seed
     return policy
 
@@ -153,8 +169,14 @@ def run(cfg: PlanEvalConfig) -> dict:
                 bar.set_postfix_str(f"{model}/{notation}")
                 row = evaluate_row(agent, protocol, cfg, pairs, f"{model}_{notation}", bar)
                 results.setdefault(protocol, {}).setdefault(model, {})[notation] = row
-    out = {**results, "meta": {**run_metadata("cpu"), "seed": cfg.seed,
-                               "config": json.loads(json.dumps(asdict(cfg), default=str))}}
+    out = {
+        **results,
+        "meta": {
+            **run_metadata("cpu"),
+            "seed": cfg.seed,
+            "config": json.loads(json.dumps(asdict(cfg), default=str)),
+        },
+    }
     atomic_write_json(Path(cfg.output_dir) / "results.json", out)
     atomic_write(Path(cfg.output_dir) / "report.md", lambda f: f.write(markdown(results)), mode="w")
     return out
@@ -163,11 +185,37 @@ def run(cfg: PlanEvalConfig) -> dict:
 def markdown(results: dict) -> str:
     parts = []
     for protocol, models in results.items():
-        rows = [[m, nt, f"{r['success']:.2f}", "[{:.2f}, {:.2f}]".format(*r["success_ci"]),
-                 f"{r.get('avg_max_coverage', float('nan')):.3f}", f"{r['decision_ms']:.2f}", str(r["episodes"]),
-                 str(r["env_steps"])] for m, per in models.items() for nt, r in per.items()]
-        parts += [f"### {protocol}", table(["model", "notation", "success", "95% CI", "avg max coverage",
-                                             "decision ms", "episodes", "env steps"], rows), ""]
+        rows = [
+            [
+                m,
+                nt,
+                f"{r['success']:.2f}",
+                "[{:.2f}, {:.2f}]".format(*r["success_ci"]),
+                f"{r.get('avg_max_coverage', float('nan')):.3f}",
+                f"{r['decision_ms']:.2f}",
+                str(r["episodes"]),
+                str(r["env_steps"]),
+            ]
+            for m, per in models.items()
+            for nt, r in per.items()
+        ]
+        parts += [
+            f"### {protocol}",
+            table(
+                [
+                    "model",
+                    "notation",
+                    "success",
+                    "95% CI",
+                    "avg max coverage",
+                    "decision ms",
+                    "episodes",
+                    "env steps",
+                ],
+                rows,
+            ),
+            "",
+        ]
     return "\n".join(parts)
 
 

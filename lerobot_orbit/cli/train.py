@@ -40,11 +40,11 @@ def has_flag(args: Sequence[str], name: str) -> bool:
 
 
 def rewrite_orbit_args(args: Sequence[str]) -> list[str]:
-    """`--orbit.lambda=16` -> `--policy.orbit.lambda_=16`, `--orbit.views=[...]` -> `--policy.orbit.views=[...]`."""
+    """`--orbit.lambda=16` -> `--policy.orbit.lambda_=16`; `--orbit.X=v` -> `--policy.orbit.X=v`."""
     out = []
     for a in args:
         if a.startswith("--orbit."):
-            name, sep, value = a[len("--orbit."):].partition("=")
+            name, sep, value = a[len("--orbit.") :].partition("=")
             name = "lambda_" if name == "lambda" else name
             a = f"--policy.orbit.{name}{sep}{value}"
         out.append(a)
@@ -69,10 +69,14 @@ def check_orbit_args(args: Sequence[str]) -> None:
     if views is not None:
         unknown = [v for v in parse_list(views) if v not in VIEWS]
         if unknown:
-            raise SystemExit(f"error: unknown view(s) {unknown} in --orbit.views; known views are {list(VIEWS)}.")
+            raise SystemExit(
+                f"error: unknown view(s) {unknown} in --orbit.views; known views are {list(VIEWS)}."
+            )
     canonical = flag_value(args, "policy.orbit.canonical")
     if canonical is not None and canonical not in VIEWS:
-        raise SystemExit(f"error: unknown view {canonical!r} in --orbit.canonical; known views are {list(VIEWS)}.")
+        raise SystemExit(
+            f"error: unknown view {canonical!r} in --orbit.canonical; known views are {list(VIEWS)}."
+        )
     mode = flag_value(args, "policy.orbit.mode")
     if mode is not None and mode not in MODES:
         raise SystemExit(f"error: unknown --orbit.mode={mode!r}; expected one of {list(MODES)}.")

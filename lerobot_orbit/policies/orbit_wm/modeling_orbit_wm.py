@@ -35,8 +35,12 @@ def build_encoder(config: OrbitWMConfig) -> FrozenEncoder:
     if config.encoder == "keypoints":
         return make_encoder("keypoints", env_key=OBS_ENV_STATE, state_key=OBS_STATE)
     return make_encoder(
-        config.encoder, camera_key=config.camera_key, name_or_path=config.encoder_name_or_path,
-        image_size=config.image_size, pooling=config.pooling, layer=config.encoder_layer,
+        config.encoder,
+        camera_key=config.camera_key,
+        name_or_path=config.encoder_name_or_path,
+        image_size=config.image_size,
+        pooling=config.pooling,
+        layer=config.encoder_layer,
         dtype=config.encoder_dtype,
     )
 
@@ -56,8 +60,13 @@ class OrbitWMPolicy(PreTrainedPolicy):
         self.cache = load_cache(config.latent_cache) if config.latent_cache else None
         self.action_dim = config.action_feature.shape[0]
         self.predictor = OrbitPredictor(
-            self.encoder.latent_dim, self.action_dim, config.window_points, VIEWS, config.hidden_dim,
-            config.depth, config.activation,
+            self.encoder.latent_dim,
+            self.action_dim,
+            config.window_points,
+            VIEWS,
+            config.hidden_dim,
+            config.depth,
+            config.activation,
         )
         self.register_buffer("window_offsets", torch.tensor(config.window_offsets))
         self.register_buffer("goal_latent", torch.zeros(0))  # set by set_goal; empty = fixed goal pose
@@ -90,8 +99,9 @@ class OrbitWMPolicy(PreTrainedPolicy):
         orbit = self.config.orbit
         a_mean = torch.as_tensor(stats[ACTION]["mean"]).float()
         a_std = torch.as_tensor(stats[ACTION]["std"]).float()
-        s_mean = anchor_state(torch.as_tensor(stats[OBS_STATE]["mean"]).float()[None], self.action_dim,
-                              orbit.action_to_state)[0]
+        s_mean = anchor_state(
+            torch.as_tensor(stats[OBS_STATE]["mean"]).float()[None], self.action_dim, orbit.action_to_state
+        )[0]
         mask = torch.tensor([d not in orbit.exclude_dims for d in range(self.action_dim)]).float()
         abs_mean = a_mean if orbit.stored == "abs" else a_mean + mask * s_mean
         means = {"abs": abs_mean, "rel": abs_mean - mask * s_mean}
@@ -145,8 +155,10 @@ class OrbitWMPolicy(PreTrainedPolicy):
         orbit = self.config.orbit
         missing = [view_key(v) for v in orbit.views if view_key(v) not in batch]
         if missing:
-            raise KeyError(f"batch lacks {missing}: run the orbit_action_views processor step "
-                           "(make_orbit_wm_pre_post_processors adds it).")
+            raise KeyError(
+                f"batch lacks {missing}: run the orbit_action_views processor step "
+                "(make_orbit_wm_pre_post_processors adds it)."
+            )
         z, target, valid = self.training_latents(batch)
         if not valid.any():
             raise ValueError("no sample in this batch has a future frame Delta ahead inside its episode.")
@@ -158,8 +170,15 @@ class OrbitWMPolicy(PreTrainedPolicy):
             teacher = self.teacher[0].to(z.device)
             teacher_predict = lambda v: teacher.predict(z, windows[orbit.views.index(v)], v)  # noqa: E731
         loss, info = orbit_objective(
-            preds.__getitem__, target, orbit.views, orbit.canonical, orbit.mode, orbit.lambda_,
-            orbit.task, orbit.temperature, teacher_predict,
+            preds.__getitem__,
+            target,
+            orbit.views,
+            orbit.canonical,
+            orbit.mode,
+            orbit.lambda_,
+            orbit.task,
+            orbit.temperature,
+            teacher_predict,
         )
         info["valid_fraction"] = float(valid.float().mean())
         if self.training and "rel" in orbit.views:
@@ -197,9 +216,12 @@ class OrbitWMPolicy(PreTrainedPolicy):
         if self._fixed_goal is None or self._fixed_goal.shape[0] != n:
             from lerobot_orbit.pusht import goal_frames  # the simulator is needed only for this default
 
-            frames = goal_frames(self.config.planner.goal_pose, first_frame_state(batch[OBS_STATE]).cpu(),
-                                 self.config)
-            self._fixed_goal = self.encode({k: v.to(self.predictor.latent_mean.device) for k, v in frames.items()})
+            frames = goal_frames(
+                self.config.planner.goal_pose, first_frame_state(batch[OBS_STATE]).cpu(), self.config
+            )
+            self._fixed_goal = self.encode(
+                {k: v.to(self.predictor.latent_mean.device) for k, v in frames.items()}
+            )
         return self._fixed_goal
 
     def planner_config(self):
@@ -222,8 +244,17 @@ class OrbitWMPolicy(PreTrainedPolicy):
         bank = self.window_bank[: int(self.window_bank_count)].cpu() if int(self.window_bank_count) else None
         chunks = []
         for b in range(z.shape[0]):
-            out = plan(predict, z[b].cpu(), goal[b].cpu(), state[b].cpu(), cfg, self.window_offsets.cpu(),
-                       self.action_dim, bank, self._generator)
+            out = plan(
+                predict,
+                z[b].cpu(),
+                goal[b].cpu(),
+                state[b].cpu(),
+                cfg,
+                self.window_offsets.cpu(),
+                self.action_dim,
+                bank,
+                self._generator,
+            )
             chunks.append(window_to_steps(out["window_abs"], self.window_offsets.cpu(), cfg.n_action_steps))
         return torch.stack(chunks).to(state.device)
 

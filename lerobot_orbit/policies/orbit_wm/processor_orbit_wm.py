@@ -26,7 +26,9 @@ def make_orbit_wm_pre_post_processors(
     """The processor pair LeRobot's factory resolves for `--policy.type=orbit_wm`."""
     orbit = config.orbit
     views = OrbitActionViewsStep(
-        views=list(orbit.views), stored=orbit.stored, exclude_dims=list(orbit.exclude_dims),
+        views=list(orbit.views),
+        stored=orbit.stored,
+        exclude_dims=list(orbit.exclude_dims),
         action_to_state=orbit.action_to_state,
     )
     s = make_default_policy_processor_steps(config, dataset_stats)

@@ -137,7 +137,8 @@ def goal25_episode(agent, env, start_state, goal_state, goal_frames, replay, bud
         obs, *_ = env.step(agent.act(env, obs))
         if frames is not None:
             frames.append(env.render())
-    return {"success": reached(env, goal_state), "steps": budget}
+    errors = goal_errors(env, goal_state)
+    return {"success": reached(errors), "steps": budget, **errors}
 
 
 def summarise(episodes: list[dict], decision_ms: list[float], seed: int) -> dict:
@@ -149,8 +150,9 @@ def summarise(episodes: list[dict], decision_ms: list[float], seed: int) -> dict
         "episodes": len(episodes),
         "env_steps": int(sum(e["steps"] for e in episodes)),
     }
-    if "max_coverage" in episodes[0]:
-        out["avg_max_coverage"] = float(np.mean([e["max_coverage"] for e in episodes]))
+    for key in ("max_coverage", "agent_err_px", "block_err_px", "angle_err_rad"):
+        if key in episodes[0]:
+            out[f"avg_{key}"] = float(np.mean([e[key] for e in episodes]))
     return out
 
 

@@ -11,6 +11,8 @@ import logging
 import time
 from pathlib import Path
 
+from tqdm import tqdm
+
 from lerobot_orbit.cli import ablate, audit, plan_eval
 from lerobot_orbit.cli.common import setup_logging
 from lerobot_orbit.cli.encode import DatasetArgs
@@ -30,7 +32,9 @@ def ensure_dataset(root: Path, episodes: int, seed: int) -> dict:
         print(f"reusing the dataset at {root}")
         meta = root / "meta" / "orbit_collect.json"
         return json.loads(meta.read_text())["summary"] if meta.is_file() else {}
-    summary = summarize(collect("local/pusht_orbit_demo", root, episodes, seed))
+    with tqdm(total=episodes, desc="collect", unit="ep") as bar:
+        stats = collect("local/pusht_orbit_demo", root, episodes, seed, on_episode=lambda s: bar.update(1))
+    summary = summarize(stats)
     (root / "meta" / "orbit_collect.json").write_text(json.dumps({"summary": summary}, indent=2))
     print(json.dumps(summary, indent=2))
     return summary

@@ -130,3 +130,24 @@ def test_keypoint_policy_requires_environment_state():
     cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (2,))}
     with pytest.raises(ValueError, match="environment_state"):
         OrbitWMPolicy(cfg)
+
+
+def test_policy_reads_latents_from_the_cache(tiny_dataset, tmp_path, policy_and_batch):
+    from lerobot_orbit.encode import encode_dataset
+    from lerobot_orbit.encoders import KeypointEncoder
+
+    ds = open_dataset("local/pusht_tiny", tiny_dataset)
+    cache, _ = encode_dataset(ds, KeypointEncoder(), tmp_path)
+    cfg = OrbitWMConfig(device="cpu", hidden_dim=64, latent_cache=str(cache.path))
+    cached = make_policy(cfg, ds_meta=ds.meta)
+    direct, pre, batch = policy_and_batch
+    processed = pre(batch)
+    z_c, y_c, valid_c = cached.training_latents(processed)
+    z_d, y_d, valid_d = direct.training_latents(processed)
+    assert_close(valid_c, valid_d)
+    assert_close(cached.predictor.latent_mean, cache.mean)
+    # same raw latents, centred with the cache mean instead of the stats-derived mean
+    assert_close(cached.predictor.embed(cache.latents[processed["index"].long()]), z_c)
+    raw = cached.encoder({k: processed[k][:, 0] for k in cached.encoder.input_keys})
+    assert_close(cache.latents[processed["index"].long()], raw)
+    del y_c, y_d, z_d

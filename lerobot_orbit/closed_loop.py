@@ -100,14 +100,22 @@ def obs_type_for(agent) -> str:
     return "pixels_agent_pos" if getattr(agent, "camera_key", None) else "environment_state_agent_pos"
 
 
-def reached(env, goal_state: np.ndarray) -> bool:
-    """DINO-WM's success: agent and block xy within 20 px, block angle within pi/9."""
+def goal_errors(env, goal_state: np.ndarray) -> dict[str, float]:
+    """Agent and block position errors (px) and block angle error (rad) to a goal state."""
     a, b = agent_xy(env), block_pose(env)
-    angle = abs(math.remainder(b[2] - goal_state[4], 2 * math.pi))
+    return {
+        "agent_err_px": float(np.linalg.norm(a - goal_state[:2])),
+        "block_err_px": float(np.linalg.norm(b[:2] - goal_state[2:4])),
+        "angle_err_rad": float(abs(math.remainder(b[2] - goal_state[4], 2 * math.pi))),
+    }
+
+
+def reached(errors: dict[str, float]) -> bool:
+    """DINO-WM's success: agent and block xy within 20 px, block angle within pi/9."""
     return (
-        np.linalg.norm(a - goal_state[:2]) < SUCCESS_XY_PX
-        and np.linalg.norm(b[:2] - goal_state[2:4]) < SUCCESS_XY_PX
-        and angle < SUCCESS_ANGLE
+        errors["agent_err_px"] < SUCCESS_XY_PX
+        and errors["block_err_px"] < SUCCESS_XY_PX
+        and errors["angle_err_rad"] < SUCCESS_ANGLE
     )
 
 
@@ -127,7 +135,7 @@ def fixed_goal_episode(agent, env, seed: int, max_steps: int, frames: list | Non
 
 
 def goal25_episode(agent, env, start_state, goal_state, goal_frames, replay, budget, frames=None) -> dict:
-    obs, _ = env.reset(seed=0, options={"reset_to_state": start_state})
+    obs, _ = env.reset(seed=0, options={"reset_to_state": reset_request(start_state)})
     if isinstance(agent, ReplayAgent):
         agent.reset(actions=replay)
         budget = len(replay)

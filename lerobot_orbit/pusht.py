@@ -17,6 +17,7 @@ import torch
 ENV_ID = "gym_pusht/PushT-v0"
 WORKSPACE = 512.0
 TASK = "Push the T-shaped block onto the T-shaped target."
+GOAL_AGENT_XY = (30.0, 30.0)
 
 
 def make_env(obs_type: str = "pixels_agent_pos", image_size: int = 96, max_episode_steps: int = 300):
@@ -101,7 +102,7 @@ class ScriptedPusher:
 
 
 def goal_frames(goal_pose, state: torch.Tensor, config) -> dict[str, torch.Tensor]:
-    """Goal observation frames for a batch: the block at `goal_pose`, the agent where it is now.
+    """Goal observation frames for a batch: the block at `goal_pose`, the agent in a corner.
 
     Built by setting the simulator to that state and reading what the encoder reads: keypoints
     and agent xy, and the rendered camera frame for vision encoders.
@@ -112,8 +113,9 @@ def goal_frames(goal_pose, state: torch.Tensor, config) -> dict[str, torch.Tenso
         "observation.state": [],
         config.camera_key: [],
     }
-    for s in state.reshape(-1, state.shape[-1]).numpy():
-        obs, _ = env.reset(seed=0, options={"reset_to_state": [s[0], s[1], *goal_pose]})
+    request = reset_request([*GOAL_AGENT_XY, *goal_pose])  # agent in a corner, clear of the block
+    for _ in range(state.reshape(-1, state.shape[-1]).shape[0]):
+        obs, _ = env.reset(seed=0, options={"reset_to_state": request})
         out["observation.environment_state"].append(torch.from_numpy(keypoints(env)))
         out["observation.state"].append(torch.from_numpy(agent_xy(env)))
         out[config.camera_key].append(torch.from_numpy(obs["pixels"]).permute(2, 0, 1).float() / 255.0)
@@ -152,3 +154,19 @@ def pose_from_keypoints(kp: np.ndarray) -> np.ndarray:
 def state_from_frame(agent: np.ndarray, kp: np.ndarray) -> np.ndarray:
     """(5,) simulator state from a dataset frame's agent xy and keypoints."""
     return np.concatenate([np.asarray(agent, dtype=np.float64), pose_from_keypoints(kp)])
+
+
+BLOCK_COG = np.array([0.0, 45.0])  # the T's centre of gravity in its body frame (gym-pusht add_tee)
+
+
+def reset_request(state: np.ndarray) -> list[float]:
+    """The `reset_to_state` request that lands the block at `state`'s pose.
+
+    gym-pusht sets the block position, then the angle, and pymunk rotates about the centre of
+    gravity, which moves the body origin; the request is shifted so the rotation lands it on the
+    wanted pose. `state` is (agent x, agent y, block x, block y, angle).
+    """
+    theta = float(state[4])
+    rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+    xy = np.asarray(state[2:4], dtype=np.float64) - BLOCK_COG + rot @ BLOCK_COG
+    return [float(state[0]), float(state[1]), float(xy[0]), float(xy[1]), theta]

@@ -94,3 +94,14 @@ def test_hub_id_offline_names_the_root_flag(tmp_path):
         timeout=120,
     )
     assert proc.returncode != 0 and "--dataset.root" in proc.stderr
+
+
+def test_reset_request_lands_the_block_on_the_pose():
+    from lerobot_orbit.pusht import block_pose, reset_request
+
+    env = make_env("state")
+    for seed in range(3):
+        env.reset(seed=seed)
+        want = sim_state(env)
+        env.reset(seed=0, options={"reset_to_state": reset_request(want)})
+        np.testing.assert_allclose(block_pose(env), want[2:], atol=1e-3)

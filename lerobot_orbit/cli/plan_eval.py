@@ -183,39 +183,23 @@ def run(cfg: PlanEvalConfig) -> dict:
 
 
 def markdown(results: dict) -> str:
+    """One table per protocol; goal25 adds the final goal errors, which separate rows at 0 success."""
     parts = []
     for protocol, models in results.items():
+        extra = (
+            ["avg_max_coverage"]
+            if protocol == "fixed_goal"
+            else ["avg_block_err_px", "avg_angle_err_rad", "avg_agent_err_px"]
+        )
         rows = [
-            [
-                m,
-                nt,
-                f"{r['success']:.2f}",
-                "[{:.2f}, {:.2f}]".format(*r["success_ci"]),
-                f"{r.get('avg_max_coverage', float('nan')):.3f}",
-                f"{r['decision_ms']:.2f}",
-                str(r["episodes"]),
-                str(r["env_steps"]),
-            ]
+            [m, nt, f"{r['success']:.2f}", "[{:.2f}, {:.2f}]".format(*r["success_ci"])]
+            + [f"{r[k]:.3f}" for k in extra]
+            + [f"{r['decision_ms']:.2f}", str(r["episodes"]), str(r["env_steps"])]
             for m, per in models.items()
             for nt, r in per.items()
         ]
-        parts += [
-            f"### {protocol}",
-            table(
-                [
-                    "model",
-                    "notation",
-                    "success",
-                    "95% CI",
-                    "avg max coverage",
-                    "decision ms",
-                    "episodes",
-                    "env steps",
-                ],
-                rows,
-            ),
-            "",
-        ]
+        header = ["model", "notation", "success", "95% CI", *[k.removeprefix("avg_") for k in extra]]
+        parts += [f"### {protocol}", table([*header, "decision ms", "episodes", "env steps"], rows), ""]
     return "\n".join(parts)
 
 

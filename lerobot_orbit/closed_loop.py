@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from lerobot_orbit.metrics import bootstrap_ci
-from lerobot_orbit.pusht import agent_xy, block_pose, keypoints
+from lerobot_orbit.pusht import agent_xy, block_pose, keypoints, reset_request
 
 SUCCESS_XY_PX = 20.0
 SUCCESS_ANGLE = math.pi / 9

@@ -222,36 +222,36 @@ def bar_with_err(ax, xs, means, stds, width, offset, color, name):
     ax.bar(np.arange(len(xs)) + offset, means, width, yerr=stds, color=color, label=name, capsize=3)
 
 
+def grouped_bars(ax, models: dict, specs: tuple) -> None:
+    """Two bars per model, one per (metric key, offset, colour, legend name) in `specs`."""
+    names = list(models)
+    for key, off, color, nm in specs:
+        bar_with_err(
+            ax,
+            names,
+            [models[m][key]["mean"] for m in names],
+            [models[m][key]["std"] for m in names],
+            0.4,
+            off,
+            color,
+            nm,
+        )
+
+
 def figure_main(models: dict, path: Path) -> Path:
     """Left: rank per view; right: agreement mean and worst, per model."""
     names = list(models)
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4))
-    for key, off, color, nm in (
-        ("rank_canon", -0.2, "#1f77b4", "abs (canonical)"),
-        ("rank_heldout", 0.2, "#d62728", "rel (held out)"),
-    ):
-        bar_with_err(
-            a,
-            names,
-            [models[m][key]["mean"] for m in names],
-            [models[m][key]["std"] for m in names],
-            0.4,
-            off,
-            color,
-            nm,
-        )
+    grouped_bars(
+        a,
+        models,
+        (
+            ("rank_canon", -0.2, "#1f77b4", "abs (canonical)"),
+            ("rank_heldout", 0.2, "#d62728", "rel (held out)"),
+        ),
+    )
     a.set_ylabel("retrieval mean rank (lower is better)")
-    for key, off, color, nm in (("cos_mean", -0.2, GREEN, "mean"), ("cos_worst", 0.2, ORANGE, "worst")):
-        bar_with_err(
-            b,
-            names,
-            [models[m][key]["mean"] for m in names],
-            [models[m][key]["std"] for m in names],
-            0.4,
-            off,
-            color,
-            nm,
-        )
+    grouped_bars(b, models, (("cos_mean", -0.2, GREEN, "mean"), ("cos_worst", 0.2, ORANGE, "worst")))
     b.axhline(0, color="k", lw=0.6)
     b.set_ylabel("cross-view cosine")
     for ax in (a, b):

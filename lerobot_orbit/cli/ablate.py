@@ -33,6 +33,7 @@ from lerobot_orbit.cli.common import (
     WandbArgs,
     parse,
     run_metadata,
+    run_or_exit,
     seed_everything,
     setup_logging,
     wandb_cell,
@@ -289,10 +290,7 @@ def log_wandb(cfg: AblateConfig, results: dict, figs: list[Path]) -> None:
 def main(argv=None) -> None:
     setup_logging()
     cfg = parse(AblateConfig, argv)
-    try:
-        results = run(cfg)
-    except (FileNotFoundError, RuntimeError, KeyError, ValueError) as e:
-        raise SystemExit(f"error: {e}") from e
+    results = run_or_exit(run, cfg)
     print(report.repair_table(results["models"]))
     print(f"\nwrote {Path(cfg.output_dir) / 'results.json'} and report.md ({results['wall_s']} s)")
 

@@ -19,7 +19,7 @@ from tqdm import tqdm
 from lerobot_orbit import report
 from lerobot_orbit.ablate import heldout_chains, load_protocol_data, make_break_table, run_certificate
 from lerobot_orbit.cache import atomic_write, atomic_write_json
-from lerobot_orbit.cli.common import parse, run_metadata, seed_everything, setup_logging
+from lerobot_orbit.cli.common import parse, run_metadata, run_or_exit, seed_everything, setup_logging
 from lerobot_orbit.cli.encode import DatasetArgs
 from lerobot_orbit.data import open_dataset
 from lerobot_orbit.encode import encode_dataset
@@ -141,10 +141,7 @@ def run(cfg: AuditConfig) -> dict:
 def main(argv=None) -> None:
     setup_logging()
     cfg = parse(AuditConfig, argv)
-    try:
-        results = run(cfg)
-    except (FileNotFoundError, RuntimeError, KeyError, ValueError) as e:
-        raise SystemExit(f"error: {e}") from e
+    results = run_or_exit(run, cfg)
     print(report.certificate_table(results["certificate"]))
     print(report.repair_table(results["models"]))
     if results["make_break"]:

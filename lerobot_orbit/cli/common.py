@@ -26,6 +26,17 @@ def parse[T](config_class: type[T], argv: Sequence[str] | None = None) -> T:
     return cfg
 
 
+USER_ERRORS = (FileNotFoundError, FileExistsError, RuntimeError, KeyError, ValueError)
+
+
+def run_or_exit(run, cfg):
+    """`run(cfg)`, turning the errors bad input raises into `error: ...` and exit status 1."""
+    try:
+        return run(cfg)
+    except USER_ERRORS as e:
+        raise SystemExit(f"error: {e}") from e
+
+
 def setup_logging(level: int = logging.INFO) -> None:
     logging.basicConfig(
         level=level, format="%(levelname)s %(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S"

@@ -15,7 +15,7 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from lerobot_orbit.cli.common import parse, setup_logging
+from lerobot_orbit.cli.common import parse, run_or_exit, setup_logging
 from lerobot_orbit.data import open_dataset
 from lerobot_orbit.encode import encode_dataset
 from lerobot_orbit.encoders import FrozenEncoder, make_encoder
@@ -88,10 +88,7 @@ def main(argv=None) -> None:
     setup_logging()
     cfg = parse(EncodeConfig, argv)
     torch.set_grad_enabled(False)
-    try:
-        print(json.dumps(run(cfg), indent=2))
-    except (FileNotFoundError, RuntimeError, KeyError, ValueError) as e:
-        raise SystemExit(f"error: {e}") from e
+    print(json.dumps(run_or_exit(run, cfg), indent=2))
 
 
 if __name__ == "__main__":

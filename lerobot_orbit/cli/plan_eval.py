@@ -21,7 +21,7 @@ from tqdm import tqdm
 
 from lerobot_orbit.cache import atomic_write, atomic_write_json
 from lerobot_orbit.cli.audit import load_orbit_policy
-from lerobot_orbit.cli.common import parse, run_metadata, seed_everything, setup_logging
+from lerobot_orbit.cli.common import parse, run_metadata, run_or_exit, seed_everything, setup_logging
 from lerobot_orbit.cli.encode import DatasetArgs
 from lerobot_orbit.closed_loop import (
     Goal25Pair,
@@ -207,10 +207,7 @@ def main(argv=None) -> None:
     setup_logging()
     cfg = parse(PlanEvalConfig, argv)
     torch.set_grad_enabled(False)
-    try:
-        out = run(cfg)
-    except (FileNotFoundError, RuntimeError, KeyError, ValueError) as e:
-        raise SystemExit(f"error: {e}") from e
+    out = run_or_exit(run, cfg)
     print(markdown({k: v for k, v in out.items() if k != "meta"}))
 
 

@@ -124,7 +124,7 @@ def test_wrapper_trains_a_user_model(mode, lam):
         opt.zero_grad()
         loss.backward()
         opt.step()
-    assert float(loss) < first
+    assert float(loss.detach()) < first
     assert "agreement" in info
     for k in batch:  # the wrapper never mutates the batch
         assert_close(batch[k], before[k])

@@ -151,3 +151,12 @@ def test_policy_reads_latents_from_the_cache(tiny_dataset, tmp_path, policy_and_
     raw = cached.encoder({k: processed[k][:, 0] for k in cached.encoder.input_keys})
     assert_close(cache.latents[processed["index"].long()], raw)
     del y_c, y_d, z_d
+    other = tmp_path / "other"
+    from lerobot_orbit.collect import collect
+
+    collect("local/other", other, num_episodes=1, seed=5, min_steps=60, max_steps=60, use_videos=False)
+    with pytest.raises(ValueError, match="built for a different input"):
+        make_policy(
+            OrbitWMConfig(device="cpu", hidden_dim=64, latent_cache=str(cache.path)),
+            ds_meta=open_dataset("local/other", other).meta,
+        )

@@ -12,6 +12,7 @@ Verbs used by the loss, the metrics and the planner:
 import logging
 from collections import deque
 from dataclasses import replace
+from pathlib import Path
 
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
@@ -51,13 +52,22 @@ class OrbitWMPolicy(PreTrainedPolicy):
     config_class = OrbitWMConfig
     name = "orbit_wm"
 
-    def __init__(self, config: OrbitWMConfig, dataset_stats: dict | None = None, encoder=None, **kwargs):
+    def __init__(
+        self,
+        config: OrbitWMConfig,
+        dataset_stats: dict | None = None,
+        encoder: FrozenEncoder | None = None,
+        dataset_meta=None,
+        **kwargs,
+    ):
         super().__init__(config)
         config.validate_features()
         self.config = config
         # The frozen encoder is kept outside the module tree so checkpoints hold only the predictor.
         self._encoder = [encoder or build_encoder(config)]
-        self.cache = load_cache(config.latent_cache) if config.latent_cache else None
+        self.cache = self.open_cache(config.latent_cache)
+        if self.cache is not None and dataset_meta is not None:
+            self.check_cache(dataset_meta)
         self.action_dim = config.action_feature.shape[0]
         self.predictor = OrbitPredictor(
             self.encoder.latent_dim,
@@ -79,6 +89,29 @@ class OrbitWMPolicy(PreTrainedPolicy):
         self.register_buffer("window_bank", torch.zeros(BANK_SIZE, config.window_points, self.action_dim))
         self.register_buffer("window_bank_count", torch.zeros((), dtype=torch.long))
         self.reset()
+
+    @staticmethod
+    def open_cache(path: str | None):
+        """The latent cache for training; at inference (another machine, no cache) the encoder is used."""
+        if not path:
+            return None
+        if not (Path(path) / "meta.json").is_file():
+            log.warning("latent cache %s not found: latents will be computed by the encoder.", path)
+            return None
+        return load_cache(path)
+
+    def check_cache(self, dataset_meta) -> None:
+        """Refuse a cache built from another dataset or encoder: its indices would mean other frames."""
+        from lerobot_orbit.cache import CacheMismatchError, describe_mismatch
+        from lerobot_orbit.data import dataset_fingerprint
+
+        expected = {"dataset": dataset_fingerprint(dataset_meta), "encoder": self.encoder.fingerprint()}
+        if self.cache.fingerprint != expected:
+            raise CacheMismatchError(
+                f"--policy.latent_cache={self.cache.path} was built for a different input: "
+                f"{describe_mismatch(expected, self.cache.fingerprint)}. Build one for this dataset with "
+                "lerobot-orbit-encode."
+            )
 
     @property
     def encoder(self) -> FrozenEncoder:

@@ -103,7 +103,9 @@ def settings_of(cfg: AblateConfig) -> TrainSettings:
     return TrainSettings(cfg.steps, cfg.batch_size, cfg.lr, cfg.hidden_dim, cfg.depth, cfg.temperature)
 
 
-def montage_rows(dataset, data: ProtocolData, run: dict, rows: int, seed: int) -> tuple[list, dict]:
+def montage_rows(
+    dataset, data: ProtocolData, run: dict, rows: int, seed: int, camera: str = "observation.image"
+) -> tuple[list, dict]:
     """Teacher retrievals on real frames: abs-correct, rel-wrong rows whose miss is another episode."""
     test, teacher = run["tests"][seed], run["trained"][seed]["teacher"]
     got = retrievals(teacher, test)
@@ -116,7 +118,8 @@ def montage_rows(dataset, data: ProtocolData, run: dict, rows: int, seed: int) -
         "abs_correct_rel_wrong": int(len(flip)),
         "of_which_other_episode": int(len(other)),
     }
-    key = dataset.meta.camera_keys[0] if dataset.meta.camera_keys else None
+    cams = dataset.meta.camera_keys
+    key = camera if camera in cams else (cams[0] if cams else None)
     if key is None or rows == 0:
         return [], counts
 
@@ -226,7 +229,9 @@ def run(cfg: AblateConfig) -> dict:
     checkpoints = export_checkpoints(cfg, dataset, data, run_, settings) if cfg.export_checkpoints else {}
     montage, counts = ([], {})
     if "teacher" in cfg.models:
-        montage, counts = montage_rows(dataset, data, run_, cfg.montage_rows, cfg.seeds[0])
+        montage, counts = montage_rows(
+            dataset, data, run_, cfg.montage_rows, cfg.seeds[0], cfg.encoder.camera_key
+        )
     results = {
         "models": run_["models"],
         "make_break": run_["make_break"],

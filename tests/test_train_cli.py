@@ -100,6 +100,39 @@ def test_stock_lerobot_train_discovers_the_plugin(tiny_dataset, tmp_path):
     assert (tmp_path / "run" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
 
 
+def test_accelerate_launch_trains_with_two_cpu_processes(tiny_dataset, tmp_path):
+    """LeRobot's multi-process path: two gloo ranks on CPU, one checkpoint that reloads."""
+    run = tmp_path / "run"
+    proc = run_cli(
+        "accelerate",
+        "launch",
+        "--multi_gpu",
+        "--num_processes=2",
+        "--num_machines=1",
+        "--mixed_precision=no",
+        "--dynamo_backend=no",
+        "-m",
+        "lerobot_orbit.cli.train",
+        "--dataset.repo_id=local/pusht_tiny",
+        f"--dataset.root={tiny_dataset}",
+        f"--output_dir={run}",
+        "--steps=30",
+        "--batch_size=32",
+        "--num_workers=0",
+        "--log_freq=10",
+        "--save_freq=30",
+        "--policy.device=cpu",
+        "--policy.hidden_dim=128",
+        "--seed=0",
+    )
+    log = proc.stdout + proc.stderr
+    assert "Effective batch size: 32 x 2 = 64" in log, log[-3000:]
+    values = losses(log)
+    assert len(values) == 3 and values[-1] < values[0], values
+    policy = OrbitWMPolicy.from_pretrained(str(run / "checkpoints" / "last" / "pretrained_model"))
+    assert policy.config.orbit.lambda_ == 16.0
+
+
 @pytest.mark.parametrize(
     "flag,message",
     [

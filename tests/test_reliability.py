@@ -193,3 +193,50 @@ def test_killed_cache_build_is_detected_and_rebuilt(tmp_path):
 
     cache, hit = get_or_build(tmp_path, {"k": 1}, build)  # the lock of the dead process was released
     assert not hit and float(cache.latents.sum()) == 8.0
+
+
+@pytest.fixture(scope="module")
+def orbit_checkpoint(tiny_dataset, tmp_path_factory) -> Path:
+    from lerobot.policies.factory import make_policy
+
+    from lerobot_orbit.data import open_dataset
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
+
+    path = tmp_path_factory.mktemp("ckpt") / "orbit"
+    ds = open_dataset("local/pusht_tiny", tiny_dataset)
+    make_policy(OrbitWMConfig(device="cpu", hidden_dim=32), ds_meta=ds.meta).save_pretrained(path)
+    return path
+
+
+@pytest.mark.parametrize(
+    "flags,message",
+    [
+        (["--notations=[abs,delta]"], "Unknown view(s) ['delta'] in --notations"),
+        (["--sampler=grid"], "unknown --sampler='grid'"),
+        (["--episodes=0"], "--episodes must be >= 1, got 0"),
+        (["--protocols=[goal50]"], "unknown --protocols ['goal50']"),
+        (["--checkpoints.teacher=NOWHERE"], "no checkpoint at --checkpoints.teacher=NOWHERE"),
+        (["--checkpoints.teacher=ACT"], "--checkpoints.teacher=ACT is a 'act' policy"),
+        (["--num_candidates=3", "--cem_iterations=2"], "1 <= cem_elites <= num_candidates"),
+        (["--protocols=[goal25]", "--dataset.root=NOWHERE"], "--dataset.root=NOWHERE"),
+    ],
+)
+def test_plan_eval_bad_flags_fail_before_any_episode(orbit_checkpoint, tmp_path, flags, message):
+    from lerobot_orbit.cli import plan_eval
+
+    act = tmp_path / "act"
+    act.mkdir()
+    (act / "config.json").write_text('{"type": "act"}')
+    paths = {"NOWHERE": str(tmp_path / "nowhere"), "ACT": str(act)}
+
+    def fill(text: str) -> str:
+        for key, value in paths.items():
+            text = text.replace(key, value)
+        return text
+
+    out = tmp_path / "out"
+    argv = [f"--checkpoints.lambda_16={orbit_checkpoint}", "--episodes=1", *map(fill, flags)]
+    with pytest.raises(SystemExit) as err:
+        plan_eval.main([*argv, f"--output_dir={out}"])
+    assert fill(message) in str(err.value)
+    assert not out.exists()

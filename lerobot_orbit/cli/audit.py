@@ -45,16 +45,16 @@ class AuditConfig:
     seed: int = 0
 
 
-def load_orbit_policy(path: Path):
-    """Load an orbit_wm checkpoint, refusing other policy types with a clear message."""
+def load_orbit_policy(path: Path, flag: str = "--policy_path"):
+    """Load an orbit_wm checkpoint, refusing other policy types with a message naming `flag`."""
     config_file = Path(path) / "config.json"
     if not config_file.is_file():
-        raise FileNotFoundError(f"no checkpoint at --policy_path={path} (missing {config_file}).")
+        raise FileNotFoundError(f"no checkpoint at {flag}={path} (missing {config_file}).")
     policy_type = json.loads(config_file.read_text()).get("type")
     if policy_type != "orbit_wm":
         raise ValueError(
-            f"checkpoint {path} is a {policy_type!r} policy; lerobot-orbit-audit audits orbit_wm "
-            "world models (train one with lerobot-orbit-train)."
+            f"{flag}={path} is a {policy_type!r} policy; this tool needs an orbit_wm world model "
+            "(train one with lerobot-orbit-train)."
         )
     from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
@@ -102,7 +102,8 @@ def run(cfg: AuditConfig) -> dict:
     )
     samples = {"model": [per_sample(policy.predictor, test)]}
     if cfg.reference_path is not None:
-        samples["teacher"] = [per_sample(load_orbit_policy(cfg.reference_path).predictor, test)]
+        reference = load_orbit_policy(cfg.reference_path, "--reference_path")
+        samples["teacher"] = [per_sample(reference.predictor, test)]
     results = {
         "models": {
             "model": {

@@ -34,9 +34,11 @@ from lerobot_orbit.closed_loop import (
     summarise,
 )
 from lerobot_orbit.data import open_dataset, read_columns
+from lerobot_orbit.planner import SAMPLERS
 from lerobot_orbit.protocol import split_episodes
 from lerobot_orbit.pusht import make_env, state_from_frame
 from lerobot_orbit.report import table
+from lerobot_orbit.views import check_view_names
 
 log = logging.getLogger(__name__)
 PROTOCOLS = ("fixed_goal", "goal25")
@@ -145,17 +147,41 @@ def configure(policy, cfg: PlanEvalConfig):
         cfg.n_action_steps,
     )
     p.sampler, p.seed = cfg.sampler, cfg.seed
+    p.__post_init__()  # the checkpoint's planner settings with these overrides must still agree
     return policy
 
 
-def run(cfg: PlanEvalConfig) -> dict:
+def validate(cfg: PlanEvalConfig) -> None:
+    """Refuse bad flags before any checkpoint is loaded or any episode is run."""
     bad = [p for p in cfg.protocols if p not in PROTOCOLS]
     if bad:
         raise ValueError(f"unknown --protocols {bad}; expected a subset of {list(PROTOCOLS)}.")
-    seed_everything(cfg.seed)
-    policies = {name: configure(load_orbit_policy(path), cfg) for name, path in cfg.checkpoints.items()}
-    if not policies:
+    check_view_names(cfg.notations, flag="--notations")
+    if cfg.sampler not in SAMPLERS:
+        raise ValueError(f"unknown --sampler={cfg.sampler!r}; expected one of {list(SAMPLERS)}.")
+    for flag, value, low in (
+        ("--episodes", cfg.episodes, 1),
+        ("--num_candidates", cfg.num_candidates, 2),
+        ("--cem_iterations", cfg.cem_iterations, 0),
+        ("--n_action_steps", cfg.n_action_steps, 1),
+        ("--max_steps", cfg.max_steps, 1),
+        ("--goal_offset", cfg.goal_offset, 1),
+        ("--goal_budget", cfg.goal_budget, 1),
+        ("--videos", cfg.videos, 0),
+    ):
+        if value < low:
+            raise ValueError(f"{flag} must be >= {low}, got {value}.")
+    if not cfg.checkpoints.items():
         raise ValueError("pass at least one checkpoint, e.g. --checkpoints.lambda_16=<folder>.")
+
+
+def run(cfg: PlanEvalConfig) -> dict:
+    validate(cfg)
+    seed_everything(cfg.seed)
+    policies = {
+        name: configure(load_orbit_policy(path, f"--checkpoints.{name}"), cfg)
+        for name, path in cfg.checkpoints.items()
+    }
     pairs = goal25_pairs(cfg) if "goal25" in cfg.protocols else []
     results: dict = {}
     for protocol in cfg.protocols:

@@ -187,7 +187,9 @@ def markdown_report(results: dict) -> str:
         "## Admissibility certificate",
         certificate_table(results["certificate"]),
         "",
-        "## Orbit dispersion of the teacher (paper Table 2)",
+        "## Orbit dispersion of the "
+        + ("teacher" if "teacher" in results["models"] else "audited model")
+        + " (paper Table 2)",
         gap_table(results["models"]),
         "",
         "## Repair (paper Table 3)",

@@ -95,7 +95,8 @@ def test_audit_a_checkpoint_against_the_teacher(ablated, tiny_dataset, tmp_path)
     res = load(tmp_path / "results.json")
     assert res["make_break"]["model"]["verdict"] in ("MAKE", "BREAK")
     assert res["models"]["model"]["cos_worst"]["mean"] <= res["models"]["model"]["cos_mean"]["mean"]
-    assert (tmp_path / "report.md").is_file()
+    report = (tmp_path / "report.md").read_text()
+    assert "## Orbit dispersion of the audited model" in report and "## Make/break" in report
 
 
 def test_audit_refuses_another_policy_type(tmp_path, tiny_dataset):

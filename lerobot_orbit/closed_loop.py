@@ -78,6 +78,23 @@ class RandomAgent:
         return self.target
 
 
+class HoldAgent:
+    """Holds the agent where the episode starts: the no-op floor a planner has to beat."""
+
+    camera_key = None
+
+    def __init__(self):
+        self.target, self.decision_ms = None, []
+
+    def reset(self, goal_frames=None) -> None:
+        self.target = None
+
+    def act(self, env, obs) -> np.ndarray:
+        if self.target is None:
+            self.target = agent_xy(env).astype(np.float32)
+        return self.target
+
+
 class ReplayAgent:
     """Replays the dataset's actions (the goal25 oracle)."""
 

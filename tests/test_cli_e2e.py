@@ -133,6 +133,7 @@ def test_plan_eval_smoke_and_determinism(ablated, tiny_dataset, tmp_path):
                 assert {"success", "success_ci", "decision_ms", "episodes"} <= set(row)
                 assert row["decision_ms"] > 0
     assert x["goal25"]["replay"]["abs"]["episodes"] == 2 and "random" in x["fixed_goal"]
+    assert x["goal25"]["hold"]["abs"]["episodes"] == 2 and "hold" in x["fixed_goal"]
 
     def strip(r):  # decision times differ run to run; outcomes must not (rendering GIFs aside, to 1e-9)
         return {

@@ -105,3 +105,16 @@ def test_reset_request_lands_the_block_on_the_pose():
         want = sim_state(env)
         env.reset(seed=0, options={"reset_to_state": reset_request(want)})
         np.testing.assert_allclose(block_pose(env), want[2:], atol=1e-3)
+
+
+def test_hold_baseline_leaves_agent_and_block_where_they_start():
+    from lerobot_orbit.closed_loop import HoldAgent, goal25_episode
+
+    env = make_env("environment_state_agent_pos")
+    env.reset(seed=1)
+    start = sim_state(env)
+    goal = start + np.array([30.0, 0.0, 40.0, 0.0, 0.5])
+    out = goal25_episode(HoldAgent(), env, start, goal, goal_frames=None, replay=None, budget=15)
+    assert abs(out["agent_err_px"] - 30.0) < 1.0
+    assert abs(out["block_err_px"] - 40.0) < 1.0 and abs(out["angle_err_rad"] - 0.5) < 0.02
+    assert not out["success"]

@@ -4,8 +4,9 @@
         --checkpoints.lambda_16=outputs/ablate/checkpoints/lambda_16 \\
         --dataset.root=outputs/data/pusht_orbit --output_dir=outputs/plan_eval
 
-Rows: each checkpoint planning in `abs` and in `rel`, plus a random policy and (goal25) the
-replay of the dataset actions. Writes results.json shaped
+Rows: each checkpoint planning in `abs` and in `rel`, plus two baselines, a random policy and
+`hold` (the agent stays where it starts: the no-op floor), and (goal25) the replay of the
+dataset actions (the oracle). Writes results.json shaped
 {PROTOCOL: {MODEL: {NOTATION: {"success", "success_ci", "decision_ms", "episodes"}}}} and a
 markdown table; `--videos=N` saves the first N episodes of each row as GIFs.
 """
@@ -25,6 +26,7 @@ from lerobot_orbit.cli.common import parse, run_metadata, run_or_exit, seed_ever
 from lerobot_orbit.cli.encode import DatasetArgs
 from lerobot_orbit.closed_loop import (
     Goal25Pair,
+    HoldAgent,
     PlannerAgent,
     RandomAgent,
     ReplayAgent,
@@ -187,6 +189,7 @@ def run(cfg: PlanEvalConfig) -> dict:
     for protocol in cfg.protocols:
         rows = [(m, nt, PlannerAgent(p, nt)) for m, p in policies.items() for nt in cfg.notations]
         rows.append(("random", "abs", RandomAgent(cfg.seed)))
+        rows.append(("hold", "abs", HoldAgent()))
         if protocol == "goal25":
             rows.append(("replay", "abs", ReplayAgent()))
         total = sum(cfg.episodes if protocol == "fixed_goal" else len(pairs) for _ in rows)

@@ -68,14 +68,14 @@ def bad_datasets(tmp_path_factory):
         ("short", ["lerobot-orbit-ablate", "--n_train=10", "--n_test=32"], "not enough pairs"),
         ("short", ["lerobot-orbit-encode", "--encoder.name=pixels"], "Unknown encoder 'pixels'"),
         (
-            "no_state",
+            "short",
             [
                 "lerobot-orbit-train",
                 "--steps=1",
                 "--policy.encoder=ijepa",
                 "--policy.camera_key=observation.imag",
             ],
-            "observation.state",
+            "error: camera 'observation.imag' is not an image feature",
         ),
     ],
 )
@@ -99,6 +99,7 @@ def test_bad_dataset_input_is_named(bad_datasets, tmp_path, case, args, message)
     )
     assert proc.returncode != 0
     assert message in proc.stderr + proc.stdout, (proc.stdout[-2000:], proc.stderr[-3000:])
+    assert "Traceback" not in proc.stderr.split("Creating dataset")[-1]  # a message, not a crash
 
 
 def test_short_episodes_are_skipped_with_a_count(caplog):

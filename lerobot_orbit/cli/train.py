@@ -124,11 +124,15 @@ def main(argv: Sequence[str] | None = None) -> None:
     from lerobot.utils.import_utils import register_third_party_plugins
 
     import lerobot_policy_orbit  # noqa: F401  (registers orbit_wm even without plugin discovery)
+    from lerobot_orbit.errors import OrbitInputError
 
     register_third_party_plugins()
     logging.getLogger(__name__).info("lerobot-train %s", " ".join(args))
     sys.argv = [sys.argv[0], *args]
-    train()
+    try:
+        train()
+    except OrbitInputError as e:  # bad input found once LeRobot has read the dataset's features
+        raise SystemExit(f"error: {e}") from e
 
 
 if __name__ == "__main__":

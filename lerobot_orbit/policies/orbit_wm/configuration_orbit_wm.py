@@ -6,6 +6,7 @@ from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 
 from lerobot_orbit.encoders import ENCODERS, POOLINGS
+from lerobot_orbit.errors import OrbitInputError
 from lerobot_orbit.loss import TASKS, check_mode
 from lerobot_orbit.planner import PlannerConfig
 from lerobot_orbit.views import check_view_names, window_indices
@@ -147,19 +148,19 @@ class OrbitWMConfig(PreTrainedConfig):
 
     def validate_features(self) -> None:
         if self.action_feature is None:
-            raise ValueError("orbit_wm needs an 'action' output feature.")
+            raise OrbitInputError("orbit_wm needs an 'action' output feature.")
         if self.robot_state_feature is None:
-            raise ValueError(
+            raise OrbitInputError(
                 "orbit_wm needs 'observation.state' to write actions relative to the state; the dataset "
                 f"features are {sorted(self.input_features)}."
             )
         if self.encoder == "keypoints" and self.env_state_feature is None:
-            raise ValueError(
+            raise OrbitInputError(
                 "encoder 'keypoints' needs 'observation.environment_state'; pick a vision encoder "
                 "(--policy.encoder=ijepa) for datasets without it."
             )
         if self.encoder != "keypoints" and self.camera_key not in self.image_features:
-            raise ValueError(
+            raise OrbitInputError(
                 f"camera {self.camera_key!r} is not an image feature of the dataset "
                 f"({sorted(self.image_features)}); pass --policy.camera_key."
             )

@@ -99,7 +99,7 @@ def test_bad_dataset_input_is_named(bad_datasets, tmp_path, case, args, message)
     )
     assert proc.returncode != 0
     assert message in proc.stderr + proc.stdout, (proc.stdout[-2000:], proc.stderr[-3000:])
-    assert "Traceback" not in proc.stderr.split("Creating dataset")[-1]  # a message, not a crash
+    assert proc.stderr.strip().splitlines()[-1].startswith("error: ")  # a message, not a crash
 
 
 def test_short_episodes_are_skipped_with_a_count(caplog):

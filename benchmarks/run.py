@@ -36,7 +36,7 @@ def timeit(fn, repeat: int = 5, warmup: int = 1) -> float:
 
 
 def synthetic_pairs(n: int, seed: int = 0):
-    from lerobot_orbit.protocol import Pairs
+    from lerobot_orbit.audit.protocol import Pairs
 
     g = torch.Generator().manual_seed(seed)
     state = torch.rand(n, 2, generator=g) * 512
@@ -54,9 +54,9 @@ def synthetic_pairs(n: int, seed: int = 0):
 def bench_encoding(root: Path) -> dict:
     from transformers import IJepaConfig
 
-    from lerobot_orbit.data import iter_frames, open_dataset
-    from lerobot_orbit.encode import encode_dataset
-    from lerobot_orbit.encoders import HFVisionEncoder, KeypointEncoder
+    from lerobot_orbit.datasets.reading import iter_frames, open_dataset
+    from lerobot_orbit.latents.encode import encode_dataset
+    from lerobot_orbit.latents.encoders import HFVisionEncoder, KeypointEncoder
 
     ds = open_dataset("local/bench", root)
     out = {}
@@ -111,10 +111,10 @@ def bench_encoding(root: Path) -> dict:
 
 
 def bench_training() -> dict:
-    from lerobot_orbit.ablate import HEADLINE_MODELS, train_models
-    from lerobot_orbit.loss import orbit_consistency_loss
-    from lerobot_orbit.protocol import TrainSettings, new_predictor
-    from lerobot_orbit.views import to_view
+    from lerobot_orbit.audit.experiments import HEADLINE_MODELS, train_models
+    from lerobot_orbit.audit.protocol import TrainSettings, new_predictor
+    from lerobot_orbit.core.loss import orbit_consistency_loss
+    from lerobot_orbit.core.views import to_view
 
     pairs = synthetic_pairs(1584)
     train = pairs.take(np.arange(1200))
@@ -146,9 +146,9 @@ def bench_training() -> dict:
 
 
 def bench_planning() -> dict:
-    from lerobot_orbit.planner import PlannerConfig, plan, score_candidates
-    from lerobot_orbit.protocol import TrainSettings, new_predictor
-    from lerobot_orbit.views import to_view
+    from lerobot_orbit.audit.protocol import TrainSettings, new_predictor
+    from lerobot_orbit.core.views import to_view
+    from lerobot_orbit.planning.planner import PlannerConfig, plan, score_candidates
 
     pairs = synthetic_pairs(1200)
     model = new_predictor(pairs, TrainSettings(), 0).eval()
@@ -181,12 +181,12 @@ def bench_planning() -> dict:
 
 
 def bench_closed_loop(root: Path, out: Path) -> dict:
-    from lerobot_orbit.ablate import export_policy
+    from lerobot_orbit.audit.experiments import export_policy
+    from lerobot_orbit.audit.protocol import TrainSettings, train_predictor
     from lerobot_orbit.cli.audit import load_orbit_policy
-    from lerobot_orbit.closed_loop import PlannerAgent, RandomAgent, fixed_goal_episode
-    from lerobot_orbit.data import open_dataset
-    from lerobot_orbit.protocol import TrainSettings, train_predictor
-    from lerobot_orbit.pusht import make_env
+    from lerobot_orbit.datasets.reading import open_dataset
+    from lerobot_orbit.envs.pusht.closed_loop import PlannerAgent, RandomAgent, fixed_goal_episode
+    from lerobot_orbit.envs.pusht.sim import make_env
 
     pairs = synthetic_pairs(1200)
     settings = TrainSettings(steps=50)
@@ -335,7 +335,7 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     root = out / "data" / "bench"
     if not (root / "meta" / "info.json").is_file():
-        from lerobot_orbit.collect import collect
+        from lerobot_orbit.envs.pusht.collect import collect
 
         collect("local/bench", root, num_episodes=10, seed=0, use_videos=True, overwrite=True)
     torch.manual_seed(0)

@@ -5,5 +5,5 @@ module of the same name; importing the policy configuration registers `orbit_wm`
 `PreTrainedConfig` and the processor steps with `ProcessorStepRegistry`.
 """
 
+from lerobot_orbit.core.processor import OrbitAbsoluteActionsStep, OrbitActionViewsStep  # noqa: F401
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig  # noqa: F401
-from lerobot_orbit.processor import OrbitAbsoluteActionsStep, OrbitActionViewsStep  # noqa: F401

@@ -16,7 +16,7 @@ from tqdm import tqdm
 from lerobot_orbit.cli import ablate, audit, plan_eval
 from lerobot_orbit.cli.common import setup_logging
 from lerobot_orbit.cli.encode import DatasetArgs
-from lerobot_orbit.collect import collect, summarize
+from lerobot_orbit.envs.pusht.collect import collect, summarize
 
 
 def step(name: str, fn):

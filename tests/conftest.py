@@ -18,7 +18,7 @@ logging.getLogger("lerobot").setLevel(logging.WARNING)
 @pytest.fixture(scope="session")
 def tiny_dataset(tmp_path_factory) -> Path:
     """8 scripted episodes of 100-120 steps, images stored as PNG (fast to decode in tests)."""
-    from lerobot_orbit.collect import collect
+    from lerobot_orbit.envs.pusht.collect import collect
 
     root = tmp_path_factory.mktemp("data") / "pusht_tiny"
     collect("local/pusht_tiny", root, num_episodes=8, seed=0, min_steps=100, max_steps=120, use_videos=False)

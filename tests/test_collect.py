@@ -7,9 +7,9 @@ import pytest
 from conftest import BIN, REPO, run_cli
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_orbit.collect import collect, summarize
-from lerobot_orbit.data import open_dataset, read_columns
-from lerobot_orbit.pusht import keypoints, make_env, pose_from_keypoints, sim_state
+from lerobot_orbit.datasets.reading import open_dataset, read_columns
+from lerobot_orbit.envs.pusht.collect import collect, summarize
+from lerobot_orbit.envs.pusht.sim import keypoints, make_env, pose_from_keypoints, sim_state
 
 
 def test_dataset_loads_with_stock_lerobot(tiny_dataset):
@@ -97,7 +97,7 @@ def test_hub_id_offline_names_the_root_flag(tmp_path):
 
 
 def test_reset_request_lands_the_block_on_the_pose():
-    from lerobot_orbit.pusht import block_pose, reset_request
+    from lerobot_orbit.envs.pusht.sim import block_pose, reset_request
 
     env = make_env("state")
     for seed in range(3):
@@ -108,7 +108,7 @@ def test_reset_request_lands_the_block_on_the_pose():
 
 
 def test_hold_baseline_leaves_agent_and_block_where_they_start():
-    from lerobot_orbit.closed_loop import HoldAgent, goal25_episode
+    from lerobot_orbit.envs.pusht.closed_loop import HoldAgent, goal25_episode
 
     env = make_env("environment_state_agent_pos")
     env.reset(seed=1)

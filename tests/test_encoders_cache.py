@@ -7,10 +7,10 @@ import torch
 from torch.testing import assert_close
 from transformers import Dinov2Config, IJepaConfig
 
-from lerobot_orbit.cache import CacheMismatchError, get_or_build, load_cache
-from lerobot_orbit.data import open_dataset
-from lerobot_orbit.encode import cache_fingerprint, encode_dataset
-from lerobot_orbit.encoders import HFVisionEncoder, KeypointEncoder, pool_tokens
+from lerobot_orbit.datasets.reading import open_dataset
+from lerobot_orbit.latents.cache import CacheMismatchError, get_or_build, load_cache
+from lerobot_orbit.latents.encode import cache_fingerprint, encode_dataset
+from lerobot_orbit.latents.encoders import HFVisionEncoder, KeypointEncoder, pool_tokens
 
 
 def tiny_ijepa():

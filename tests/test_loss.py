@@ -6,7 +6,7 @@ from hypothesis import strategies as st
 from torch import nn
 from torch.testing import assert_close
 
-from lerobot_orbit.loss import (
+from lerobot_orbit.core.loss import (
     OrbitLoss,
     info_nce,
     orbit_consistency_loss,
@@ -14,7 +14,7 @@ from lerobot_orbit.loss import (
     orbit_objective,
     pairwise_disagreement,
 )
-from lerobot_orbit.views import make_views
+from lerobot_orbit.core.views import make_views
 
 
 def unit(*shape, seed=0):

@@ -4,8 +4,8 @@ import torch
 import torch.nn.functional as F
 from torch.testing import assert_close
 
-from lerobot_orbit.certificate import certify, ridge_fit_r2, summarise_window, verdict
-from lerobot_orbit.metrics import (
+from lerobot_orbit.audit.certificate import certify, ridge_fit_r2, summarise_window, verdict
+from lerobot_orbit.audit.metrics import (
     action_selection,
     agreement_stats,
     bootstrap_ci,
@@ -15,7 +15,7 @@ from lerobot_orbit.metrics import (
     retrieval_ranks,
     rollout_agreement,
 )
-from lerobot_orbit.views import to_view
+from lerobot_orbit.core.views import to_view
 
 
 def test_retrieval_ranks_hand_case():

@@ -5,8 +5,14 @@ import torch
 import torch.nn.functional as F
 from torch.testing import assert_close
 
-from lerobot_orbit.planner import PlannerConfig, interpolate_window, plan, score_candidates, window_to_steps
-from lerobot_orbit.views import from_view, to_view
+from lerobot_orbit.core.views import from_view, to_view
+from lerobot_orbit.planning.planner import (
+    PlannerConfig,
+    interpolate_window,
+    plan,
+    score_candidates,
+    window_to_steps,
+)
 
 OFFSETS = torch.tensor([0, 3, 5, 8, 10, 13, 16, 18, 21, 23, 26, 29, 31, 34, 36, 39])
 

@@ -5,8 +5,8 @@ from lerobot.policies.factory import make_policy, make_pre_post_processors
 from torch.testing import assert_close
 from transformers import IJepaConfig
 
-from lerobot_orbit.data import open_dataset
-from lerobot_orbit.encoders import HFVisionEncoder
+from lerobot_orbit.datasets.reading import open_dataset
+from lerobot_orbit.latents.encoders import HFVisionEncoder
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
 from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
@@ -133,8 +133,8 @@ def test_keypoint_policy_requires_environment_state():
 
 
 def test_policy_reads_latents_from_the_cache(tiny_dataset, tmp_path, policy_and_batch):
-    from lerobot_orbit.encode import encode_dataset
-    from lerobot_orbit.encoders import KeypointEncoder
+    from lerobot_orbit.latents.encode import encode_dataset
+    from lerobot_orbit.latents.encoders import KeypointEncoder
 
     ds = open_dataset("local/pusht_tiny", tiny_dataset)
     cache, _ = encode_dataset(ds, KeypointEncoder(), tmp_path)
@@ -152,7 +152,7 @@ def test_policy_reads_latents_from_the_cache(tiny_dataset, tmp_path, policy_and_
     assert_close(cache.latents[processed["index"].long()], raw)
     del y_c, y_d, z_d
     other = tmp_path / "other"
-    from lerobot_orbit.collect import collect
+    from lerobot_orbit.envs.pusht.collect import collect
 
     collect("local/other", other, num_episodes=1, seed=5, min_steps=60, max_steps=60, use_videos=False)
     with pytest.raises(ValueError, match="built for a different input"):

@@ -7,8 +7,8 @@ from lerobot.processor import DataProcessorPipeline
 from lerobot.processor.converters import batch_to_transition, create_transition, transition_to_batch
 from torch.testing import assert_close
 
-from lerobot_orbit.processor import OrbitAbsoluteActionsStep, OrbitActionViewsStep, attach_anchor
-from lerobot_orbit.views import to_view
+from lerobot_orbit.core.processor import OrbitAbsoluteActionsStep, OrbitActionViewsStep, attach_anchor
+from lerobot_orbit.core.views import to_view
 
 
 def batch(b=4, t=16, a=2, s=2, seed=0):

@@ -13,11 +13,11 @@ import torch
 from conftest import BIN, REPO, run_cli
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_orbit.ablate import load_protocol_data
-from lerobot_orbit.cache import LatentCache, load_cache
-from lerobot_orbit.collect import FEATURES
+from lerobot_orbit.audit.experiments import load_protocol_data
+from lerobot_orbit.audit.protocol import build_pairs
+from lerobot_orbit.envs.pusht.collect import FEATURES
+from lerobot_orbit.latents.cache import LatentCache, load_cache
 from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
-from lerobot_orbit.protocol import build_pairs
 
 
 def write_dataset(
@@ -116,7 +116,7 @@ def test_short_episodes_are_skipped_with_a_count(caplog):
     class Fake:
         hf_dataset = None
 
-    import lerobot_orbit.ablate as ab
+    import lerobot_orbit.audit.experiments as ab
 
     original = ab.read_columns
     ab.read_columns = lambda ds, keys: {
@@ -169,7 +169,7 @@ def test_killed_training_keeps_last_checkpoint_and_resumes(tiny_dataset, tmp_pat
 def test_killed_cache_build_is_detected_and_rebuilt(tmp_path):
     script = textwrap.dedent(f"""
         import time, numpy as np
-        from lerobot_orbit.cache import get_or_build
+        from lerobot_orbit.latents.cache import get_or_build
         def build():
             time.sleep(60)
             return np.zeros((4, 2), np.float32), {{}}
@@ -179,7 +179,7 @@ def test_killed_cache_build_is_detected_and_rebuilt(tmp_path):
     time.sleep(4)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    from lerobot_orbit.cache import fingerprint_key, get_or_build
+    from lerobot_orbit.latents.cache import fingerprint_key, get_or_build
 
     folder = tmp_path / fingerprint_key({"k": 1})
     with pytest.raises(ValueError, match="not a finished latent cache"):
@@ -200,7 +200,7 @@ def test_killed_cache_build_is_detected_and_rebuilt(tmp_path):
 def orbit_checkpoint(tiny_dataset, tmp_path_factory) -> Path:
     from lerobot.policies.factory import make_policy
 
-    from lerobot_orbit.data import open_dataset
+    from lerobot_orbit.datasets.reading import open_dataset
     from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 
     path = tmp_path_factory.mktemp("ckpt") / "orbit"

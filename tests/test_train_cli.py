@@ -8,7 +8,7 @@ from conftest import run_cli
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.policies.factory import make_pre_post_processors
 
-from lerobot_orbit.data import open_dataset
+from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
 COMMON = [

@@ -4,7 +4,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from torch.testing import assert_close
 
-from lerobot_orbit.views import from_view, make_views, to_view, window_indices
+from lerobot_orbit.core.views import from_view, make_views, to_view, window_indices
 
 
 def test_rel_is_abs_minus_state_on_mapped_dims():

@@ -16,8 +16,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from lerobot_orbit import report
-from lerobot_orbit.ablate import (
+from lerobot_orbit.audit.experiments import (
     HEADLINE_MODELS,
     ProtocolData,
     export_policy,
@@ -28,7 +27,7 @@ from lerobot_orbit.ablate import (
     run_headline,
     run_n_sweep,
 )
-from lerobot_orbit.cache import atomic_write, atomic_write_json
+from lerobot_orbit.audit.protocol import TrainSettings, retrievals, sample_split
 from lerobot_orbit.cli.common import (
     WandbArgs,
     parse,
@@ -39,10 +38,11 @@ from lerobot_orbit.cli.common import (
     wandb_cell,
 )
 from lerobot_orbit.cli.encode import DatasetArgs, EncoderArgs, build_encoder
-from lerobot_orbit.data import open_dataset
-from lerobot_orbit.encode import encode_dataset
-from lerobot_orbit.protocol import TrainSettings, retrievals, sample_split
-from lerobot_orbit.views import window_indices
+from lerobot_orbit.core.views import window_indices
+from lerobot_orbit.datasets.reading import open_dataset
+from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
+from lerobot_orbit.latents.encode import encode_dataset
+from lerobot_orbit.report import tables as report
 
 log = logging.getLogger(__name__)
 SWEEPS = ("n", "axes")

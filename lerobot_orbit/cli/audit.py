@@ -16,14 +16,19 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_orbit import report
-from lerobot_orbit.ablate import heldout_chains, load_protocol_data, make_break_table, run_certificate
-from lerobot_orbit.cache import atomic_write, atomic_write_json
+from lerobot_orbit.audit.experiments import (
+    heldout_chains,
+    load_protocol_data,
+    make_break_table,
+    run_certificate,
+)
+from lerobot_orbit.audit.protocol import Pairs, evaluate, per_sample, split_episodes
 from lerobot_orbit.cli.common import parse, run_metadata, run_or_exit, seed_everything, setup_logging
 from lerobot_orbit.cli.encode import DatasetArgs
-from lerobot_orbit.data import open_dataset
-from lerobot_orbit.encode import encode_dataset
-from lerobot_orbit.protocol import Pairs, evaluate, per_sample, split_episodes
+from lerobot_orbit.datasets.reading import open_dataset
+from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
+from lerobot_orbit.latents.encode import encode_dataset
+from lerobot_orbit.report import tables as report
 
 log = logging.getLogger(__name__)
 

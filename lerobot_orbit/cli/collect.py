@@ -10,7 +10,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from lerobot_orbit.cli.common import parse, seed_everything, setup_logging
-from lerobot_orbit.collect import collect, summarize
+from lerobot_orbit.envs.pusht.collect import collect, summarize
 
 
 @dataclass

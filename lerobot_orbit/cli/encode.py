@@ -16,9 +16,9 @@ import torch
 from tqdm import tqdm
 
 from lerobot_orbit.cli.common import parse, run_or_exit, setup_logging
-from lerobot_orbit.data import open_dataset
-from lerobot_orbit.encode import encode_dataset
-from lerobot_orbit.encoders import FrozenEncoder, make_encoder
+from lerobot_orbit.datasets.reading import open_dataset
+from lerobot_orbit.latents.encode import encode_dataset
+from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
 
 
 @dataclass

@@ -20,11 +20,13 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from lerobot_orbit.cache import atomic_write, atomic_write_json
+from lerobot_orbit.audit.protocol import split_episodes
 from lerobot_orbit.cli.audit import load_orbit_policy
 from lerobot_orbit.cli.common import parse, run_metadata, run_or_exit, seed_everything, setup_logging
 from lerobot_orbit.cli.encode import DatasetArgs
-from lerobot_orbit.closed_loop import (
+from lerobot_orbit.core.views import check_view_names
+from lerobot_orbit.datasets.reading import open_dataset, read_columns
+from lerobot_orbit.envs.pusht.closed_loop import (
     Goal25Pair,
     HoldAgent,
     PlannerAgent,
@@ -35,12 +37,10 @@ from lerobot_orbit.closed_loop import (
     obs_type_for,
     summarise,
 )
-from lerobot_orbit.data import open_dataset, read_columns
-from lerobot_orbit.planner import SAMPLERS
-from lerobot_orbit.protocol import split_episodes
-from lerobot_orbit.pusht import make_env, state_from_frame
-from lerobot_orbit.report import table
-from lerobot_orbit.views import check_view_names
+from lerobot_orbit.envs.pusht.sim import make_env, state_from_frame
+from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
+from lerobot_orbit.planning.planner import SAMPLERS
+from lerobot_orbit.report.tables import table
 
 log = logging.getLogger(__name__)
 PROTOCOLS = ("fixed_goal", "goal25")

@@ -20,8 +20,8 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from lerobot_orbit.loss import MODES
-from lerobot_orbit.views import VIEWS
+from lerobot_orbit.core.loss import MODES
+from lerobot_orbit.core.views import VIEWS
 
 
 def flag_value(args: Sequence[str], name: str) -> str | None:
@@ -124,7 +124,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     from lerobot.utils.import_utils import register_third_party_plugins
 
     import lerobot_policy_orbit  # noqa: F401  (registers orbit_wm even without plugin discovery)
-    from lerobot_orbit.errors import OrbitInputError
+    from lerobot_orbit.core.errors import OrbitInputError
 
     register_third_party_plugins()
     logging.getLogger(__name__).info("lerobot-train %s", " ".join(args))

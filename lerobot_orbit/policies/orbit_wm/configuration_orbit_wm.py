@@ -5,11 +5,11 @@ from dataclasses import dataclass, field
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 
-from lerobot_orbit.encoders import ENCODERS, POOLINGS
-from lerobot_orbit.errors import OrbitInputError
-from lerobot_orbit.loss import TASKS, check_mode
-from lerobot_orbit.planner import PlannerConfig
-from lerobot_orbit.views import check_view_names, window_indices
+from lerobot_orbit.core.errors import OrbitInputError
+from lerobot_orbit.core.loss import TASKS, check_mode
+from lerobot_orbit.core.views import check_view_names, window_indices
+from lerobot_orbit.latents.encoders import ENCODERS, POOLINGS
+from lerobot_orbit.planning.planner import PlannerConfig
 
 
 @dataclass

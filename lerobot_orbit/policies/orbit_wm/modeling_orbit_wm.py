@@ -6,7 +6,7 @@ Verbs used by the loss, the metrics and the planner:
 - `rollout(z, windows, view) -> (B, H, D)`: H hops, feeding each prediction back in.
 
 `forward(batch)` is LeRobot's training entry: loss + info (each view's task loss, agreement).
-`select_action(batch)` plans with `lerobot_orbit.planner`, so `lerobot-eval` runs it as is.
+`select_action(batch)` plans with `lerobot_orbit.planning.planner`, so `lerobot-eval` runs it as is.
 """
 
 import logging
@@ -19,14 +19,14 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor
 
-from lerobot_orbit.cache import load_cache
-from lerobot_orbit.encoders import FrozenEncoder, make_encoder
-from lerobot_orbit.loss import orbit_objective
-from lerobot_orbit.planner import plan, window_to_steps
+from lerobot_orbit.core.loss import orbit_objective
+from lerobot_orbit.core.processor import first_frame_state
+from lerobot_orbit.core.views import VIEWS, anchor_state, view_key
+from lerobot_orbit.latents.cache import load_cache
+from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
+from lerobot_orbit.models.predictor import OrbitPredictor
+from lerobot_orbit.planning.planner import plan, window_to_steps
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
-from lerobot_orbit.predictor import OrbitPredictor
-from lerobot_orbit.processor import first_frame_state
-from lerobot_orbit.views import VIEWS, anchor_state, view_key
 
 log = logging.getLogger(__name__)
 BANK_SIZE = 1024
@@ -102,8 +102,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
 
     def check_cache(self, dataset_meta) -> None:
         """Refuse a cache built from another dataset or encoder: its indices would mean other frames."""
-        from lerobot_orbit.cache import CacheMismatchError, describe_mismatch
-        from lerobot_orbit.data import dataset_fingerprint
+        from lerobot_orbit.datasets.reading import dataset_fingerprint
+        from lerobot_orbit.latents.cache import CacheMismatchError, describe_mismatch
 
         expected = {"dataset": dataset_fingerprint(dataset_meta), "encoder": self.encoder.fingerprint()}
         if self.cache.fingerprint != expected:
@@ -247,7 +247,9 @@ class OrbitWMPolicy(PreTrainedPolicy):
         if self.goal_latent.numel():
             return self.goal_latent.expand(n, -1)
         if self._fixed_goal is None or self._fixed_goal.shape[0] != n:
-            from lerobot_orbit.pusht import goal_frames  # the simulator is needed only for this default
+            from lerobot_orbit.envs.pusht.sim import (
+                goal_frames,  # the simulator is needed only for this default
+            )
 
             frames = goal_frames(
                 self.config.planner.goal_pose, first_frame_state(batch[OBS_STATE]).cpu(), self.config

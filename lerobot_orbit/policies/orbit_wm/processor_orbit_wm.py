@@ -12,8 +12,8 @@ import torch
 from lerobot.processor import PolicyAction, PolicyProcessorPipeline
 from lerobot.processor.factory import make_default_policy_processor_steps, make_policy_processor_pipelines
 
+from lerobot_orbit.core.processor import OrbitActionViewsStep
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
-from lerobot_orbit.processor import OrbitActionViewsStep
 
 
 def make_orbit_wm_pre_post_processors(

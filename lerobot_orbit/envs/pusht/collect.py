@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_orbit.pusht import TASK, ScriptedPusher, agent_xy, block_pose, keypoints, make_env
+from lerobot_orbit.envs.pusht.sim import TASK, ScriptedPusher, agent_xy, block_pose, keypoints, make_env
 
 log = logging.getLogger(__name__)
 

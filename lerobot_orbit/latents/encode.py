@@ -8,9 +8,9 @@ import numpy as np
 import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_orbit.cache import LatentCache, get_or_build
-from lerobot_orbit.data import dataset_fingerprint, episode_last_index, iter_frames, read_columns
-from lerobot_orbit.encoders import FrozenEncoder
+from lerobot_orbit.datasets.reading import dataset_fingerprint, episode_last_index, iter_frames, read_columns
+from lerobot_orbit.latents.cache import LatentCache, get_or_build
+from lerobot_orbit.latents.encoders import FrozenEncoder
 
 
 def cache_fingerprint(dataset: LeRobotDataset, encoder: FrozenEncoder) -> dict[str, Any]:

@@ -16,8 +16,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from lerobot_orbit.loss import orbit_objective
-from lerobot_orbit.metrics import (
+from lerobot_orbit.audit.metrics import (
     action_selection,
     agreement_stats,
     candidate_indices,
@@ -25,8 +24,9 @@ from lerobot_orbit.metrics import (
     retrieval_ranks,
     rollout_agreement,
 )
-from lerobot_orbit.predictor import OrbitPredictor, window_statistics
-from lerobot_orbit.views import VIEWS, to_view
+from lerobot_orbit.core.loss import orbit_objective
+from lerobot_orbit.core.views import VIEWS, to_view
+from lerobot_orbit.models.predictor import OrbitPredictor, window_statistics
 
 log = logging.getLogger(__name__)
 

@@ -17,7 +17,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from lerobot_orbit.views import check_view_names, from_view, to_view
+from lerobot_orbit.core.views import check_view_names, from_view, to_view
 
 # predict(z (N, D), windows (N, T, A), view) -> (N, D)
 PredictFn = Callable[[Tensor, Tensor, str], Tensor]

@@ -19,7 +19,7 @@ from lerobot.lerobot_types import EnvTransition, TransitionKey
 from lerobot.processor.pipeline import ProcessorStep, ProcessorStepRegistry
 from lerobot.utils.constants import ACTION, OBS_STATE
 
-from lerobot_orbit.views import VIEWS, check_view_names, from_view, make_views, view_key
+from lerobot_orbit.core.views import VIEWS, check_view_names, from_view, make_views, view_key
 
 ANCHOR_KEY = "action.anchor_state"
 
@@ -110,7 +110,7 @@ class OrbitAbsoluteActionsStep(ProcessorStep):
         if ANCHOR_KEY not in complementary:
             raise KeyError(
                 f"orbit_absolute_actions needs '{ANCHOR_KEY}', the state the chunk was planned from; "
-                "attach it when the chunk is produced (see lerobot_orbit.processor.attach_anchor)."
+                "attach it when the chunk is produced (see lerobot_orbit.core.processor.attach_anchor)."
             )
         anchor = complementary[ANCHOR_KEY]
         new_transition = transition.copy()

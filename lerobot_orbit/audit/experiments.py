@@ -14,11 +14,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from lerobot_orbit.cache import LatentCache
-from lerobot_orbit.certificate import certify, summarise_window
-from lerobot_orbit.data import read_columns
-from lerobot_orbit.metrics import make_break
-from lerobot_orbit.protocol import (
+from lerobot_orbit.audit.certificate import certify, summarise_window
+from lerobot_orbit.audit.metrics import make_break
+from lerobot_orbit.audit.protocol import (
     Chains,
     Pairs,
     TrainSettings,
@@ -30,7 +28,9 @@ from lerobot_orbit.protocol import (
     split_episodes,
     train_predictor,
 )
-from lerobot_orbit.views import to_view
+from lerobot_orbit.core.views import to_view
+from lerobot_orbit.datasets.reading import read_columns
+from lerobot_orbit.latents.cache import LatentCache
 
 log = logging.getLogger(__name__)
 HEADLINE_MODELS = ("teacher", "orbit_mean", "lambda_0", "lambda_1", "lambda_4", "lambda_16")

@@ -10,7 +10,7 @@ import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from torch import Tensor
 
-from lerobot_orbit.hub import hub_error
+from lerobot_orbit.datasets.hub import hub_error
 
 log = logging.getLogger(__name__)
 VIDEO_BACKEND = "pyav"  # explicit, so a missing system FFmpeg for torchcodec never hides real errors

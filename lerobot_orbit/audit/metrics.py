@@ -12,7 +12,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
-from lerobot_orbit.views import to_view
+from lerobot_orbit.core.views import to_view
 
 PredictFn = Callable[[Tensor, Tensor, str], Tensor]
 

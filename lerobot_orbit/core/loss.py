@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from lerobot_orbit.views import check_view_names
+from lerobot_orbit.core.views import check_view_names
 
 MODES: tuple[str, ...] = ("teacher", "pooled", "repaired", "orbit_mean")
 TASKS: tuple[str, ...] = ("infonce", "mse")
@@ -167,7 +167,7 @@ class OrbitLoss(nn.Module):
     """Eq. (repair) around any `ActionConditionedWorldModel`.
 
     `forward(batch) -> (loss, info)`; the batch must carry one `action.<view>` key per view (add
-    them with `OrbitActionViewsStep` or `lerobot_orbit.views.make_views`).
+    them with `OrbitActionViewsStep` or `lerobot_orbit.core.views.make_views`).
     """
 
     def __init__(

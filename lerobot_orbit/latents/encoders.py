@@ -19,7 +19,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from lerobot_orbit.hub import hub_error
+from lerobot_orbit.datasets.hub import hub_error
 
 ENCODERS: tuple[str, ...] = ("keypoints", "ijepa", "dinov2")
 DEFAULT_WEIGHTS = {"ijepa": "facebook/ijepa_vith14_1k", "dinov2": "facebook/dinov2-small"}

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from lerobot_orbit.metrics import bootstrap_ci
-from lerobot_orbit.pusht import agent_xy, block_pose, keypoints, reset_request
+from lerobot_orbit.audit.metrics import bootstrap_ci
+from lerobot_orbit.envs.pusht.sim import agent_xy, block_pose, keypoints, reset_request
 
 SUCCESS_XY_PX = 20.0
 SUCCESS_ANGLE = math.pi / 9

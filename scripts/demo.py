@@ -62,9 +62,7 @@ def main() -> None:
     )
     audited = step("audit lambda_16 against the teacher", lambda: audit.run(audit_cfg))
     pcfg = plan_eval.PlanEvalConfig(
-        checkpoints=plan_eval.Checkpoints(
-            teacher=Path(ck["teacher"]), lambda_0=Path(ck["lambda_0"]), lambda_16=Path(ck["lambda_16"])
-        ),
+        checkpoints={name: str(ck[name]) for name in ("teacher", "lambda_0", "lambda_16")},
         dataset=dataset,
         output_dir=out / "plan_eval",
         episodes=args.plan_episodes,

@@ -13,6 +13,7 @@ markdown table; `--videos=N` saves the first N episodes of each row as GIFs.
 
 import json
 import logging
+import sys
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -44,21 +45,30 @@ from lerobot_orbit.report.tables import table
 
 log = logging.getLogger(__name__)
 PROTOCOLS = ("fixed_goal", "goal25")
+BASELINES = ("random", "hold", "replay")
 
 
-@dataclass
-class Checkpoints:
-    teacher: Path | None = None
-    lambda_0: Path | None = None
-    lambda_16: Path | None = None
+def pop_named_flags(argv: list[str], group: str) -> tuple[dict[str, str], list[str]]:
+    """Split `--group.NAME=VALUE` flags (any NAME) from the rest of argv.
 
-    def items(self) -> list[tuple[str, Path]]:
-        return [(k, Path(v)) for k, v in asdict(self).items() if v is not None]
+    draccus parses a dict field only as one `--group={a: x, b: y}` value; the dotted spelling
+    lets every model be named on its own flag, as `--checkpoints.lambda_64=PATH`.
+    """
+    named, rest = {}, []
+    prefix = f"--{group}."
+    for a in argv:
+        if a.startswith(prefix) and "=" in a:
+            name, value = a[len(prefix) :].split("=", 1)
+            named[name] = value
+        else:
+            rest.append(a)
+    return named, rest
 
 
 @dataclass
 class PlanEvalConfig:
-    checkpoints: Checkpoints = field(default_factory=Checkpoints)
+    # Model name -> checkpoint folder: `--checkpoints.teacher=PATH --checkpoints.lambda_64=PATH`.
+    checkpoints: dict[str, str] = field(default_factory=dict)
     # Dataset whose held-out episodes give the goal25 start/goal pairs.
     dataset: DatasetArgs = field(default_factory=DatasetArgs)
     output_dir: Path = Path("outputs/plan_eval")
@@ -173,15 +183,18 @@ def validate(cfg: PlanEvalConfig) -> None:
     ):
         if value < low:
             raise ValueError(f"{flag} must be >= {low}, got {value}.")
-    if not cfg.checkpoints.items():
+    if not cfg.checkpoints:
         raise ValueError("pass at least one checkpoint, e.g. --checkpoints.lambda_16=<folder>.")
+    clash = [n for n in cfg.checkpoints if n in BASELINES]
+    if clash:
+        raise ValueError(f"--checkpoints names {clash} are taken by the baselines {list(BASELINES)}.")
 
 
 def run(cfg: PlanEvalConfig) -> dict:
     validate(cfg)
     seed_everything(cfg.seed)
     policies = {
-        name: configure(load_orbit_policy(path, f"--checkpoints.{name}"), cfg)
+        name: configure(load_orbit_policy(Path(path), f"--checkpoints.{name}"), cfg)
         for name, path in cfg.checkpoints.items()
     }
     pairs = goal25_pairs(cfg) if "goal25" in cfg.protocols else []
@@ -234,7 +247,9 @@ def markdown(results: dict) -> str:
 
 def main(argv=None) -> None:
     setup_logging()
-    cfg = parse(PlanEvalConfig, argv)
+    named, rest = pop_named_flags(list(sys.argv[1:] if argv is None else argv), "checkpoints")
+    cfg = parse(PlanEvalConfig, rest)
+    cfg.checkpoints = {**cfg.checkpoints, **named}
     torch.set_grad_enabled(False)
     out = run_or_exit(run, cfg)
     print(markdown({k: v for k, v in out.items() if k != "meta"}))

@@ -10,7 +10,11 @@ calls `lerobot.scripts.lerobot_train.train`:
   (`lambda` is a Python keyword, and draccus has no field aliases);
 - the policy defaults to `--policy.type=orbit_wm`, and `--policy.fps` to the dataset's fps;
 - wandb, when enabled, defaults to `--wandb.mode=offline` (pass `--wandb.mode=online` to sync);
-- the video decoder defaults to `--dataset.video_backend=pyav`;
+- the video decoder defaults to `--dataset.video_backend=pyav`, and data-loader workers to
+  `--num_workers=0` (the batch is read from memory; workers would only compete for the cores);
+- when the model reads no camera frame (a state encoder, or a latent cache), the dataset is
+  served by `ColumnWindowDataset`: its non-video columns in memory, a batch at a time, no video
+  decoded;
 - orbit values and the dataset root are checked before any work, naming the flag or path.
 """
 
@@ -108,6 +112,8 @@ def default_args(args: list[str], fps: int | None) -> list[str]:
         extra.append("--wandb.mode=offline")
     if not has_flag(args, "dataset.video_backend"):
         extra.append("--dataset.video_backend=pyav")
+    if not has_flag(args, "num_workers"):
+        extra.append("--num_workers=0")
     return args + extra
 
 
@@ -116,6 +122,61 @@ def build_argv(argv: Sequence[str]) -> list[str]:
     check_orbit_args(args)
     fps = check_dataset_args(args)
     return default_args(args, fps)
+
+
+def reads_no_frames(policy_cfg) -> bool:
+    """True for an orbit_wm config whose encoder reads no camera frame during training."""
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
+
+    return isinstance(policy_cfg, OrbitWMConfig) and not policy_cfg.reads_frames
+
+
+def install_column_reader() -> None:
+    """Make `lerobot-train` serve frame-free models from `ColumnWindowDataset` (idempotent).
+
+    LeRobot's training loop builds its datasets with `make_train_eval_datasets`; the wrapper
+    calls it unchanged and, only when the policy reads no frame, wraps what it returns.
+    """
+    import lerobot.scripts.lerobot_train as lerobot_train
+
+    original = lerobot_train.make_train_eval_datasets
+    if getattr(original, "orbit_column_reader", False):
+        return
+
+    def make_train_eval_datasets(cfg):
+        from lerobot_orbit.datasets.windows import ColumnWindowDataset
+
+        dataset, eval_dataset = original(cfg)
+        if not reads_no_frames(cfg.policy):
+            return dataset, eval_dataset
+        logging.getLogger(__name__).info("orbit_wm reads no frame: serving the dataset from its columns")
+        wrap = ColumnWindowDataset
+        return wrap(dataset), None if eval_dataset is None else wrap(eval_dataset)
+
+    make_train_eval_datasets.orbit_column_reader = True
+    lerobot_train.make_train_eval_datasets = make_train_eval_datasets
+
+
+def is_stock_lerobot_train(argv0: str) -> bool:
+    name = Path(argv0).name
+    return name in ("lerobot-train", "lerobot_train.py") or argv0.endswith("lerobot.scripts.lerobot_train")
+
+
+def hook_stock_lerobot_train() -> None:
+    """Let stock `lerobot-train` take `--orbit.*` flags (called when LeRobot imports the plugin).
+
+    `lerobot-train`'s `main()` imports plugins before draccus reads `sys.argv`, so the arguments
+    can still be rewritten here. Only `lerobot-train` is touched, and only when `--orbit.*` flags
+    or `--policy.type=orbit_wm` are on its command line; every other LeRobot CLI is left alone.
+    """
+    if not sys.argv or not is_stock_lerobot_train(sys.argv[0]):
+        return
+    args = sys.argv[1:]
+    if any(a.startswith("--orbit.") for a in args):
+        args = build_argv(args)
+        sys.argv[1:] = args
+    if flag_value(args, "policy.type") == "orbit_wm":
+        install_column_reader()
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -127,6 +188,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     from lerobot_orbit.core.errors import OrbitInputError
 
     register_third_party_plugins()
+    install_column_reader()
     logging.getLogger(__name__).info("lerobot-train %s", " ".join(args))
     sys.argv = [sys.argv[0], *args]
     try:

@@ -1,6 +1,7 @@
 """Configuration of `orbit_wm`, the latent world model trained with Eq. (repair)."""
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
@@ -125,6 +126,18 @@ class OrbitWMConfig(PreTrainedConfig):
     @property
     def window_offsets(self) -> list[int]:
         return window_indices(self.horizon_steps, self.window_points)
+
+    @property
+    def reads_frames(self) -> bool:
+        """Whether training decodes camera frames: not for the state encoder or a built latent cache."""
+        if self.encoder == "keypoints":
+            return False
+        return not (self.latent_cache and (Path(self.latent_cache) / "meta.json").is_file())
+
+    @property
+    def drop_n_last_frames(self) -> int:
+        """LeRobot's `EpisodeAwareSampler` drops these: no anchor lacks its future frame Delta ahead."""
+        return self.horizon_steps
 
     @property
     def observation_delta_indices(self) -> list[int]:

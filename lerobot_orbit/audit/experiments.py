@@ -303,5 +303,22 @@ def export_policy(
 
     for pipeline in make_orbit_wm_pre_post_processors(config):
         pipeline.save_pretrained(tmp)
+    write_training_split(tmp, ds_meta, np.unique(train.episode))
     shutil.rmtree(path, ignore_errors=True)
     tmp.rename(path)
+
+
+SPLIT_FILE = "orbit_split.json"
+
+
+def write_training_split(path, ds_meta, train_episodes) -> None:
+    """Record which episodes of which dataset a checkpoint trained on (plan-eval holds them out)."""
+    import json
+    from pathlib import Path
+
+    info = {
+        "repo_id": ds_meta.repo_id,
+        "root": str(Path(ds_meta.root).resolve()),
+        "train_episodes": [int(e) for e in train_episodes],
+    }
+    (Path(path) / SPLIT_FILE).write_text(json.dumps(info, indent=2))

@@ -26,7 +26,7 @@ from lerobot_orbit.audit.metrics import (
 )
 from lerobot_orbit.core.loss import orbit_objective
 from lerobot_orbit.core.views import VIEWS, to_view
-from lerobot_orbit.models.predictor import OrbitPredictor, window_statistics
+from lerobot_orbit.models.predictor import OrbitPredictor, view_statistics
 
 log = logging.getLogger(__name__)
 
@@ -160,11 +160,7 @@ def new_predictor(train: Pairs, settings: TrainSettings, seed: int, views=VIEWS)
         settings.depth,
         settings.activation,
     )
-    written = {v: to_view(train.windows, train.state, v) for v in views}
-    stats = {v: window_statistics(w) for v, w in written.items()}
-    model.set_statistics(
-        train.z.mean(0), {v: s[0] for v, s in stats.items()}, {v: s[1] for v, s in stats.items()}
-    )
+    model.set_statistics(train.z.mean(0), *view_statistics(train.windows, train.state, views))
     return model
 
 

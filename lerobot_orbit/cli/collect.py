@@ -28,6 +28,10 @@ class CollectConfig:
     max_steps: int = 160
     # Store frames as mp4 (as the hub's datasets do) or as PNG images.
     use_videos: bool = True
+    # false: state-only mode, no rendering and no camera feature (for the keypoint encoder).
+    frames: bool = True
+    # Share of segments that are smooth random wanders around the agent (planner-like windows).
+    wander_prob: float = 0.0
     overwrite: bool = False
 
 
@@ -57,6 +61,8 @@ def main(argv=None) -> None:
                 cfg.use_videos,
                 cfg.overwrite,
                 on_episode=lambda s: bar.update(1),
+                frames=cfg.frames,
+                wander_prob=cfg.wander_prob,
             )
         except FileExistsError as e:
             raise SystemExit(f"error: {e}") from e

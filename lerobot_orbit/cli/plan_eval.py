@@ -21,11 +21,11 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from lerobot_orbit.audit.protocol import split_episodes
+from lerobot_orbit.audit.experiments import SPLIT_FILE
 from lerobot_orbit.cli.audit import load_orbit_policy
 from lerobot_orbit.cli.common import parse, run_metadata, run_or_exit, seed_everything, setup_logging
 from lerobot_orbit.cli.encode import DatasetArgs
-from lerobot_orbit.core.views import check_view_names
+from lerobot_orbit.core.views import check_view_names, to_view
 from lerobot_orbit.datasets.reading import open_dataset, read_columns
 from lerobot_orbit.envs.pusht.closed_loop import (
     Goal25Pair,
@@ -79,21 +79,55 @@ class PlanEvalConfig:
     max_steps: int = 300
     goal_offset: int = 25
     goal_budget: int = 25
-    # Planner overrides applied to every checkpoint.
-    num_candidates: int = 32
-    cem_iterations: int = 0
-    n_action_steps: int = 8
-    sampler: str = "mixed"
+    # Planner overrides applied to every checkpoint (unset: the checkpoint's own planner settings).
+    num_candidates: int | None = None
+    cem_iterations: int | None = None
+    n_action_steps: int | None = None
+    sampler: str | None = None
     videos: int = 0
     seed: int = 0
 
 
-def goal25_pairs(cfg: PlanEvalConfig) -> list[Goal25Pair]:
-    """Start/goal pairs from the held-out episodes of the seed's split (DINO-WM's protocol)."""
+def trained_episodes(checkpoint: Path, ds) -> set[int]:
+    """Episodes of dataset `ds` that `checkpoint` trained on, read from the checkpoint itself.
+
+    `orbit_split.json` (written by lerobot-orbit-ablate) or LeRobot's `train_config.json`
+    (lerobot-orbit-train / lerobot-train) say which dataset and episodes; another dataset counts
+    as unseen. A checkpoint that says nothing, or trained on every episode of this dataset, is
+    refused: its goal25 pairs could not be held out.
+    """
+    root = str(Path(ds.root).resolve())
+    split = Path(checkpoint) / SPLIT_FILE
+    if split.is_file():
+        info = json.loads(split.read_text())
+        return set(info["train_episodes"]) if info["root"] == root else set()
+    train_cfg = Path(checkpoint) / "train_config.json"
+    if not train_cfg.is_file():
+        raise ValueError(
+            f"{checkpoint} records no training split ({SPLIT_FILE} or train_config.json): goal25 pairs "
+            "cannot be held out from it. Export it with lerobot-orbit-ablate or train it with "
+            "lerobot-orbit-train."
+        )
+    data = json.loads(train_cfg.read_text())["dataset"]
+    if data.get("root") is None or str(Path(data["root"]).resolve()) != root:
+        return set()
+    if data.get("episodes") is None:
+        raise ValueError(
+            f"{checkpoint} trained on every episode of {root}: pass a dataset it never saw with "
+            "--dataset.root (e.g. one collected with another --seed), or train with --dataset.episodes."
+        )
+    return set(data["episodes"])
+
+
+def goal25_pairs(cfg: PlanEvalConfig, checkpoints: dict[str, str]) -> list[Goal25Pair]:
+    """Start/goal pairs from episodes no evaluated checkpoint trained on (DINO-WM's protocol)."""
     ds = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
     cols = read_columns(ds, ["observation.state", "observation.environment_state", "action", "episode_index"])
     ep = cols["episode_index"].reshape(-1)
-    _, test_eps = split_episodes(ep, cfg.seed)
+    seen = set().union(*(trained_episodes(Path(p), ds) for p in checkpoints.values()))
+    test_eps = set(np.unique(ep).tolist()) - seen
+    if not test_eps:
+        raise ValueError(f"every episode of {ds.root} was trained on by one of the checkpoints.")
     k = cfg.goal_offset
     starts = [t for t in range(len(ep) - k) if ep[t] in test_eps and ep[t + k] == ep[t]]
     rng = np.random.default_rng(cfg.seed)
@@ -108,6 +142,10 @@ def goal25_pairs(cfg: PlanEvalConfig) -> list[Goal25Pair]:
         if ds.meta.camera_keys:
             key = ds.meta.camera_keys[0]
             frames[key] = ds[int(t + k)][key][None]
+        start = {
+            key: torch.from_numpy(cols[key][t])[None].float()
+            for key in ("observation.state", "observation.environment_state")
+        }
         pairs.append(
             Goal25Pair(
                 state_from_frame(cols["observation.state"][t], cols["observation.environment_state"][t]),
@@ -116,9 +154,39 @@ def goal25_pairs(cfg: PlanEvalConfig) -> list[Goal25Pair]:
                 ),
                 frames,
                 cols["action"][t : t + k].astype(np.float32),
+                start,
             )
         )
     return pairs
+
+
+@torch.no_grad()
+def prediction_error(policy, pairs: list[Goal25Pair], notation: str) -> dict[str, float] | None:
+    """The model's held-out error at the goal: predicted vs true goal state, in pixels.
+
+    Each pair's start frame and its dataset actions (held after the goal offset to fill the
+    window) are fed in `notation`; keypoint-latent control models only (others return None).
+    """
+    if policy.goal_agent(torch.zeros(policy.encoder.latent_dim)) is None:
+        return None
+    steps = int(policy.window_offsets[-1]) + 1
+    z = torch.cat([policy.encode(p.start_frames) for p in pairs])
+    goal = torch.cat([policy.encode({k: p.goal_frames[k] for k in policy.encoder.input_keys}) for p in pairs])
+    windows = torch.stack([torch.from_numpy(p.replay) for p in pairs])
+    if windows.shape[1] < steps:
+        windows = torch.cat([windows, windows[:, -1:].expand(-1, steps - windows.shape[1], -1)], 1)
+    windows = windows[:, policy.window_offsets.cpu()]
+    state = torch.cat([p.start_frames["observation.state"] for p in pairs])
+    pred = policy.predict(policy.model_input(z, z), to_view(windows, state, notation), notation)
+    px = policy.encoder.to_pixels(policy.predictor.unembed(pred))
+    true = policy.encoder.to_pixels(policy.predictor.unembed(goal))
+    block, agent = list(policy.encoder.BLOCK_DIMS), list(policy.encoder.AGENT_DIMS)
+    kp = (px[:, block] - true[:, block]).reshape(len(px), -1, 2).norm(dim=-1).mean(-1)
+    return {
+        "horizon_steps": steps,
+        "block_keypoint_err_px": float(kp.mean()),
+        "agent_err_px": float((px[:, agent] - true[:, agent]).norm(dim=-1).mean()),
+    }
 
 
 def save_gif(frames: list, path: Path) -> None:
@@ -153,12 +221,10 @@ def evaluate_row(agent, protocol: str, cfg: PlanEvalConfig, pairs, name: str, ba
 
 def configure(policy, cfg: PlanEvalConfig):
     p = policy.config.planner
-    p.num_candidates, p.cem_iterations, p.n_action_steps = (
-        cfg.num_candidates,
-        cfg.cem_iterations,
-        cfg.n_action_steps,
-    )
-    p.sampler, p.seed = cfg.sampler, cfg.seed
+    for name in ("num_candidates", "cem_iterations", "n_action_steps", "sampler"):
+        if getattr(cfg, name) is not None:
+            setattr(p, name, getattr(cfg, name))
+    p.seed = cfg.seed
     p.__post_init__()  # the checkpoint's planner settings with these overrides must still agree
     return policy
 
@@ -169,13 +235,13 @@ def validate(cfg: PlanEvalConfig) -> None:
     if bad:
         raise ValueError(f"unknown --protocols {bad}; expected a subset of {list(PROTOCOLS)}.")
     check_view_names(cfg.notations, flag="--notations")
-    if cfg.sampler not in SAMPLERS:
+    if cfg.sampler is not None and cfg.sampler not in SAMPLERS:
         raise ValueError(f"unknown --sampler={cfg.sampler!r}; expected one of {list(SAMPLERS)}.")
     for flag, value, low in (
         ("--episodes", cfg.episodes, 1),
-        ("--num_candidates", cfg.num_candidates, 2),
-        ("--cem_iterations", cfg.cem_iterations, 0),
-        ("--n_action_steps", cfg.n_action_steps, 1),
+        ("--num_candidates", cfg.num_candidates or 2, 2),
+        ("--cem_iterations", cfg.cem_iterations or 0, 0),
+        ("--n_action_steps", cfg.n_action_steps or 1, 1),
         ("--max_steps", cfg.max_steps, 1),
         ("--goal_offset", cfg.goal_offset, 1),
         ("--goal_budget", cfg.goal_budget, 1),
@@ -197,7 +263,7 @@ def run(cfg: PlanEvalConfig) -> dict:
         name: configure(load_orbit_policy(Path(path), f"--checkpoints.{name}"), cfg)
         for name, path in cfg.checkpoints.items()
     }
-    pairs = goal25_pairs(cfg) if "goal25" in cfg.protocols else []
+    pairs = goal25_pairs(cfg, cfg.checkpoints) if "goal25" in cfg.protocols else []
     results: dict = {}
     for protocol in cfg.protocols:
         rows = [(m, nt, PlannerAgent(p, nt)) for m, p in policies.items() for nt in cfg.notations]
@@ -210,6 +276,8 @@ def run(cfg: PlanEvalConfig) -> dict:
             for model, notation, agent in rows:
                 bar.set_postfix_str(f"{model}/{notation}")
                 row = evaluate_row(agent, protocol, cfg, pairs, f"{model}_{notation}", bar)
+                if protocol == "goal25" and isinstance(agent, PlannerAgent):
+                    row["model_error"] = prediction_error(agent.policy, pairs, notation)
                 results.setdefault(protocol, {}).setdefault(model, {})[notation] = row
     out = {
         **results,
@@ -231,17 +299,32 @@ def markdown(results: dict) -> str:
         extra = (
             ["avg_max_coverage"]
             if protocol == "fixed_goal"
-            else ["avg_block_err_px", "avg_angle_err_rad", "avg_agent_err_px"]
+            else [
+                "avg_block_err_px",
+                "avg_angle_err_rad",
+                "avg_agent_err_px",
+                "avg_predicted_cost",
+                "avg_realised_cost",
+            ]
         )
         rows = [
             [m, nt, f"{r['success']:.2f}", "[{:.2f}, {:.2f}]".format(*r["success_ci"])]
-            + [f"{r[k]:.3f}" for k in extra]
+            + [f"{r[k]:.3f}" if k in r else "-" for k in extra]
             + [f"{r['decision_ms']:.2f}", str(r["episodes"]), str(r["env_steps"])]
             for m, per in models.items()
             for nt, r in per.items()
         ]
         header = ["model", "notation", "success", "95% CI", *[k.removeprefix("avg_") for k in extra]]
         parts += [f"### {protocol}", table([*header, "decision ms", "episodes", "env steps"], rows), ""]
+        errors = [
+            [m, nt, str(e["horizon_steps"]), f"{e['block_keypoint_err_px']:.1f}", f"{e['agent_err_px']:.1f}"]
+            for m, per in models.items()
+            for nt, r in per.items()
+            if (e := r.get("model_error"))
+        ]
+        if errors:
+            header = ["model", "notation", "horizon steps", "block keypoint err px", "agent err px"]
+            parts += ["Held-out prediction error at the goal (dataset actions):", table(header, errors), ""]
     return "\n".join(parts)
 
 

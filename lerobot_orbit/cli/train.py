@@ -102,9 +102,10 @@ def check_dataset_args(args: Sequence[str]) -> int | None:
 def default_args(args: list[str], fps: int | None) -> list[str]:
     """Offline-friendly defaults, each only when the user did not pass the flag."""
     extra = []
-    if has_flag(args, "config_path"):  # resuming: the saved train_config.json holds the policy
+    if flag_value(args, "resume") in ("true", "True", "1"):  # the saved train_config.json holds it all
         return args
-    if not has_flag(args, "policy.type") and not has_flag(args, "policy.path"):
+    preset = has_flag(args, "config_path")  # a preset from configs/ names its policy type
+    if not preset and not has_flag(args, "policy.type") and not has_flag(args, "policy.path"):
         extra.append("--policy.type=orbit_wm")
     if fps is not None and not has_flag(args, "policy.fps") and not has_flag(args, "policy.path"):
         extra.append(f"--policy.fps={fps}")

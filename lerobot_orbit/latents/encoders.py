@@ -67,6 +67,13 @@ class KeypointEncoder(FrozenEncoder):
             )
         return (x - self.CENTER) / self.SCALE
 
+    # Which latent dims are the block's 8 keypoints and the agent's xy (for a planner's cost).
+    BLOCK_DIMS, AGENT_DIMS = tuple(range(16)), (16, 17)
+
+    def to_pixels(self, z: Tensor) -> Tensor:
+        """Latents (..., 18) back to pixel coordinates (the inverse of the standardisation)."""
+        return z * self.SCALE + self.CENTER
+
     def fingerprint(self) -> dict[str, Any]:
         return {
             "encoder": "keypoints",

@@ -33,8 +33,19 @@ def mlp(in_dim: int, hidden_dim: int, depth: int, out_dim: int, activation: str 
     return nn.Sequential(*layers)
 
 
+LATENT_SPACES = ("sphere", "standardised")
+
+
 class OrbitPredictor(nn.Module):
-    """MLP predictor with per-view window standardisation and latent centring buffers."""
+    """MLP predictor with per-view window standardisation and latent centring buffers.
+
+    Two latent spaces:
+    - `sphere` (the paper's): latents centred and l2-normalised, predictions l2-normalised; the
+      direction is what InfoNCE scores;
+    - `standardised` (for control): latents standardised per dimension, the prediction is
+      z_t + MLP(...) (a residual), scored by squared error, so distances keep their units.
+    With `extra_dim > 0` the MLP also reads a context vector beside z (a velocity, say).
+    """
 
     def __init__(
         self,
@@ -45,46 +56,81 @@ class OrbitPredictor(nn.Module):
         hidden_dim: int = 1024,
         depth: int = 2,
         activation: str = "gelu",
+        space: str = "sphere",
+        extra_dim: int = 0,
     ):
         super().__init__()
         if activation not in ACTIVATIONS:
             raise ValueError(f"unknown activation {activation!r}; expected one of {list(ACTIVATIONS)}.")
-        self.views = list(views)
-        self.net = mlp(latent_dim + window_points * action_dim, hidden_dim, depth, latent_dim, activation)
+        if space not in LATENT_SPACES:
+            raise ValueError(f"unknown latent space {space!r}; expected one of {list(LATENT_SPACES)}.")
+        self.views, self.space, self.extra_dim = list(views), space, extra_dim
+        in_dim = latent_dim + extra_dim + window_points * action_dim
+        self.net = mlp(in_dim, hidden_dim, depth, latent_dim, activation)
         self.register_buffer("latent_mean", torch.zeros(latent_dim))
+        self.register_buffer("latent_std", torch.ones(latent_dim))
         self.register_buffer("view_mean", torch.zeros(len(self.views), action_dim))
         self.register_buffer("view_std", torch.ones(len(self.views), action_dim))
 
     def set_statistics(
-        self, latent_mean: Tensor, view_mean: dict[str, Tensor], view_std: dict[str, Tensor]
+        self,
+        latent_mean: Tensor,
+        view_mean: dict[str, Tensor],
+        view_std: dict[str, Tensor],
+        latent_std: Tensor | None = None,
     ) -> None:
         """Copy train-split statistics into the buffers (saved with the weights)."""
         with torch.no_grad():
             self.latent_mean.copy_(latent_mean)
+            if latent_std is not None:
+                self.latent_std.copy_(latent_std.clamp_min(1e-6))
             for k, v in enumerate(self.views):
                 self.view_mean[k].copy_(view_mean[v])
                 self.view_std[k].copy_(view_std[v].clamp_min(1e-6))
 
     def embed(self, z_raw: Tensor) -> Tensor:
-        """Raw latents (..., D) -> centred, l2-normalised latents (the model's latent space)."""
+        """Raw latents (..., D) -> the model's latent space (see the class docstring)."""
+        if self.space == "standardised":
+            return (z_raw - self.latent_mean) / self.latent_std
         return F.normalize(z_raw - self.latent_mean, dim=-1)
 
+    def unembed(self, z: Tensor) -> Tensor:
+        """Standardised latents back to raw encoder units (only the `standardised` space inverts)."""
+        if self.space != "standardised":
+            raise ValueError("only a 'standardised' latent space maps back to encoder units.")
+        return z * self.latent_std + self.latent_mean
+
+    def output(self, z: Tensor, out: Tensor) -> Tensor:
+        return z[..., : out.shape[-1]] + out if self.space == "standardised" else F.normalize(out, dim=-1)
+
     def forward(self, z: Tensor, window: Tensor, view: str) -> Tensor:
-        """Predict the future (B, D) from embedded z (B, D) and a window (B, T, A) written in `view`."""
+        """Predict the future (B, D) from embedded z (B, D [+ extra]) and a window (B, T, A) in `view`."""
         k = self.views.index(view)
         w = (window - self.view_mean[k]) / self.view_std[k]
-        out = self.net(torch.cat([z, rearrange(w, "b t a -> b (t a)")], dim=-1))
-        return F.normalize(out, dim=-1)
+        return self.output(z, self.net(torch.cat([z, rearrange(w, "b t a -> b (t a)")], dim=-1)))
 
     def forward_views(self, z: Tensor, windows: Tensor, views: Sequence[str]) -> Tensor:
-        """All views in one batched pass: z (B, D), windows (K, B, T, A) -> (K, B, D)."""
+        """All views in one batched pass: z (B, D [+ extra]), windows (K, B, T, A) -> (K, B, D)."""
         idx = torch.tensor([self.views.index(v) for v in views], device=z.device)
         w = (windows - self.view_mean[idx][:, None, None]) / self.view_std[idx][:, None, None]
         x = torch.cat([z.expand(len(views), *z.shape), rearrange(w, "k b t a -> k b (t a)")], dim=-1)
-        return F.normalize(self.net(x), dim=-1)
+        return self.output(z, self.net(x))
 
 
 def window_statistics(windows: Tensor) -> tuple[Tensor, Tensor]:
     """Per-dimension mean and std (A,) of windows (N, T, A), pooled over samples and time."""
     flat = rearrange(windows, "n t a -> (n t) a")
     return flat.mean(0), flat.std(0).clamp_min(1e-6)
+
+
+def view_statistics(
+    windows_abs: Tensor, state: Tensor, views: Sequence[str], **view_kwargs
+) -> tuple[dict[str, Tensor], dict[str, Tensor]]:
+    """Per-view window mean and std {view: (A,)} of absolute windows (N, T, A) anchored at state (N, S).
+
+    The one place both the offline protocol and the `orbit_wm` policy get their view statistics.
+    """
+    from lerobot_orbit.core.views import to_view
+
+    stats = {v: window_statistics(to_view(windows_abs, state, v, **view_kwargs)) for v in views}
+    return {v: s[0] for v, s in stats.items()}, {v: s[1] for v, s in stats.items()}

@@ -22,6 +22,7 @@ from lerobot_orbit.core.views import check_view_names, from_view, to_view
 # predict(z (N, D), windows (N, T, A), view) -> (N, D)
 PredictFn = Callable[[Tensor, Tensor, str], Tensor]
 SAMPLERS = ("data", "smooth", "mixed")
+MODES = ("select", "control")
 
 
 @dataclass
@@ -55,8 +56,27 @@ class PlannerConfig:
     goal_dims: list[int] | None = None
     seed: int = 0
 
+    # Control (mode=control, lerobot_orbit.planning.control): the guarded receding-horizon planner.
+    # select: the paper's one-shot goal-conditioned selection; control: rounds on the data manifold.
+    mode: str = "select"
+    # Rounds of `num_candidates` drawn from the data manifold, then rounds of local refinement.
+    rounds: int = 8
+    refine_rounds: int = 4
+    # Standard deviation (action units) of the smooth local perturbations, and the reach of the
+    # local wanders around the agent.
+    refine_std: float = 15.0
+    wander_reach: float = 80.0
+    # Weight of the agent's distance to its goal against the block's in the cost (pixels).
+    agent_weight: float = 1.0
+    # Env steps from the episode start at which the goal must be reached (0: the model's horizon).
+    goal_steps: int = 0
+    # Training windows kept in the checkpoint for the data-manifold sampler.
+    bank_size: int = 1024
+
     def __post_init__(self) -> None:
         check_view_names([self.notation], flag="--policy.planner.notation")
+        if self.mode not in MODES:
+            raise ValueError(f"Unknown planner mode {self.mode!r}; expected one of {list(MODES)}.")
         if self.sampler not in SAMPLERS:
             raise ValueError(f"Unknown planner sampler {self.sampler!r}; expected one of {list(SAMPLERS)}.")
         if self.num_candidates < 2 or not 1 <= self.cem_elites <= self.num_candidates:

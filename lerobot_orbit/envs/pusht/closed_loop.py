@@ -45,10 +45,23 @@ class PlannerAgent:
         self.camera_key = None if policy.config.encoder == "keypoints" else policy.config.camera_key
         self.decision_ms: list[float] = []
 
-    def reset(self, goal_frames: dict[str, torch.Tensor] | None) -> None:
+    def reset(self, goal_frames: dict[str, torch.Tensor] | None, goal_steps: int = 0) -> None:
         self.policy.config.planner.notation = self.notation
+        self.policy.config.planner.goal_steps = goal_steps
         self.policy.reset()
         self.policy.set_goal(goal_frames)
+
+    def exploitation(self, env, obs) -> dict[str, float]:
+        """Predicted cost of the last executed plan vs the cost of where the episode really ended.
+
+        A planner that exploits its model's errors shows a realised cost far above the predicted.
+        """
+        plan = self.policy.last_plan
+        if "cost" not in plan or not self.policy.goal_latent.numel():
+            return {}
+        z = self.policy.encode(observe(env, obs, self.camera_key))[0].cpu()
+        realised = self.policy.cost_fn(self.policy.goal_latent.cpu())(z[None])[0]
+        return {"predicted_cost": float(plan["cost"]), "realised_cost": float(realised)}
 
     def act(self, env, obs) -> np.ndarray:
         planning = not self.policy._queue
@@ -157,13 +170,14 @@ def goal25_episode(agent, env, start_state, goal_state, goal_frames, replay, bud
         agent.reset(actions=replay)
         budget = len(replay)
     else:
-        agent.reset(goal_frames if isinstance(agent, PlannerAgent) else None)
+        agent.reset(goal_frames, budget) if isinstance(agent, PlannerAgent) else agent.reset(None)
     for _ in range(budget):
         obs, *_ = env.step(agent.act(env, obs))
         if frames is not None:
             frames.append(env.render())
     errors = goal_errors(env, goal_state)
-    return {"success": reached(errors), "steps": budget, **errors}
+    extra = agent.exploitation(env, obs) if isinstance(agent, PlannerAgent) else {}
+    return {"success": reached(errors), "steps": budget, **errors, **extra}
 
 
 def summarise(episodes: list[dict], decision_ms: list[float], seed: int) -> dict:
@@ -175,8 +189,15 @@ def summarise(episodes: list[dict], decision_ms: list[float], seed: int) -> dict
         "episodes": len(episodes),
         "env_steps": int(sum(e["steps"] for e in episodes)),
     }
-    for key in ("max_coverage", "agent_err_px", "block_err_px", "angle_err_rad"):
-        if key in episodes[0]:
+    for key in (
+        "max_coverage",
+        "agent_err_px",
+        "block_err_px",
+        "angle_err_rad",
+        "predicted_cost",
+        "realised_cost",
+    ):
+        if all(key in e for e in episodes):
             out[f"avg_{key}"] = float(np.mean([e[key] for e in episodes]))
     return out
 
@@ -187,3 +208,4 @@ class Goal25Pair:
     goal_state: np.ndarray  # (5,)
     goal_frames: dict  # {key: (1, ...)} what the encoder reads at the goal
     replay: np.ndarray  # (25, 2) dataset actions from start to goal
+    start_frames: dict  # {key: (1, ...)} the dataset frame at the start (for the model's error)

@@ -38,32 +38,39 @@ class EpisodeStats:
 
 
 def rollout_episode(
-    env, seed: int, rng: np.random.Generator, length: int, add_frame: Callable[[dict], None]
+    env,
+    seed: int,
+    rng: np.random.Generator,
+    length: int,
+    add_frame: Callable[[dict], None],
+    frames: bool = True,
+    wander_prob: float = 0.0,
 ) -> EpisodeStats:
     """Run the scripted pusher for `length` steps (or to success), handing each frame to `add_frame`."""
     obs, _ = env.reset(seed=seed)
-    policy = ScriptedPusher(rng)
+    policy = ScriptedPusher(rng, wander_prob=wander_prob)
     start = block_pose(env)
     contacts, success, t = 0, False, 0
     for t in range(length):
-        state, env_state, image = agent_xy(env), keypoints(env), obs["pixels"]
+        state, env_state = agent_xy(env), keypoints(env)
+        image = obs["pixels"] if frames else None
         action = policy(env)
         obs, reward, terminated, _, info = env.step(action)
         success = bool(info["is_success"])
         contacts += int(info["n_contacts"] > 0)
         done = terminated or t == length - 1
-        add_frame(
-            {
-                "observation.image": image,
-                "observation.state": state,
-                "observation.environment_state": env_state,
-                "action": action,
-                "next.reward": np.array([reward], np.float32),
-                "next.success": np.array([success]),
-                "next.done": np.array([done]),
-                "task": TASK,
-            }
-        )
+        frame = {
+            "observation.state": state,
+            "observation.environment_state": env_state,
+            "action": action,
+            "next.reward": np.array([reward], np.float32),
+            "next.success": np.array([success]),
+            "next.done": np.array([done]),
+            "task": TASK,
+        }
+        if frames:
+            frame["observation.image"] = image
+        add_frame(frame)
         if terminated:
             break
     end = block_pose(env)
@@ -81,31 +88,42 @@ def collect(
     use_videos: bool = True,
     overwrite: bool = False,
     on_episode: Callable[[EpisodeStats], None] | None = None,
+    frames: bool = True,
+    wander_prob: float = 0.0,
 ) -> list[EpisodeStats]:
-    """Collect `num_episodes` scripted episodes into a LeRobot dataset at `root`, atomically."""
+    """Collect `num_episodes` scripted episodes into a LeRobot dataset at `root`, atomically.
+
+    `frames=False` is the state-only mode: the simulator never renders and the dataset has no
+    camera feature (for state encoders; thousands of episodes in minutes). `wander_prob` mixes in
+    smooth random segments around the agent, the kind of window a planner proposes.
+    """
     root = Path(root)
     if root.exists() and not overwrite:
         raise FileExistsError(f"{root} already exists; pass --overwrite=true to replace it.")
     partial = root.with_name(root.name + ".partial")
     shutil.rmtree(partial, ignore_errors=True)  # leftovers of an interrupted run
     features = dict(FEATURES)
-    if not use_videos:
+    if not frames:
+        del features["observation.image"]
+    elif not use_videos:
         features["observation.image"] = {**FEATURES["observation.image"], "dtype": "image"}
     ds = LeRobotDataset.create(
         repo_id,
         fps=10,
         features=features,
         root=partial,
-        use_videos=use_videos,
+        use_videos=use_videos and frames,
         robot_type="pusht",
         video_backend="pyav",
     )
-    env = make_env("pixels_agent_pos", image_size=96, max_episode_steps=max_steps + 1)
+    env = make_env("pixels_agent_pos" if frames else "state", image_size=96, max_episode_steps=max_steps + 1)
     stats = []
     for ep in range(num_episodes):
         rng = np.random.default_rng([seed, ep])
         length = int(rng.integers(min_steps, max_steps + 1))
-        stats.append(rollout_episode(env, seed * 100_003 + ep, rng, length, ds.add_frame))
+        stats.append(
+            rollout_episode(env, seed * 100_003 + ep, rng, length, ds.add_frame, frames, wander_prob)
+        )
         ds.save_episode()
         if on_episode:
             on_episode(stats[-1])

@@ -59,7 +59,18 @@ class ScriptedPusher:
     noise_std: float = 8.0
     random_segment_prob: float = 0.08
     max_step: float = 45.0
+    # Chance, at each new segment, of a smooth random wander around the agent instead of a push:
+    # the windows a planner proposes, so a world model trained on the data knows them too.
+    wander_prob: float = 0.0
     _plan: list = field(default_factory=list)
+
+    def new_wander(self, agent: np.ndarray) -> None:
+        """A few waypoints of a random walk around the agent (up to 120 px per waypoint)."""
+        points, p = [], agent.copy()
+        for _ in range(int(self.rng.integers(1, 4))):
+            p = np.clip(p + self.rng.uniform(-120, 120, size=2), 20, WORKSPACE - 20)
+            points.append(("go", p.copy()))
+        self._plan = points
 
     def new_push(self, block: np.ndarray) -> None:
         """Plan waypoints: around the block to a side, then through it."""
@@ -82,8 +93,11 @@ class ScriptedPusher:
     def __call__(self, env) -> np.ndarray:
         agent = agent_xy(env).astype(np.float64)
         if self.rng.random() < self.random_segment_prob / 10 or not self._plan:
-            if self.rng.random() < self.random_segment_prob:
+            u = self.rng.random()
+            if u < self.random_segment_prob:
                 self._plan = [("go", self.rng.uniform(40, 470, size=2))]
+            elif u < self.random_segment_prob + self.wander_prob:
+                self.new_wander(agent)
             else:
                 self.new_push(block_pose(env))
         kind, target = self._plan[0]

@@ -10,6 +10,7 @@ from lerobot_orbit.core.errors import OrbitInputError
 from lerobot_orbit.core.loss import TASKS, check_mode
 from lerobot_orbit.core.views import check_view_names, window_indices
 from lerobot_orbit.latents.encoders import ENCODERS, POOLINGS
+from lerobot_orbit.models.predictor import LATENT_SPACES
 from lerobot_orbit.planning.planner import PlannerConfig
 
 
@@ -86,6 +87,11 @@ class OrbitWMConfig(PreTrainedConfig):
     # Linear layers of the MLP: 2 is in -> hidden -> out (the paper's "depth 2").
     depth: int = 2
     activation: str = "gelu"
+    # sphere: centred, l2-normalised latents (the paper's, InfoNCE); standardised: per-dim
+    # standardised latents with a residual prediction (control; pair with --orbit.task=mse).
+    latent_space: str = "sphere"
+    # Also read the latent's one-step change z_t - z_{t-1} (the agent's velocity, for control).
+    velocity: bool = False
 
     # Planner (select_action, lerobot-eval).
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -114,6 +120,10 @@ class OrbitWMConfig(PreTrainedConfig):
             raise ValueError(f"Unknown --policy.encoder={self.encoder!r}; expected one of {list(ENCODERS)}.")
         if self.pooling not in POOLINGS:
             raise ValueError(f"Unknown --policy.pooling={self.pooling!r}; expected one of {list(POOLINGS)}.")
+        if self.latent_space not in LATENT_SPACES:
+            raise ValueError(
+                f"Unknown --policy.latent_space={self.latent_space!r}; expected one of {list(LATENT_SPACES)}."
+            )
         if self.fps <= 0 or self.horizon_s <= 0:
             raise ValueError(f"fps and horizon_s must be positive, got {self.fps=} {self.horizon_s=}.")
         window_indices(self.horizon_steps, self.window_points)
@@ -141,7 +151,11 @@ class OrbitWMConfig(PreTrainedConfig):
 
     @property
     def observation_delta_indices(self) -> list[int]:
-        return [0, self.horizon_steps]
+        """Frames read per sample: t, the future t + Delta, and t - 1 for the velocity.
+
+        t comes first: processor steps anchor the rel view at the first frame's state.
+        """
+        return [0, self.horizon_steps] + ([-1] if self.velocity else [])
 
     @property
     def action_delta_indices(self) -> list[int]:

@@ -14,6 +14,7 @@ from collections import deque
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
@@ -21,15 +22,15 @@ from torch import Tensor
 
 from lerobot_orbit.core.loss import orbit_objective
 from lerobot_orbit.core.processor import first_frame_state
-from lerobot_orbit.core.views import VIEWS, anchor_state, view_key
+from lerobot_orbit.core.views import VIEWS, anchor_state, from_view, view_key
 from lerobot_orbit.latents.cache import load_cache
 from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
 from lerobot_orbit.models.predictor import OrbitPredictor
+from lerobot_orbit.planning.control import plan_control, shift_plan
 from lerobot_orbit.planning.planner import plan, window_to_steps
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 
 log = logging.getLogger(__name__)
-BANK_SIZE = 1024
 
 
 def build_encoder(config: OrbitWMConfig) -> FrozenEncoder:
@@ -77,16 +78,19 @@ class OrbitWMPolicy(PreTrainedPolicy):
             config.hidden_dim,
             config.depth,
             config.activation,
+            space=config.latent_space,
+            extra_dim=self.encoder.latent_dim if config.velocity else 0,
         )
         self.register_buffer("window_offsets", torch.tensor(config.window_offsets))
         self.register_buffer("goal_latent", torch.zeros(0))  # set by set_goal; empty = fixed goal pose
         if dataset_stats is not None:
-            self.predictor.set_statistics(*self.statistics_from_dataset(dataset_stats))
+            self.predictor.set_statistics(*self.statistics_from_dataset(dataset_stats, dataset_meta))
         self.teacher = None
         if config.orbit.mode == "orbit_mean":
             self.teacher = [OrbitWMPolicy.from_pretrained(config.orbit.teacher_path).eval()]
         # Training windows written relative to their start state, for the planner's data sampler.
-        self.register_buffer("window_bank", torch.zeros(BANK_SIZE, config.window_points, self.action_dim))
+        bank = config.planner.bank_size
+        self.register_buffer("window_bank", torch.zeros(bank, config.window_points, self.action_dim))
         self.register_buffer("window_bank_count", torch.zeros((), dtype=torch.long))
         self.reset()
 
@@ -123,12 +127,38 @@ class OrbitWMPolicy(PreTrainedPolicy):
         return self
 
     # Statistics -------------------------------------------------------------------------------
-    def statistics_from_dataset(self, stats: dict) -> tuple[Tensor, dict[str, Tensor], dict[str, Tensor]]:
-        """Latent mean and per-view window mean/std from LeRobot dataset statistics.
+    def statistics_from_dataset(self, stats: dict, dataset_meta=None) -> tuple:
+        """Latent mean, per-view window mean/std and latent std, from the dataset.
 
-        The rel mean is exact by linearity (mean(a) - mean(s)); its scale reuses the action std,
-        which is the right order of magnitude for a standardiser and needs no second pass.
+        With the dataset at hand (training), the view statistics come from its windows through
+        `view_statistics`, the function the offline protocol uses; without it, from LeRobot's
+        per-feature statistics (the rel mean is exact by linearity, its scale the action std).
         """
+        latent_mean, latent_std = self.latent_stats(stats)
+        if dataset_meta is not None and getattr(dataset_meta, "root", None) is not None:
+            return (latent_mean, *self.view_stats_from_windows(dataset_meta), latent_std)
+        return (latent_mean, *self.view_stats_from_feature_stats(stats), latent_std)
+
+    def view_stats_from_windows(self, dataset_meta, max_windows: int = 50_000):
+        from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns
+        from lerobot_orbit.models.predictor import view_statistics
+
+        orbit = self.config.orbit
+        ds = open_dataset(dataset_meta.repo_id, dataset_meta.root)
+        cols = read_columns(ds, [ACTION, OBS_STATE, "episode_index"])
+        last = episode_last_index(cols["episode_index"].reshape(-1))
+        anchors = np.flatnonzero(np.arange(len(last)) + self.config.horizon_steps <= last)
+        anchors = np.random.default_rng(0).permutation(anchors)[:max_windows]
+        actions = torch.from_numpy(cols[ACTION]).float()
+        windows = actions[torch.from_numpy(anchors)[:, None] + self.window_offsets.cpu()[None]]
+        state = torch.from_numpy(cols[OBS_STATE][anchors]).float()
+        if orbit.stored == "rel":
+            windows = from_view(windows, state, "rel", orbit.exclude_dims, orbit.action_to_state)
+        return view_statistics(
+            windows, state, VIEWS, exclude_dims=orbit.exclude_dims, action_to_state=orbit.action_to_state
+        )
+
+    def view_stats_from_feature_stats(self, stats: dict):
         orbit = self.config.orbit
         a_mean = torch.as_tensor(stats[ACTION]["mean"]).float()
         a_std = torch.as_tensor(stats[ACTION]["std"]).float()
@@ -139,16 +169,18 @@ class OrbitWMPolicy(PreTrainedPolicy):
         abs_mean = a_mean if orbit.stored == "abs" else a_mean + mask * s_mean
         means = {"abs": abs_mean, "rel": abs_mean - mask * s_mean}
         stds = {"abs": a_std, "rel": a_std}
-        return self.latent_mean_from_stats(stats), means, stds
+        return means, stds
 
-    def latent_mean_from_stats(self, stats: dict) -> Tensor:
+    def latent_stats(self, stats: dict) -> tuple[Tensor, Tensor]:
+        """Mean and std (D,) of the raw latents over the training data."""
         if self.cache is not None:
-            return self.cache.mean
-        if self.config.encoder == "keypoints":  # affine encoder: the mean maps through exactly
+            return self.cache.mean, self.cache.latents.float().std(0)
+        if self.config.encoder == "keypoints":  # affine encoder: mean and std map through exactly
             frames = {k: torch.as_tensor(stats[k]["mean"]).float()[None] for k in self.encoder.input_keys}
-            return self.encoder(frames)[0]
+            std = torch.cat([torch.as_tensor(stats[k]["std"]).float() for k in self.encoder.input_keys])
+            return self.encoder(frames)[0], std / self.encoder.SCALE
         log.warning("No latent cache: latents are not centred (pass --policy.latent_cache for centring).")
-        return torch.zeros(self.encoder.latent_dim)
+        return torch.zeros(self.encoder.latent_dim), torch.ones(self.encoder.latent_dim)
 
     # Verbs ------------------------------------------------------------------------------------
     @torch.no_grad()
@@ -169,20 +201,29 @@ class OrbitWMPolicy(PreTrainedPolicy):
         return torch.stack(preds, dim=1)
 
     # Training ---------------------------------------------------------------------------------
+    def model_input(self, z: Tensor, z_prev: Tensor | None) -> Tensor:
+        """What the predictor reads besides the window: z (B, D), and z - z_prev with `velocity`."""
+        return torch.cat([z, z - z_prev], dim=-1) if self.config.velocity else z
+
     def training_latents(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor, Tensor]:
-        """Embedded (z_t, z_{t+Delta}) and a validity mask (B,) for a training batch."""
+        """Model input at t (z_t, and its velocity), embedded z_{t+Delta}, validity mask (B,)."""
         h = self.config.horizon_steps
         if self.cache is not None:
             index = batch["index"].long().cpu()
             target, valid = self.cache.future_index(index, h)
+            prev = index - (self.cache.frame_index[index] > 0).long()
             dev = self.predictor.latent_mean.device
-            z = self.predictor.embed(self.cache.latents[index].to(dev))
-            return z, self.predictor.embed(self.cache.latents[target].to(dev)), valid.to(dev)
-        now = self.encode({k: batch[k][:, 0] for k in self.encoder.input_keys})
-        nxt = self.encode({k: batch[k][:, -1] for k in self.encoder.input_keys})
-        pad = batch.get(f"{self.encoder.input_keys[0]}_is_pad")
-        valid = torch.ones(now.shape[0], dtype=torch.bool, device=now.device) if pad is None else ~pad[:, -1]
-        return now, nxt, valid
+            z, z_prev, nxt = (
+                self.predictor.embed(self.cache.latents[i].to(dev)) for i in (index, prev, target)
+            )
+            return self.model_input(z, z_prev), nxt, valid.to(dev)
+        # Frames per sample are t, t + Delta[, t - 1] (observation_delta_indices).
+        keys = self.encoder.input_keys
+        now, nxt = (self.encode({k: batch[k][:, i] for k in keys}) for i in (0, 1))
+        prev = self.encode({k: batch[k][:, 2] for k in keys}) if self.config.velocity else None
+        pad = batch.get(f"{keys[0]}_is_pad")
+        valid = torch.ones(now.shape[0], dtype=torch.bool, device=now.device) if pad is None else ~pad[:, 1]
+        return self.model_input(now, prev), nxt, valid
 
     def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
         orbit = self.config.orbit
@@ -220,9 +261,9 @@ class OrbitWMPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def remember_windows(self, windows_rel: Tensor) -> None:
-        """Keep the first BANK_SIZE training windows (rel view) for the planner's data sampler."""
+        """Keep the first `planner.bank_size` training windows (rel view) for the data sampler."""
         n = int(self.window_bank_count)
-        take = min(BANK_SIZE - n, windows_rel.shape[0])
+        take = min(self.window_bank.shape[0] - n, windows_rel.shape[0])
         if take > 0:
             self.window_bank[n : n + take] = windows_rel[:take].to(self.window_bank)
             self.window_bank_count += take
@@ -235,6 +276,10 @@ class OrbitWMPolicy(PreTrainedPolicy):
         self._queue: deque[Tensor] = deque()
         self._generator = torch.Generator().manual_seed(self.config.planner.seed)
         self._fixed_goal: Tensor | None = None
+        self._prev_z: Tensor | None = None  # embedded latent of the previous step (velocity)
+        self._plan: Tensor | None = None  # last chosen window per batch row (warm start)
+        self._t = 0  # env steps since reset
+        self.last_plan: dict[str, Tensor] = {}  # predicted cost and state of the last decision
 
     def set_goal(self, goal_frames: dict[str, Tensor] | None) -> None:
         """Fix the goal from goal observation frames {key: (1, ...)}; None returns to the goal pose."""
@@ -267,30 +312,90 @@ class OrbitWMPolicy(PreTrainedPolicy):
             cfg = replace(cfg, goal_dims=list(range(16)))
         return cfg
 
+    def cost_fn(self, goal: Tensor):
+        """The control planner's cost for one goal (D,): the success test's terms, in pixels.
+
+        With the keypoint encoder in the standardised space: mean keypoint distance of the block
+        plus `agent_weight` x the agent's distance, both in pixels. Otherwise squared distance in
+        the model's latent space.
+        """
+        cfg, enc, pred = self.config.planner, self.encoder, self.predictor
+        if self.config.latent_space == "standardised" and hasattr(enc, "to_pixels"):
+            block, agent = list(enc.BLOCK_DIMS), list(enc.AGENT_DIMS)
+            goal_px = enc.to_pixels(pred.unembed(goal))
+
+            def cost(p: Tensor) -> Tensor:
+                px = enc.to_pixels(pred.unembed(p))
+                kp = (px[:, block] - goal_px[block]).reshape(len(px), -1, 2).norm(dim=-1).mean(-1)
+                return kp + cfg.agent_weight * (px[:, agent] - goal_px[agent]).norm(dim=-1)
+
+            return cost
+        return lambda p: (p - goal).pow(2).sum(-1)
+
+    def goal_agent(self, goal: Tensor) -> Tensor | None:
+        """Where the agent must end, in action units, when the encoder can say (keypoints)."""
+        if self.config.latent_space == "standardised" and hasattr(self.encoder, "to_pixels"):
+            return self.encoder.to_pixels(self.predictor.unembed(goal))[list(self.encoder.AGENT_DIMS)]
+        return None
+
+    def plan_row(self, b: int, z: Tensor, goal: Tensor, state: Tensor, cfg, bank) -> Tensor:
+        """One batch row's decision; returns the chosen absolute window (T, A)."""
+        dev = z.device
+        predict = lambda zz, ww, v: self.predict(zz.to(dev), ww.to(dev), v).cpu()  # noqa: E731
+        offsets = self.window_offsets.cpu()
+        if cfg.mode == "select":
+            out = plan(
+                predict,
+                z.cpu(),
+                goal.cpu(),
+                state.cpu(),
+                cfg,
+                offsets,
+                self.action_dim,
+                bank,
+                self._generator,
+            )
+            self.last_plan = {"score": out["score"]}
+            return out["window_abs"]
+        steps = int(offsets[-1]) + 1
+        deadline = cfg.goal_steps or steps
+        remaining = int(min(max(deadline - self._t, 1), steps))
+        warm = None if self._plan is None else shift_plan(self._plan[b], cfg.n_action_steps)
+        out = plan_control(
+            predict,
+            z.cpu(),
+            self.cost_fn(goal.cpu()),
+            state.cpu(),
+            cfg,
+            steps,
+            remaining,
+            bank,
+            self._generator,
+            warm,
+            self.goal_agent(goal.cpu()),
+        )
+        self.last_plan = {"cost": out["cost"], "prediction": out["prediction"], "remaining": remaining}
+        return out["window_abs"]
+
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """Plan one window per batch row; returns absolute per-step targets (B, n_action_steps, A)."""
         cfg = self.planner_config()
         z = self.encode({k: batch[k] for k in self.encoder.input_keys})
+        z_in = self.model_input(z, z if self._prev_z is None else self._prev_z)
         goal = self.goal_for(batch)
         state = first_frame_state(batch[OBS_STATE]).float()
-        dev = z.device
-        predict = lambda zz, ww, v: self.predict(zz.to(dev), ww.to(dev), v).cpu()  # noqa: E731
         bank = self.window_bank[: int(self.window_bank_count)].cpu() if int(self.window_bank_count) else None
-        chunks = []
-        for b in range(z.shape[0]):
-            out = plan(
-                predict,
-                z[b].cpu(),
-                goal[b].cpu(),
-                state[b].cpu(),
-                cfg,
-                self.window_offsets.cpu(),
-                self.action_dim,
-                bank,
-                self._generator,
-            )
-            chunks.append(window_to_steps(out["window_abs"], self.window_offsets.cpu(), cfg.n_action_steps))
+        if (
+            cfg.mode == "control"
+            and cfg.num_candidates
+            and self.window_offsets[-1] + 1 != len(self.window_offsets)
+        ):
+            raise ValueError("planner mode 'control' needs a dense window (window_points = horizon steps).")
+        windows = [self.plan_row(b, z_in[b], goal[b], state[b], cfg, bank) for b in range(z.shape[0])]
+        self._plan = torch.stack(windows)
+        offsets = self.window_offsets.cpu()
+        chunks = [window_to_steps(w, offsets, cfg.n_action_steps) for w in windows]
         return torch.stack(chunks).to(state.device)
 
     @torch.no_grad()
@@ -298,4 +403,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
         """Receding horizon: replan every `planner.n_action_steps` env steps."""
         if not self._queue:
             self._queue.extend(self.predict_action_chunk(batch).transpose(0, 1))
+        if self.config.velocity:  # the velocity at the next decision needs this step's latent
+            self._prev_z = self.encode({k: batch[k] for k in self.encoder.input_keys})
+        self._t += 1
         return self._queue.popleft()

@@ -1,0 +1,110 @@
+"""Closed-loop control pieces: the guarded planner, state-only data, the control preset."""
+
+import math
+
+import torch
+from conftest import REPO, run_cli
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_orbit.envs.pusht.collect import collect
+from lerobot_orbit.planning.control import end_on, hold_after, plan_control
+from lerobot_orbit.planning.planner import PlannerConfig, interpolate_window, sample_smooth
+
+
+def toy_world(window: torch.Tensor) -> torch.Tensor:
+    """True outcome of an (N, T, 2) window: where its last target is."""
+    return window[:, -1]
+
+
+def exploitable_model(z, window, view):
+    """Right on smooth windows near the start; far off the data, a spurious shortcut to the goal.
+
+    Windows with a step larger than 100 units between consecutive targets (nothing in the data
+    moves like that) are predicted to land on the goal, wherever they really end.
+    """
+    pred = window[:, -1].clone()
+    jumpy = (window.diff(dim=1).norm(dim=-1) > 100).any(dim=1)
+    pred[jumpy] = torch.tensor([400.0, 400.0])
+    return pred
+
+
+def test_free_search_is_fooled_and_the_guarded_planner_is_not():
+    start, goal = torch.tensor([100.0, 100.0]), torch.tensor([400.0, 400.0])
+    steps = 10
+    cost = lambda p: (p - goal).norm(dim=-1)  # noqa: E731
+    # Free search: 256 smooth random splines over the whole workspace, the model's best executed.
+    gen = torch.Generator().manual_seed(0)
+    free = sample_smooth(256, torch.arange(steps), start, 0.0, 512.0, 4, gen)
+    chosen = free[cost(exploitable_model(None, free, "abs")).argmin()]
+    free_real = float(cost(toy_world(chosen[None])))
+    # Guarded: the data manifold (local wanders) and small smooth refinements only.
+    cfg = PlannerConfig(num_candidates=32, mode="control", rounds=8, refine_rounds=4, wander_reach=60.0)
+    res = plan_control(exploitable_model, torch.zeros(2), cost, start, cfg, steps, steps, None)
+    guarded_real = float(cost(toy_world(res["window_abs"][None])))
+    guarded_gap = guarded_real - float(res["cost"])
+    free_gap = free_real - float(cost(exploitable_model(None, chosen[None], "abs")))
+    assert free_gap > 100, free_gap  # the free search executes a jump the model got wrong
+    assert abs(guarded_gap) < 1e-3, guarded_gap  # on the manifold, predicted cost is the real cost
+    assert guarded_real < float(cost(start[None])) - 100  # and it still makes progress
+
+
+def test_end_on_reaches_the_goal_by_the_deadline_and_holds():
+    w = torch.zeros(3, 10, 2)
+    goal = torch.tensor([5.0, -5.0])
+    out = end_on(w, goal, remaining=6, ramp=3)
+    torch.testing.assert_close(out[:, 5:], goal.expand(3, 5, 2))
+    torch.testing.assert_close(out[:, :3], w[:, :3])
+    held = hold_after(torch.arange(10.0)[None, :, None].expand(1, 10, 2), 4)
+    assert held[0, :, 0].tolist() == [0, 1, 2, 3, 3, 3, 3, 3, 3, 3]
+    assert torch.equal(w, torch.zeros(3, 10, 2))  # inputs untouched
+
+
+def test_state_only_collection_writes_a_frame_free_dataset(tmp_path):
+    root = tmp_path / "ctrl"
+    stats = collect(
+        "local/ctrl", root, num_episodes=2, seed=1, min_steps=60, max_steps=60, frames=False, wander_prob=0.5
+    )
+    ds = LeRobotDataset("local/ctrl", root=root)
+    assert ds.num_episodes == 2 and ds.num_frames == sum(s.frames for s in stats)
+    assert not ds.meta.camera_keys and "observation.image" not in ds.meta.features
+    item = ds[10]
+    assert item["observation.environment_state"].shape == (16,) and item["action"].shape == (2,)
+
+
+def test_control_preset_trains_and_runs_in_lerobot_eval(tiny_dataset, tmp_path):
+    run = tmp_path / "run"
+    run_cli(
+        "lerobot-orbit-train",
+        f"--config_path={REPO / 'configs' / 'train_control_pusht.yaml'}",
+        "--dataset.repo_id=local/pusht_tiny",
+        f"--dataset.root={tiny_dataset}",
+        f"--output_dir={run}",
+        "--steps=20",
+        "--batch_size=64",
+        "--save_freq=20",
+        "--policy.hidden_dim=32",
+    )
+    ckpt = run / "checkpoints" / "last" / "pretrained_model"
+    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
+
+    policy = OrbitWMPolicy.from_pretrained(str(ckpt))
+    assert policy.config.latent_space == "standardised" and policy.config.planner.mode == "control"
+    assert int(policy.window_bank_count) > 0
+    proc = run_cli(
+        "lerobot-eval",
+        f"--policy.path={ckpt}",
+        "--env.type=pusht",
+        "--env.obs_type=environment_state_agent_pos",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        "--policy.device=cpu",
+        "--env.episode_length=10",
+        f"--output_dir={tmp_path / 'eval'}",
+    )
+    assert "pc_success" in proc.stdout + proc.stderr
+
+
+def test_interpolate_is_linear():
+    v = torch.tensor([[[0.0], [10.0]]])
+    out = interpolate_window(v, torch.tensor([0.0, 10.0]), torch.tensor([0.0, 2.5, 10.0]))
+    assert out[0, :, 0].tolist() == [0.0, 2.5, 10.0] and math.isfinite(float(out.sum()))

@@ -269,7 +269,13 @@ def machine() -> dict:
 
 def markdown(res: dict) -> str:
     e, t, p, c, m = (res[k] for k in ("encoding", "training", "planning", "closed_loop", "memory"))
+    lt = res["lerobot_train"]
     rows = [
+        (
+            "lerobot-orbit-train step (batch 256, video dataset) vs bare step",
+            f"{lt['train_steps_per_s']:.0f} steps/s, {lt['train_step_ms']:.1f}/{lt['bare_step_ms']:.1f} ms",
+            f"{lt['ratio_to_bare']:.2f}x, valid {lt['valid_fraction']:.2f}",
+        ),
         (
             "keypoint encoding, batched vs per frame",
             f"{e['keypoints']['batched_fps']:,.0f} frames/s",
@@ -327,6 +333,58 @@ def markdown(res: dict) -> str:
     )
 
 
+def bench_lerobot_train(root: Path, out: Path) -> dict:
+    """lerobot-orbit-train steps/s at batch 256 on a video dataset vs the bare step, same shapes.
+
+    The bare step is the predictor's forward over both views, Eq. (repair), backward and an Adam
+    step on in-memory tensors of the same batch: what the model costs without LeRobot's loop.
+    """
+    import re
+    import subprocess
+    import sys
+
+    from lerobot_orbit.core.loss import orbit_consistency_loss
+    from lerobot_orbit.models.predictor import OrbitPredictor
+
+    model = OrbitPredictor(18, 2, 16, ("abs", "rel"))
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    z, y, w = torch.randn(256, 18), torch.randn(256, 18), torch.randn(2, 256, 16, 2)
+
+    def bare_step():
+        loss, _ = orbit_consistency_loss(model.forward_views(z, w, ["abs", "rel"]), y, 16.0)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    bare = timeit(bare_step, repeat=100, warmup=10)
+    run = out / "bench_train"
+    cmd = [
+        str(Path(sys.executable).parent / "lerobot-orbit-train"),
+        "--dataset.repo_id=local/bench",
+        f"--dataset.root={root}",
+        f"--output_dir={run}",
+        "--steps=400",
+        "--batch_size=256",
+        "--log_freq=100",
+        "--save_freq=100000",
+        "--policy.device=cpu",
+        "--policy.horizon_s=2.0",
+    ]
+    import shutil
+
+    shutil.rmtree(run, ignore_errors=True)
+    log = subprocess.run(cmd, capture_output=True, text=True, check=True).stderr
+    last = re.findall(r"updt_s:([0-9.]+) data_s:([0-9.]+).*valid_fraction:([0-9.]+)", log)[-1]
+    step_s = float(last[0]) + float(last[1])
+    return {
+        "bare_step_ms": 1000 * bare,
+        "train_step_ms": 1000 * step_s,
+        "train_steps_per_s": 1 / step_s,
+        "ratio_to_bare": bare / step_s,
+        "valid_fraction": float(last[2]),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", type=Path, default=Path("outputs/bench"))
@@ -343,6 +401,7 @@ def main() -> None:
         "machine": machine(),
         "encoding": bench_encoding(root),
         "training": bench_training(),
+        "lerobot_train": bench_lerobot_train(root, out),
         "planning": bench_planning(),
         "closed_loop": bench_closed_loop(root, out),
         "memory": bench_memory(root, out),

@@ -93,8 +93,12 @@ def test_audit_a_checkpoint_against_the_teacher(ablated, tiny_dataset, tmp_path)
         "--episodes=all",
     )
     res = load(tmp_path / "results.json")
-    assert res["make_break"]["model"]["verdict"] in ("MAKE", "BREAK")
-    assert res["models"]["model"]["cos_worst"]["mean"] <= res["models"]["model"]["cos_mean"]["mean"]
+    mb = res["make_break"]["model"]
+    # The repaired model disperses less across views than the teacher, with the interval to show it.
+    assert mb["delta_dispersion_ci"][1] < 0, mb
+    expected = "MAKE" if mb["delta_metric_ci"][0] >= -mb["epsilon"] else "BREAK"
+    assert mb["verdict"] == expected, mb
+    assert res["models"]["model"]["cos_mean"]["mean"] > 0.9, res["models"]["model"]
     report = (tmp_path / "report.md").read_text()
     assert "## Orbit dispersion of the audited model" in report and "## Make/break" in report
 

@@ -44,8 +44,20 @@ def read_columns(dataset: LeRobotDataset, keys: Sequence[str]) -> dict[str, np.n
         raise KeyError(
             f"dataset {dataset.repo_id} has no column(s) {missing}; it has {dataset.hf_dataset.column_names}."
         )
-    table = dataset.hf_dataset.with_format("numpy", columns=list(keys))
-    return {k: np.stack(table[k]) for k in keys}
+    return {k: arrow_column(dataset.hf_dataset, k) for k in keys}
+
+
+def arrow_column(hf_dataset, key: str) -> np.ndarray:
+    """One column (N, ...) straight from the Arrow table (row by row, `datasets` takes minutes)."""
+    import pyarrow as pa
+
+    col = hf_dataset.data.column(key).combine_chunks()
+    if isinstance(col, pa.ExtensionArray):
+        col = col.storage
+    if pa.types.is_fixed_size_list(col.type) or pa.types.is_list(col.type):
+        n = len(col)
+        return col.flatten().to_numpy(zero_copy_only=False).reshape(n, -1)
+    return col.to_numpy(zero_copy_only=False)
 
 
 def episode_last_index(episode_index: np.ndarray) -> np.ndarray:

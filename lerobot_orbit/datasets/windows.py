@@ -20,6 +20,8 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from torch.utils.data import default_collate
 from torch.utils.data._utils.collate import default_collate_fn_map
 
+from lerobot_orbit.datasets.reading import arrow_column
+
 
 class ColumnWindowDataset(torch.utils.data.Dataset):
     """The non-video columns of `base`, served in batches without decoding any frame."""
@@ -28,8 +30,7 @@ class ColumnWindowDataset(torch.utils.data.Dataset):
         self.base = base
         skip = set(base.meta.camera_keys) | set(skip_keys)
         names = [c for c in base.hf_dataset.column_names if c not in skip]
-        table = base.hf_dataset.with_format("numpy", columns=names)
-        self.columns = {k: torch.from_numpy(np.ascontiguousarray(np.stack(table[k]))) for k in names}
+        self.columns = {k: torch.from_numpy(np.array(self.column(base, k))) for k in names}
         self.abs_index = self.columns["index"].long().reshape(-1)
         # Absolute frame index -> row of the (possibly episode-filtered) table.
         self.row_of = torch.full((int(self.abs_index.max()) + 1,), -1, dtype=torch.long)
@@ -43,6 +44,15 @@ class ColumnWindowDataset(torch.utils.data.Dataset):
             if k in self.columns
         }
         self.tasks = list(base.meta.tasks.index)
+
+    @staticmethod
+    def column(base: LeRobotDataset, key: str) -> np.ndarray:
+        """A column shaped as LeRobot's items have it: (N,) scalars, (N, *shape) features."""
+        values = arrow_column(base.hf_dataset, key)
+        shape = tuple(base.meta.features.get(key, {}).get("shape") or ())
+        if values.ndim == 2 and shape and shape != (1,):
+            values = values.reshape(len(values), *shape)
+        return values
 
     def __getattr__(self, name: str):
         if name == "base":  # not set yet: avoid recursing during unpickling

@@ -37,7 +37,8 @@ def test_disagreement_hand_case():
     c = torch.tensor([[-1.0, 0.0]])
     # pairs: (a,b) 1-0=1, (a,c) 1-(-1)=2, (b,c) 1-0=1 -> mean 4/3
     assert float(pairwise_disagreement(torch.stack([a, b, c]))) == pytest.approx(4 / 3)
-    assert float(pairwise_disagreement(torch.stack([a, b]), "sq")) == pytest.approx(2.0)
+    # squared difference (1, 1) averaged over the 2 dimensions
+    assert float(pairwise_disagreement(torch.stack([a, b]), "sq")) == pytest.approx(1.0)
 
 
 def test_eq_repair_value():

@@ -46,7 +46,9 @@ def task_loss(pred: Tensor, target: Tensor, task: str = "infonce", temperature: 
 def pairwise_disagreement(preds: Tensor, kind: str = "cosine") -> Tensor:
     """Mean pairwise disagreement 2/(K(K-1)) sum_{v<w} mean_b d(p_v, p_w) over preds (K, B, D).
 
-    `cosine`: d = 1 - cos; `sq`: d = squared euclidean distance. Zero when all views coincide.
+    `cosine`: d = 1 - cos; `sq`: d = squared difference averaged over the D dimensions (the
+    scale of the mean-squared-error task loss, so lambda weighs the two alike). Zero when all
+    views coincide.
     """
     k = preds.shape[0]
     if k < 2:
@@ -55,7 +57,7 @@ def pairwise_disagreement(preds: Tensor, kind: str = "cosine") -> Tensor:
     if kind == "cosine":
         d = 1.0 - F.cosine_similarity(preds[i], preds[j], dim=-1)
     elif kind == "sq":
-        d = (preds[i] - preds[j]).pow(2).sum(-1)
+        d = (preds[i] - preds[j]).pow(2).mean(-1)
     else:
         raise ValueError(f"Unknown disagreement {kind!r}; expected 'cosine' or 'sq'.")
     return d.mean()

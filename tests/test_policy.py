@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 import torch
 from lerobot.datasets.factory import resolve_delta_timestamps
@@ -5,8 +6,10 @@ from lerobot.policies.factory import make_policy, make_pre_post_processors
 from torch.testing import assert_close
 from transformers import IJepaConfig
 
-from lerobot_orbit.datasets.reading import open_dataset
+from lerobot_orbit.core.views import VIEWS
+from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns
 from lerobot_orbit.latents.encoders import HFVisionEncoder
+from lerobot_orbit.models.predictor import view_statistics
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
 from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
@@ -51,14 +54,21 @@ def test_forward_does_not_mutate_batch(policy_and_batch):
 
 
 def test_statistics_from_dataset_stats(policy_and_batch, tiny_dataset):
+    """View statistics come from the dataset's valid windows (the protocol's own function)."""
     policy = policy_and_batch[0]
-    stats = open_dataset("local/pusht_tiny", tiny_dataset).meta.stats
+    ds = open_dataset("local/pusht_tiny", tiny_dataset)
+    cols = read_columns(ds, ["action", "observation.state", "episode_index"])
+    last = episode_last_index(cols["episode_index"].reshape(-1))
+    t = np.flatnonzero(np.arange(len(last)) + policy.config.horizon_steps <= last)
+    actions = torch.from_numpy(cols["action"]).float()
+    windows = actions[torch.from_numpy(t)[:, None] + torch.as_tensor(policy.config.window_offsets)]
+    means, stds = view_statistics(windows, torch.from_numpy(cols["observation.state"][t]).float(), VIEWS)
     p = policy.predictor
-    a_mean = torch.as_tensor(stats["action"]["mean"]).float()
-    s_mean = torch.as_tensor(stats["observation.state"]["mean"]).float()
-    assert_close(p.view_mean[0], a_mean)
-    assert_close(p.view_mean[1], a_mean - s_mean)  # exact by linearity
-    kp_mean = torch.as_tensor(stats["observation.environment_state"]["mean"]).float()
+    for k, v in enumerate(VIEWS):
+        assert_close(p.view_mean[k], means[v])
+        assert_close(p.view_std[k], stds[v])
+    assert float((p.view_std[1] - p.view_std[0]).abs().max()) > 1.0  # rel has its own scale now
+    kp_mean = torch.as_tensor(ds.meta.stats["observation.environment_state"]["mean"]).float()
     assert_close(p.latent_mean[:16], (kp_mean - 256.0) / 128.0)
 
 

@@ -1,7 +1,8 @@
-# Training preset of the planning-grade PushT world model (issue: closed-loop control).
-# One hop of 2.5 s (25 steps at 10 fps, every step in the window), the keypoint latent
-# standardised with a residual prediction and the agent's velocity as input, squared-error task
-# loss, both views with Eq. (repair) at lambda 16; its planner is the guarded control planner.
+# Training preset of the planning-grade PushT world model (closed-loop control).
+# Hops of 0.5 s (5 steps at 10 fps, every step in the window) rolled out 5 times for the 25-step
+# goal; the keypoint latent standardised with a residual prediction, the agent's velocity as
+# input and output, squared-error task loss, both views with Eq. (repair) at lambda 16; its
+# planner is the guarded control planner (planning/control.py).
 #   lerobot-orbit-train --config_path=configs/train_control_pusht.yaml \
 #       --dataset.repo_id=local/pusht_ctrl --dataset.root=outputs/data/pusht_ctrl --output_dir=...
 # Override the mode for the teacher: --policy.orbit.mode=teacher.
@@ -18,8 +19,9 @@ policy:
   encoder: keypoints
   latent_space: standardised
   velocity: true
-  horizon_s: 2.5
-  window_points: 25
+  horizon_s: 0.5
+  window_points: 5
+  hops: 5
   hidden_dim: 512
   depth: 3
   optimizer_lr: 0.001

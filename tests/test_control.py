@@ -39,7 +39,8 @@ def test_free_search_is_fooled_and_the_guarded_planner_is_not():
     free_real = float(cost(toy_world(chosen[None])))
     # Guarded: the data manifold (local wanders) and small smooth refinements only.
     cfg = PlannerConfig(num_candidates=32, mode="control", rounds=8, refine_rounds=4, wander_reach=60.0)
-    res = plan_control(exploitable_model, torch.zeros(2), cost, start, cfg, steps, steps, None)
+    outcome = lambda z, w: exploitable_model(z, w, "abs")  # noqa: E731
+    res = plan_control(outcome, torch.zeros(2), cost, start, cfg, steps, steps, None)
     guarded_real = float(cost(toy_world(res["window_abs"][None])))
     guarded_gap = guarded_real - float(res["cost"])
     free_gap = free_real - float(cost(exploitable_model(None, chosen[None], "abs")))

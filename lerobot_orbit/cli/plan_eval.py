@@ -14,9 +14,10 @@ markdown table; `--videos=N` saves the first N episodes of each row as GIFs.
 import json
 import logging
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
+import draccus
 import numpy as np
 import torch
 from tqdm import tqdm
@@ -25,7 +26,7 @@ from lerobot_orbit.audit.experiments import SPLIT_FILE
 from lerobot_orbit.cli.audit import load_orbit_policy
 from lerobot_orbit.cli.common import parse, run_metadata, run_or_exit, seed_everything, setup_logging
 from lerobot_orbit.cli.encode import DatasetArgs
-from lerobot_orbit.core.views import check_view_names, to_view
+from lerobot_orbit.core.views import check_view_names
 from lerobot_orbit.datasets.reading import open_dataset, read_columns
 from lerobot_orbit.envs.pusht.closed_loop import (
     Goal25Pair,
@@ -69,6 +70,8 @@ def pop_named_flags(argv: list[str], group: str) -> tuple[dict[str, str], list[s
 class PlanEvalConfig:
     # Model name -> checkpoint folder: `--checkpoints.teacher=PATH --checkpoints.lambda_64=PATH`.
     checkpoints: dict[str, str] = field(default_factory=dict)
+    # Any planner field for every checkpoint: `--planner.rounds=4 --planner.agent_weight=2`.
+    planner: dict[str, str] = field(default_factory=dict)
     # Dataset whose held-out episodes give the goal25 start/goal pairs.
     dataset: DatasetArgs = field(default_factory=DatasetArgs)
     output_dir: Path = Path("outputs/plan_eval")
@@ -169,15 +172,15 @@ def prediction_error(policy, pairs: list[Goal25Pair], notation: str) -> dict[str
     """
     if policy.goal_agent(torch.zeros(policy.encoder.latent_dim)) is None:
         return None
-    steps = int(policy.window_offsets[-1]) + 1
+    steps = (int(policy.window_offsets[-1]) + 1) * policy.config.hops
     z = torch.cat([policy.encode(p.start_frames) for p in pairs])
     goal = torch.cat([policy.encode({k: p.goal_frames[k] for k in policy.encoder.input_keys}) for p in pairs])
     windows = torch.stack([torch.from_numpy(p.replay) for p in pairs])
     if windows.shape[1] < steps:
         windows = torch.cat([windows, windows[:, -1:].expand(-1, steps - windows.shape[1], -1)], 1)
-    windows = windows[:, policy.window_offsets.cpu()]
+    windows = windows[:, :steps] if policy.config.hops > 1 else windows[:, policy.window_offsets.cpu()]
     state = torch.cat([p.start_frames["observation.state"] for p in pairs])
-    pred = policy.predict(policy.model_input(z, z), to_view(windows, state, notation), notation)
+    pred = policy.outcome(policy.model_input(z, z), windows, state, notation)[:, : z.shape[1]]
     px = policy.encoder.to_pixels(policy.predictor.unembed(pred))
     true = policy.encoder.to_pixels(policy.predictor.unembed(goal))
     block, agent = list(policy.encoder.BLOCK_DIMS), list(policy.encoder.AGENT_DIMS)
@@ -224,6 +227,11 @@ def configure(policy, cfg: PlanEvalConfig):
     for name in ("num_candidates", "cem_iterations", "n_action_steps", "sampler"):
         if getattr(cfg, name) is not None:
             setattr(p, name, getattr(cfg, name))
+    types = {f.name: f.type for f in fields(p)}
+    for name, value in cfg.planner.items():
+        if name not in types:
+            raise ValueError(f"--planner.{name}: no such planner field; known: {sorted(types)}.")
+        setattr(p, name, draccus.decode(types[name], value))
     p.seed = cfg.seed
     p.__post_init__()  # the checkpoint's planner settings with these overrides must still agree
     return policy
@@ -331,8 +339,10 @@ def markdown(results: dict) -> str:
 def main(argv=None) -> None:
     setup_logging()
     named, rest = pop_named_flags(list(sys.argv[1:] if argv is None else argv), "checkpoints")
+    planner, rest = pop_named_flags(rest, "planner")
     cfg = parse(PlanEvalConfig, rest)
     cfg.checkpoints = {**cfg.checkpoints, **named}
+    cfg.planner = {**cfg.planner, **planner}
     torch.set_grad_enabled(False)
     out = run_or_exit(run, cfg)
     print(markdown({k: v for k, v in out.items() if k != "meta"}))

@@ -44,7 +44,8 @@ class OrbitPredictor(nn.Module):
       direction is what InfoNCE scores;
     - `standardised` (for control): latents standardised per dimension, the prediction is
       z_t + MLP(...) (a residual), scored by squared error, so distances keep their units.
-    With `extra_dim > 0` the MLP also reads a context vector beside z (a velocity, say).
+    With `extra_dim > 0` the MLP also reads a context vector beside z (a velocity, say), and with
+    `predict_extra` predicts it at the horizon too (residually, like z).
     """
 
     def __init__(
@@ -58,6 +59,7 @@ class OrbitPredictor(nn.Module):
         activation: str = "gelu",
         space: str = "sphere",
         extra_dim: int = 0,
+        predict_extra: bool = False,
     ):
         super().__init__()
         if activation not in ACTIVATIONS:
@@ -66,7 +68,10 @@ class OrbitPredictor(nn.Module):
             raise ValueError(f"unknown latent space {space!r}; expected one of {list(LATENT_SPACES)}.")
         self.views, self.space, self.extra_dim = list(views), space, extra_dim
         in_dim = latent_dim + extra_dim + window_points * action_dim
-        self.net = mlp(in_dim, hidden_dim, depth, latent_dim, activation)
+        # With `predict_extra` the MLP also predicts the context at the horizon (the velocity there),
+        # so its output can be fed back in for the next hop.
+        out_dim = latent_dim + (extra_dim if predict_extra else 0)
+        self.net = mlp(in_dim, hidden_dim, depth, out_dim, activation)
         self.register_buffer("latent_mean", torch.zeros(latent_dim))
         self.register_buffer("latent_std", torch.ones(latent_dim))
         self.register_buffer("view_mean", torch.zeros(len(self.views), action_dim))

@@ -22,12 +22,14 @@ from collections.abc import Callable
 import torch
 from torch import Tensor
 
-from lerobot_orbit.core.views import from_view, to_view
+from lerobot_orbit.core.views import from_view
 from lerobot_orbit.planning.planner import PlannerConfig, interpolate_window
 
 # cost(predictions (N, D)) -> (N,); lower is better.
 CostFn = Callable[[Tensor], Tensor]
-PredictFn = Callable[[Tensor, Tensor, str], Tensor]
+# outcome(z (N, D'), absolute windows (N, T, A)) -> predicted state at the horizon (N, D).
+# The world model's view of the windows (abs, rel, one hop or several) lives in this callable.
+OutcomeFn = Callable[[Tensor, Tensor], Tensor]
 
 
 def hold_after(windows: Tensor, remaining: int) -> Tensor:
@@ -96,7 +98,7 @@ def finish(candidates: Tensor, cfg: PlannerConfig, remaining: int, goal_agent: T
 
 
 def plan_control(
-    predict: PredictFn,
+    outcome: OutcomeFn,
     z: Tensor,
     cost: CostFn,
     state: Tensor,
@@ -108,15 +110,14 @@ def plan_control(
     warm: Tensor | None = None,
     goal_agent: Tensor | None = None,
 ) -> dict[str, Tensor]:
-    """One decision. z: (D',) model input at t; state: (A,) agent at t (the rel anchor).
+    """One decision. z: (D',) model input at t; state: (A,) agent at t.
 
     Returns {"window_abs": (T, A), "cost": () predicted cost of it, "prediction": (D,)}.
     """
     generator = generator or torch.Generator().manual_seed(cfg.seed)
 
     def score(cands: Tensor) -> tuple[Tensor, Tensor]:
-        written = to_view(cands, state.expand(cands.shape[0], -1), cfg.notation)
-        pred = predict(z.expand(cands.shape[0], -1), written, cfg.notation)
+        pred = outcome(z.expand(cands.shape[0], -1), cands)
         return cost(pred), pred
 
     best, best_cost, best_pred = None, torch.tensor(float("inf")), None

@@ -90,8 +90,12 @@ class OrbitWMConfig(PreTrainedConfig):
     # sphere: centred, l2-normalised latents (the paper's, InfoNCE); standardised: per-dim
     # standardised latents with a residual prediction (control; pair with --orbit.task=mse).
     latent_space: str = "sphere"
-    # Also read the latent's one-step change z_t - z_{t-1} (the agent's velocity, for control).
+    # Also read the latent's one-step change z_t - z_{t-1} (the agent's velocity, for control);
+    # the model then predicts the change at the horizon too, so predictions feed back in.
     velocity: bool = False
+    # Hops of Delta the planner rolls the model out over (each hop's rel view anchored at that
+    # hop's own start state, predicted); 1 is the paper's one-hop model.
+    hops: int = 1
 
     # Planner (select_action, lerobot-eval).
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -124,6 +128,10 @@ class OrbitWMConfig(PreTrainedConfig):
             raise ValueError(
                 f"Unknown --policy.latent_space={self.latent_space!r}; expected one of {list(LATENT_SPACES)}."
             )
+        if self.hops < 1:
+            raise ValueError(f"--policy.hops must be >= 1, got {self.hops=}.")
+        if self.velocity and self.latent_space != "standardised":
+            raise ValueError("--policy.velocity=true needs --policy.latent_space=standardised.")
         if self.fps <= 0 or self.horizon_s <= 0:
             raise ValueError(f"fps and horizon_s must be positive, got {self.fps=} {self.horizon_s=}.")
         window_indices(self.horizon_steps, self.window_points)
@@ -151,11 +159,12 @@ class OrbitWMConfig(PreTrainedConfig):
 
     @property
     def observation_delta_indices(self) -> list[int]:
-        """Frames read per sample: t, the future t + Delta, and t - 1 for the velocity.
+        """Frames read per sample: t, the future t + Delta, and t - 1, t + Delta - 1 for the velocity.
 
         t comes first: processor steps anchor the rel view at the first frame's state.
         """
-        return [0, self.horizon_steps] + ([-1] if self.velocity else [])
+        h = self.horizon_steps
+        return [0, h] + ([-1, h - 1] if self.velocity else [])
 
     @property
     def action_delta_indices(self) -> list[int]:

@@ -22,7 +22,7 @@ from torch import Tensor
 
 from lerobot_orbit.core.loss import orbit_objective
 from lerobot_orbit.core.processor import first_frame_state
-from lerobot_orbit.core.views import VIEWS, anchor_state, from_view, view_key
+from lerobot_orbit.core.views import VIEWS, anchor_state, from_view, to_view, view_key
 from lerobot_orbit.latents.cache import load_cache
 from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
 from lerobot_orbit.models.predictor import OrbitPredictor
@@ -80,18 +80,20 @@ class OrbitWMPolicy(PreTrainedPolicy):
             config.activation,
             space=config.latent_space,
             extra_dim=self.encoder.latent_dim if config.velocity else 0,
+            predict_extra=config.velocity,
         )
         self.register_buffer("window_offsets", torch.tensor(config.window_offsets))
         self.register_buffer("goal_latent", torch.zeros(0))  # set by set_goal; empty = fixed goal pose
+        # Training windows written relative to their start state, for the planner's data sampler.
+        # Planning windows span every hop: hops x window_points targets.
+        bank_shape = (config.planner.bank_size, config.hops * config.window_points, self.action_dim)
+        self.register_buffer("window_bank", torch.zeros(bank_shape))
+        self.register_buffer("window_bank_count", torch.zeros((), dtype=torch.long))
         if dataset_stats is not None:
             self.predictor.set_statistics(*self.statistics_from_dataset(dataset_stats, dataset_meta))
         self.teacher = None
         if config.orbit.mode == "orbit_mean":
             self.teacher = [OrbitWMPolicy.from_pretrained(config.orbit.teacher_path).eval()]
-        # Training windows written relative to their start state, for the planner's data sampler.
-        bank = config.planner.bank_size
-        self.register_buffer("window_bank", torch.zeros(bank, config.window_points, self.action_dim))
-        self.register_buffer("window_bank_count", torch.zeros((), dtype=torch.long))
         self.reset()
 
     @staticmethod
@@ -136,7 +138,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
         """
         latent_mean, latent_std = self.latent_stats(stats)
         if dataset_meta is not None and getattr(dataset_meta, "root", None) is not None:
-            return (latent_mean, *self.view_stats_from_windows(dataset_meta), latent_std)
+            means, stds = self.view_stats_from_windows(dataset_meta)
+            return latent_mean, means, stds, latent_std
         return (latent_mean, *self.view_stats_from_feature_stats(stats), latent_std)
 
     def view_stats_from_windows(self, dataset_meta, max_windows: int = 50_000):
@@ -154,9 +157,31 @@ class OrbitWMPolicy(PreTrainedPolicy):
         state = torch.from_numpy(cols[OBS_STATE][anchors]).float()
         if orbit.stored == "rel":
             windows = from_view(windows, state, "rel", orbit.exclude_dims, orbit.action_to_state)
+        if self.config.hops > 1:
+            self.fill_bank(cols, last)
         return view_statistics(
             windows, state, VIEWS, exclude_dims=orbit.exclude_dims, action_to_state=orbit.action_to_state
         )
+
+    @torch.no_grad()
+    def fill_bank(self, cols: dict, last: np.ndarray) -> None:
+        """Planning-length training windows (rel to their start) for the data-manifold sampler.
+
+        A multi-hop plan spans hops x Delta, longer than any training sample, so the bank is cut
+        from the dataset's own action sequences rather than remembered from training batches.
+        """
+        span = self.window_bank.shape[1]
+        anchors = np.flatnonzero(np.arange(len(last)) + span - 1 <= last)
+        anchors = np.random.default_rng(1).permutation(anchors)[: self.window_bank.shape[0]]
+        actions = torch.from_numpy(cols[ACTION]).float()
+        windows = actions[torch.from_numpy(anchors)[:, None] + torch.arange(span)[None]]
+        state = torch.from_numpy(cols[OBS_STATE][anchors]).float()
+        orbit = self.config.orbit
+        if orbit.stored == "rel":
+            windows = from_view(windows, state, "rel", orbit.exclude_dims, orbit.action_to_state)
+        rel = to_view(windows, state, "rel", orbit.exclude_dims, orbit.action_to_state)
+        self.window_bank[: len(rel)] = rel
+        self.window_bank_count.fill_(len(rel))
 
     def view_stats_from_feature_stats(self, stats: dict):
         orbit = self.config.orbit
@@ -200,6 +225,31 @@ class OrbitWMPolicy(PreTrainedPolicy):
             preds.append(z)
         return torch.stack(preds, dim=1)
 
+    def outcome(
+        self, z: Tensor, windows_abs: Tensor, state: Tensor, view: str, hops: int | None = None
+    ) -> Tensor:
+        """Where `hops` (default `config.hops`) hops of targets lead: z (N, D'), windows (N, >= hops*T, A).
+
+        Each hop's window is written in `view` against that hop's own start state: the true
+        `state` (N, S) for the first, the agent position read off the prediction for the next
+        (`state_of`), as the training windows were written against each sample's own state.
+        Returns the final prediction (N, D').
+        """
+        t, hops = self.config.window_points, hops or self.config.hops
+        for h in range(hops):
+            chunk = windows_abs[:, h * t : (h + 1) * t]
+            z = self.predict(z, to_view(chunk, state, view), view)
+            if h + 1 < hops:
+                state = self.state_of(z)
+        return z
+
+    def state_of(self, z: Tensor) -> Tensor:
+        """The agent state (N, A) a standardised keypoint latent (N, D') encodes, in action units."""
+        if not hasattr(self.encoder, "to_pixels") or self.config.latent_space != "standardised":
+            raise ValueError("multi-hop planning reads the agent from the latent: keypoint encoder only.")
+        d = self.encoder.latent_dim
+        return self.encoder.to_pixels(self.predictor.unembed(z[..., :d]))[..., list(self.encoder.AGENT_DIMS)]
+
     # Training ---------------------------------------------------------------------------------
     def model_input(self, z: Tensor, z_prev: Tensor | None) -> Tensor:
         """What the predictor reads besides the window: z (B, D), and z - z_prev with `velocity`."""
@@ -213,17 +263,19 @@ class OrbitWMPolicy(PreTrainedPolicy):
             target, valid = self.cache.future_index(index, h)
             prev = index - (self.cache.frame_index[index] > 0).long()
             dev = self.predictor.latent_mean.device
-            z, z_prev, nxt = (
-                self.predictor.embed(self.cache.latents[i].to(dev)) for i in (index, prev, target)
+            z, z_prev, nxt, nxt_prev = (
+                self.predictor.embed(self.cache.latents[i].to(dev)) for i in (index, prev, target, target - 1)
             )
-            return self.model_input(z, z_prev), nxt, valid.to(dev)
-        # Frames per sample are t, t + Delta[, t - 1] (observation_delta_indices).
+            return self.model_input(z, z_prev), self.model_input(nxt, nxt_prev), valid.to(dev)
+        # Frames per sample are t, t + Delta[, t - 1, t + Delta - 1] (observation_delta_indices).
         keys = self.encoder.input_keys
-        now, nxt = (self.encode({k: batch[k][:, i] for k in keys}) for i in (0, 1))
-        prev = self.encode({k: batch[k][:, 2] for k in keys}) if self.config.velocity else None
+        frames = [self.encode({k: batch[k][:, i] for k in keys}) for i in range(batch[keys[0]].shape[1])]
         pad = batch.get(f"{keys[0]}_is_pad")
+        now = frames[0]
         valid = torch.ones(now.shape[0], dtype=torch.bool, device=now.device) if pad is None else ~pad[:, 1]
-        return self.model_input(now, prev), nxt, valid
+        if self.config.velocity:
+            return self.model_input(now, frames[2]), self.model_input(frames[1], frames[3]), valid
+        return now, frames[1], valid
 
     def forward(self, batch: dict[str, Tensor], reduction: str = "mean") -> tuple[Tensor, dict]:
         orbit = self.config.orbit
@@ -263,6 +315,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
     def remember_windows(self, windows_rel: Tensor) -> None:
         """Keep the first `planner.bank_size` training windows (rel view) for the data sampler."""
         n = int(self.window_bank_count)
+        if windows_rel.shape[1] != self.window_bank.shape[1]:
+            return  # multi-hop banks are cut from the dataset (fill_bank)
         take = min(self.window_bank.shape[0] - n, windows_rel.shape[0])
         if take > 0:
             self.window_bank[n : n + take] = windows_rel[:take].to(self.window_bank)
@@ -325,12 +379,12 @@ class OrbitWMPolicy(PreTrainedPolicy):
             goal_px = enc.to_pixels(pred.unembed(goal))
 
             def cost(p: Tensor) -> Tensor:
-                px = enc.to_pixels(pred.unembed(p))
+                px = enc.to_pixels(pred.unembed(p[..., : enc.latent_dim]))
                 kp = (px[:, block] - goal_px[block]).reshape(len(px), -1, 2).norm(dim=-1).mean(-1)
                 return kp + cfg.agent_weight * (px[:, agent] - goal_px[agent]).norm(dim=-1)
 
             return cost
-        return lambda p: (p - goal).pow(2).sum(-1)
+        return lambda p: (p[..., : goal.shape[-1]] - goal).pow(2).sum(-1)
 
     def goal_agent(self, goal: Tensor) -> Tensor | None:
         """Where the agent must end, in action units, when the encoder can say (keypoints)."""
@@ -357,12 +411,21 @@ class OrbitWMPolicy(PreTrainedPolicy):
             )
             self.last_plan = {"score": out["score"]}
             return out["window_abs"]
-        steps = int(offsets[-1]) + 1
+        steps = (int(offsets[-1]) + 1) * self.config.hops
         deadline = cfg.goal_steps or steps
         remaining = int(min(max(deadline - self._t, 1), steps))
         warm = None if self._plan is None else shift_plan(self._plan[b], cfg.n_action_steps)
+        notation = cfg.notation
+        # The cost is read at the deadline: roll out only the hops that reach it (a state predicted
+        # past the deadline has the agent settled where the real one is still moving).
+        hops = min(self.config.hops, -(-remaining // self.config.window_points))
+
+        def outcome(zz: Tensor, cands: Tensor) -> Tensor:
+            anchor = state.to(dev).expand(cands.shape[0], -1)
+            return self.outcome(zz.to(dev), cands.to(dev), anchor, notation, hops).cpu()
+
         out = plan_control(
-            predict,
+            outcome,
             z.cpu(),
             self.cost_fn(goal.cpu()),
             state.cpu(),
@@ -386,15 +449,12 @@ class OrbitWMPolicy(PreTrainedPolicy):
         goal = self.goal_for(batch)
         state = first_frame_state(batch[OBS_STATE]).float()
         bank = self.window_bank[: int(self.window_bank_count)].cpu() if int(self.window_bank_count) else None
-        if (
-            cfg.mode == "control"
-            and cfg.num_candidates
-            and self.window_offsets[-1] + 1 != len(self.window_offsets)
-        ):
+        control = cfg.mode == "control"
+        if control and self.window_offsets[-1] + 1 != len(self.window_offsets):
             raise ValueError("planner mode 'control' needs a dense window (window_points = horizon steps).")
         windows = [self.plan_row(b, z_in[b], goal[b], state[b], cfg, bank) for b in range(z.shape[0])]
         self._plan = torch.stack(windows)
-        offsets = self.window_offsets.cpu()
+        offsets = torch.arange(windows[0].shape[0]) if control else self.window_offsets.cpu()
         chunks = [window_to_steps(w, offsets, cfg.n_action_steps) for w in windows]
         return torch.stack(chunks).to(state.device)
 

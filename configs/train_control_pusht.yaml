@@ -22,6 +22,7 @@ policy:
   horizon_s: 0.5
   window_points: 5
   hops: 5
+  view_token: true
   hidden_dim: 512
   depth: 3
   optimizer_lr: 0.001

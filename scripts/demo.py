@@ -1,13 +1,18 @@
 """`make demo`: the whole pipeline on the embedded default, in a few minutes on 2 CPU cores.
 
 collect (120 scripted PushT episodes) -> encode (keypoint encoder) -> ablate (headline models,
-3 seeds) -> audit (repaired vs teacher) -> plan-eval (both protocols, short) -> outputs/demo/.
+3 seeds) -> audit (repaired vs teacher) -> plan-eval (both protocols, short) -> control
+(state-only data, the control preset's teacher and lambda 16, goal25 on held-out episodes)
+-> outputs/demo/.
 Idempotent: an existing dataset and latent cache are reused; results are recomputed.
 """
 
 import argparse
 import json
 import logging
+import shutil
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -40,11 +45,73 @@ def ensure_dataset(root: Path, episodes: int, seed: int) -> dict:
     return summary
 
 
+REPO = Path(__file__).resolve().parents[1]
+CONTROL_PRESET = REPO / "configs" / "train_control_pusht.yaml"
+
+
+def ensure_state_dataset(root: Path, repo_id: str, episodes: int, seed: int, wander: float) -> None:
+    """A state-only (frame-free) dataset for the control model, collected once and reused."""
+    if (root / "meta" / "info.json").is_file():
+        print(f"reusing the dataset at {root}")
+        return
+    with tqdm(total=episodes, desc=f"collect {repo_id}", unit="ep") as bar:
+        collect(
+            repo_id,
+            root,
+            episodes,
+            seed,
+            frames=False,
+            wander_prob=wander,
+            on_episode=lambda s: bar.update(1),
+        )
+
+
+def train_control(data_root: Path, out: Path, mode: str, steps: int) -> Path:
+    """The control preset trained through lerobot-orbit-train (a subprocess: LeRobot's own loop)."""
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    shutil.rmtree(out, ignore_errors=True)
+    cmd = [
+        str(Path(sys.executable).parent / "lerobot-orbit-train"),
+        f"--config_path={CONTROL_PRESET}",
+        "--dataset.repo_id=local/pusht_ctrl_demo",
+        f"--dataset.root={data_root}",
+        f"--output_dir={out}",
+        f"--steps={steps}",
+        f"--save_freq={steps}",
+        f"--policy.orbit.mode={mode}",
+    ]
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out.parent / f"train_{mode}.log", "w") as log:
+        subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, check=True)
+    return ckpt
+
+
+def control_section(out: Path, episodes: int, steps: int, pairs: int) -> dict:
+    """Closed-loop control on the embedded default: state-only data, teacher and lambda 16."""
+    data, held_out = out / "data" / "pusht_ctrl_demo", out / "data" / "pusht_ctrl_eval"
+    ensure_state_dataset(data, "local/pusht_ctrl_demo", episodes, seed=1, wander=0.3)
+    ensure_state_dataset(held_out, "local/pusht_ctrl_eval", 100, seed=2, wander=0.0)
+    ckpts = {}
+    for name, mode in (("teacher", "teacher"), ("lambda_16", "repaired")):
+        ckpts[name] = str(train_control(data, out / "control" / name, mode, steps))
+    cfg = plan_eval.PlanEvalConfig(
+        checkpoints=ckpts,
+        dataset=DatasetArgs(repo_id="local/pusht_ctrl_eval", root=str(held_out)),
+        output_dir=out / "control" / "plan_eval",
+        protocols=["goal25"],
+        episodes=pairs,
+    )
+    return plan_eval.run(cfg)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
     parser.add_argument("--episodes", type=int, default=120)
     parser.add_argument("--plan_episodes", type=int, default=10)
+    parser.add_argument("--control_episodes", type=int, default=1000)
+    parser.add_argument("--control_steps", type=int, default=3000)
+    parser.add_argument("--control_pairs", type=int, default=30)
     args = parser.parse_args()
     setup_logging(logging.WARNING)
     out, data_root = args.out, args.out / "data" / "pusht_orbit_demo"
@@ -68,14 +135,24 @@ def main() -> None:
         episodes=args.plan_episodes,
     )
     planned = step("closed-loop plan-eval", lambda: plan_eval.run(pcfg))
+    control = step(
+        "closed-loop control (state-only data, control preset, goal25)",
+        lambda: control_section(out, args.control_episodes, args.control_steps, args.control_pairs),
+    )
     with open(out / "report.md", "a") as f:
         f.write("\n## Audit of the λ=16 checkpoint against the teacher\n")
         f.write(ablate.report.make_break_table(audited["make_break"]) + "\n")
         f.write(f"\n## Closed loop in gym-pusht ({args.plan_episodes} episodes per row)\n")
         f.write(plan_eval.markdown({k: v for k, v in planned.items() if k != "meta"}))
+        f.write(
+            f"\n## Closed-loop control: control preset, {args.control_episodes} state-only episodes, "
+            f"{args.control_steps} steps, {args.control_pairs} held-out goal25 pairs\n"
+        )
+        f.write(plan_eval.markdown({k: v for k, v in control.items() if k != "meta"}))
         f.write(f"\n## Dataset\n```\n{json.dumps(summary, indent=2)}\n```\n")
     print(ablate.report.repair_table(results["models"]))
     print(plan_eval.markdown({k: v for k, v in planned.items() if k != "meta"}))
+    print(plan_eval.markdown({k: v for k, v in control.items() if k != "meta"}))
     print(f"\nreport: {out / 'report.md'}")
 
 

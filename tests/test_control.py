@@ -109,3 +109,50 @@ def test_interpolate_is_linear():
     v = torch.tensor([[[0.0], [10.0]]])
     out = interpolate_window(v, torch.tensor([0.0, 10.0]), torch.tensor([0.0, 2.5, 10.0]))
     assert out[0, :, 0].tolist() == [0.0, 2.5, 10.0] and math.isfinite(float(out.sum()))
+
+
+def test_multi_hop_outcome_anchors_each_hop_at_its_own_start(tiny_dataset):
+    from lerobot.policies.factory import make_policy
+
+    from lerobot_orbit.core.views import to_view
+    from lerobot_orbit.datasets.reading import open_dataset
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
+
+    cfg = OrbitWMConfig(
+        device="cpu",
+        hidden_dim=32,
+        latent_space="standardised",
+        velocity=True,
+        horizon_s=0.5,
+        window_points=5,
+        hops=3,
+        orbit=OrbitConfig(task="mse"),
+    )
+    policy = make_policy(cfg, ds_meta=open_dataset("local/pusht_tiny", tiny_dataset).meta).eval()
+    assert int(policy.window_bank_count) > 0
+    assert policy.window_bank.shape[1] == 15  # planning windows span every hop
+    z = torch.randn(4, 36)
+    windows = torch.rand(4, 15, 2) * 512
+    state = torch.rand(4, 2) * 512
+    with torch.no_grad():
+        got = policy.outcome(z, windows, state, "rel", hops=2)
+        first = policy.predict(z, to_view(windows[:, :5], state, "rel"), "rel")
+        want = policy.predict(first, to_view(windows[:, 5:10], policy.state_of(first), "rel"), "rel")
+        full = policy.outcome(z, windows, state, "rel")
+    torch.testing.assert_close(got, want)
+    assert not torch.allclose(full, got)  # the default rolls out all three hops
+
+
+def test_view_token_tells_the_predictor_the_notation():
+    from lerobot_orbit.models.predictor import OrbitPredictor
+
+    torch.manual_seed(0)
+    m = OrbitPredictor(18, 2, 5, ["abs", "rel"], 32, 2, space="standardised", view_token=True)
+    z, w = torch.randn(4, 18), torch.randn(2, 4, 5, 2)
+    both = m.forward_views(z, w, ["abs", "rel"])
+    torch.testing.assert_close(both[0], m(z, w[0], "abs"))
+    torch.testing.assert_close(both[1], m(z, w[1], "rel"))
+    # The same standardised window read as another view gives another prediction.
+    m.view_mean.zero_()
+    m.view_std.fill_(1.0)
+    assert not torch.allclose(m(z, w[0], "abs"), m(z, w[0], "rel"))

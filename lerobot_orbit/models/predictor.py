@@ -60,6 +60,7 @@ class OrbitPredictor(nn.Module):
         space: str = "sphere",
         extra_dim: int = 0,
         predict_extra: bool = False,
+        view_token: bool = False,
     ):
         super().__init__()
         if activation not in ACTIVATIONS:
@@ -67,7 +68,8 @@ class OrbitPredictor(nn.Module):
         if space not in LATENT_SPACES:
             raise ValueError(f"unknown latent space {space!r}; expected one of {list(LATENT_SPACES)}.")
         self.views, self.space, self.extra_dim = list(views), space, extra_dim
-        in_dim = latent_dim + extra_dim + window_points * action_dim
+        self.view_token = view_token
+        in_dim = latent_dim + extra_dim + window_points * action_dim + (len(self.views) if view_token else 0)
         # With `predict_extra` the MLP also predicts the context at the horizon (the velocity there),
         # so its output can be fed back in for the next hop.
         out_dim = latent_dim + (extra_dim if predict_extra else 0)
@@ -112,13 +114,31 @@ class OrbitPredictor(nn.Module):
         """Predict the future (B, D) from embedded z (B, D [+ extra]) and a window (B, T, A) in `view`."""
         k = self.views.index(view)
         w = (window - self.view_mean[k]) / self.view_std[k]
-        return self.output(z, self.net(torch.cat([z, rearrange(w, "b t a -> b (t a)")], dim=-1)))
+        x = torch.cat([z, rearrange(w, "b t a -> b (t a)"), *self.token(k, z.shape[:-1], z)], dim=-1)
+        return self.output(z, self.net(x))
+
+    def token(self, k: int | Tensor, batch_shape, like: Tensor) -> list[Tensor]:
+        """With `view_token`, a one-hot of the view index per row: the notation is told, not guessed.
+
+        Each view is standardised with its own statistics, so a centred abs window and a centred
+        rel window look alike to the MLP; one network serving both views then cannot tell whether
+        to add the state, and averages (measured: 11 px agent error vs 1.7 px for a one-view model).
+        """
+        if not self.view_token:
+            return []
+        hot = F.one_hot(torch.as_tensor(k, device=like.device), len(self.views)).to(like.dtype)
+        return [
+            hot.expand(*batch_shape, len(self.views))
+            if hot.ndim == 1
+            else hot[:, None].expand(*batch_shape, -1)
+        ]
 
     def forward_views(self, z: Tensor, windows: Tensor, views: Sequence[str]) -> Tensor:
         """All views in one batched pass: z (B, D [+ extra]), windows (K, B, T, A) -> (K, B, D)."""
         idx = torch.tensor([self.views.index(v) for v in views], device=z.device)
         w = (windows - self.view_mean[idx][:, None, None]) / self.view_std[idx][:, None, None]
-        x = torch.cat([z.expand(len(views), *z.shape), rearrange(w, "k b t a -> k b (t a)")], dim=-1)
+        zk = z.expand(len(views), *z.shape)
+        x = torch.cat([zk, rearrange(w, "k b t a -> k b (t a)"), *self.token(idx, zk.shape[:-1], z)], dim=-1)
         return self.output(z, self.net(x))
 
 

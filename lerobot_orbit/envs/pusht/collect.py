@@ -4,6 +4,7 @@ The dataset is built in `<root>.partial/` and renamed to `<root>` only once comp
 interrupted run never leaves a dataset that claims to be complete.
 """
 
+import contextlib
 import logging
 import shutil
 from collections.abc import Callable
@@ -118,19 +119,38 @@ def collect(
     )
     env = make_env("pixels_agent_pos" if frames else "state", image_size=96, max_episode_steps=max_steps + 1)
     stats = []
-    for ep in range(num_episodes):
-        rng = np.random.default_rng([seed, ep])
-        length = int(rng.integers(min_steps, max_steps + 1))
-        stats.append(
-            rollout_episode(env, seed * 100_003 + ep, rng, length, ds.add_frame, frames, wander_prob)
-        )
-        ds.save_episode()
-        if on_episode:
-            on_episode(stats[-1])
-    ds.finalize()
+    with no_image_embedding(enabled=not frames):
+        for ep in range(num_episodes):
+            rng = np.random.default_rng([seed, ep])
+            length = int(rng.integers(min_steps, max_steps + 1))
+            stats.append(
+                rollout_episode(env, seed * 100_003 + ep, rng, length, ds.add_frame, frames, wander_prob)
+            )
+            ds.save_episode()
+            if on_episode:
+                on_episode(stats[-1])
+        ds.finalize()
     env.close()
     replace_dir(partial, root)
     return stats
+
+
+@contextlib.contextmanager
+def no_image_embedding(enabled: bool):
+    """Skip LeRobot's per-row image embedding while writing a dataset that holds no image.
+
+    `save_episode` runs `embed_images` (a row-by-row `datasets.map`) whatever the features are;
+    with no image feature it has nothing to embed and is over half of a state-only collection.
+    """
+    from lerobot.datasets import dataset_writer
+
+    original = dataset_writer.embed_images
+    if enabled:
+        dataset_writer.embed_images = lambda dataset: dataset
+    try:
+        yield
+    finally:
+        dataset_writer.embed_images = original
 
 
 def replace_dir(new: Path, target: Path) -> None:

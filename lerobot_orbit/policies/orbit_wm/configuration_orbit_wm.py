@@ -93,6 +93,8 @@ class OrbitWMConfig(PreTrainedConfig):
     # Also read the latent's one-step change z_t - z_{t-1} (the agent's velocity, for control);
     # the model then predicts the change at the horizon too, so predictions feed back in.
     velocity: bool = False
+    # Tell the predictor which view a window is written in (a one-hot beside the window).
+    view_token: bool = False
     # Hops of Delta the planner rolls the model out over (each hop's rel view anchored at that
     # hop's own start state, predicted); 1 is the paper's one-hop model.
     hops: int = 1

@@ -81,6 +81,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
             space=config.latent_space,
             extra_dim=self.encoder.latent_dim if config.velocity else 0,
             predict_extra=config.velocity,
+            view_token=config.view_token,
         )
         self.register_buffer("window_offsets", torch.tensor(config.window_offsets))
         self.register_buffer("goal_latent", torch.zeros(0))  # set by set_goal; empty = fixed goal pose

@@ -36,7 +36,7 @@ policy:
     rounds: 8
     refine_rounds: 4
     n_action_steps: 5
-    goal_steps: 25
+    goal_steps: 0  # rolling horizon; plan-eval goal25 sets the 25-step deadline
     bank_size: 4096
 dataset:
   video_backend: pyav

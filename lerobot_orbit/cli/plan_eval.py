@@ -170,7 +170,7 @@ def prediction_error(policy, pairs: list[Goal25Pair], notation: str) -> dict[str
     Each pair's start frame and its dataset actions (held after the goal offset to fill the
     window) are fed in `notation`; keypoint-latent control models only (others return None).
     """
-    if policy.goal_agent(torch.zeros(policy.encoder.latent_dim)) is None:
+    if not policy.pixel_cost:
         return None
     steps = (int(policy.window_offsets[-1]) + 1) * policy.config.hops
     z = torch.cat([policy.encode(p.start_frames) for p in pairs])

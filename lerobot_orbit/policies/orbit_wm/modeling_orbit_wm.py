@@ -375,21 +375,28 @@ class OrbitWMPolicy(PreTrainedPolicy):
         the model's latent space.
         """
         cfg, enc, pred = self.config.planner, self.encoder, self.predictor
-        if self.config.latent_space == "standardised" and hasattr(enc, "to_pixels"):
+        if self.pixel_cost:
             block, agent = list(enc.BLOCK_DIMS), list(enc.AGENT_DIMS)
             goal_px = enc.to_pixels(pred.unembed(goal))
+            # PushT's fixed goal pose says nothing about the agent: only the block counts then.
+            weight = cfg.agent_weight if self.goal_latent.numel() else 0.0
 
             def cost(p: Tensor) -> Tensor:
                 px = enc.to_pixels(pred.unembed(p[..., : enc.latent_dim]))
                 kp = (px[:, block] - goal_px[block]).reshape(len(px), -1, 2).norm(dim=-1).mean(-1)
-                return kp + cfg.agent_weight * (px[:, agent] - goal_px[agent]).norm(dim=-1)
+                return kp + weight * (px[:, agent] - goal_px[agent]).norm(dim=-1)
 
             return cost
         return lambda p: (p[..., : goal.shape[-1]] - goal).pow(2).sum(-1)
 
+    @property
+    def pixel_cost(self) -> bool:
+        """Whether predictions map back to pixels (standardised keypoint latent)."""
+        return self.config.latent_space == "standardised" and hasattr(self.encoder, "to_pixels")
+
     def goal_agent(self, goal: Tensor) -> Tensor | None:
-        """Where the agent must end, in action units, when the encoder can say (keypoints)."""
-        if self.config.latent_space == "standardised" and hasattr(self.encoder, "to_pixels"):
+        """Where the agent must end, in action units, when the encoder can say and the goal does."""
+        if self.pixel_cost and self.goal_latent.numel():
             return self.encoder.to_pixels(self.predictor.unembed(goal))[list(self.encoder.AGENT_DIMS)]
         return None
 
@@ -413,8 +420,9 @@ class OrbitWMPolicy(PreTrainedPolicy):
             self.last_plan = {"score": out["score"]}
             return out["window_abs"]
         steps = (int(offsets[-1]) + 1) * self.config.hops
-        deadline = cfg.goal_steps or steps
-        remaining = int(min(max(deadline - self._t, 1), steps))
+        # A goal with a deadline (goal25: 25 steps from the reset) shrinks the horizon as it nears;
+        # without one (goal_steps 0) the horizon rolls with the plan.
+        remaining = int(min(max(cfg.goal_steps - self._t, 1), steps)) if cfg.goal_steps else steps
         warm = None if self._plan is None else shift_plan(self._plan[b], cfg.n_action_steps)
         notation = cfg.notation
         # The cost is read at the deadline: roll out only the hops that reach it (a state predicted

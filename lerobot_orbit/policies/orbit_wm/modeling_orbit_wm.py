@@ -246,7 +246,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
 
     def state_of(self, z: Tensor) -> Tensor:
         """The agent state (N, A) a standardised keypoint latent (N, D') encodes, in action units."""
-        if not hasattr(self.encoder, "to_pixels") or self.config.latent_space != "standardised":
+        if not self.pixel_cost:
             raise ValueError("multi-hop planning reads the agent from the latent: keypoint encoder only.")
         d = self.encoder.latent_dim
         return self.encoder.to_pixels(self.predictor.unembed(z[..., :d]))[..., list(self.encoder.AGENT_DIMS)]

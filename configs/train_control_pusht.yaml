@@ -6,11 +6,11 @@
 #   lerobot-orbit-train --config_path=configs/train_control_pusht.yaml \
 #       --dataset.repo_id=local/pusht_ctrl --dataset.root=outputs/data/pusht_ctrl --output_dir=...
 # Override the mode for the teacher: --policy.orbit.mode=teacher.
-steps: 12000
+steps: 24000
 batch_size: 512
 num_workers: 0
 log_freq: 1000
-save_freq: 12000
+save_freq: 24000
 seed: 0
 policy:
   type: orbit_wm

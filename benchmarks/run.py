@@ -375,12 +375,14 @@ def bench_lerobot_train(root: Path, out: Path) -> dict:
     shutil.rmtree(run, ignore_errors=True)
     log = subprocess.run(cmd, capture_output=True, text=True, check=True).stderr
     last = re.findall(r"updt_s:([0-9.]+) data_s:([0-9.]+).*valid_fraction:([0-9.]+)", log)[-1]
-    step_s = float(last[0]) + float(last[1])
+    # LeRobot logs updt_s/data_s to the millisecond; tqdm's closing rate resolves the step better.
+    rate = float(re.findall(r"([0-9.]+)step/s\]", log)[-1])
     return {
         "bare_step_ms": 1000 * bare,
-        "train_step_ms": 1000 * step_s,
-        "train_steps_per_s": 1 / step_s,
-        "ratio_to_bare": bare / step_s,
+        "train_step_ms": 1000 / rate,
+        "train_steps_per_s": rate,
+        "ratio_to_bare": bare * rate,
+        "logged_updt_data_ms": [1000 * float(last[0]), 1000 * float(last[1])],
         "valid_fraction": float(last[2]),
     }
 

@@ -250,6 +250,50 @@ def bench_memory(root: Path, out: Path) -> dict:
     }
 
 
+def bench_cache_memory(out: Path, frames: int = 1_000_000, dim: int = 2560, steps: int = 100) -> dict:
+    """Peak RSS of training steps on a memory-mapped synthetic cache of `frames` fp16 latents.
+
+    The cache (2 x 1280 floats a frame, as I-JEPA ViT-H mean+std pooling, float16: about 5 GB)
+    is streamed to disk in chunks; a fresh process opens it, checks its checksums and trains
+    `steps` batches of 256 random anchors (4 rows each: t, t-1, t+Delta, t+Delta-1). Its peak
+    RSS is compared with the file size, what loading the cache into memory would take.
+    """
+    import shutil
+
+    from lerobot_orbit.latents.cache import write_cache
+
+    path = out / "mmap_cache"
+    shutil.rmtree(path, ignore_errors=True)
+    rng = np.random.default_rng(0)
+    block = rng.standard_normal((10_000, dim), dtype=np.float32)
+    chunks = (block + np.float32(i / 1000) for i in range(frames // len(block)))
+    episode = np.arange(frames) // 200
+    table = {"episode_index": episode, "frame_index": np.arange(frames) % 200}
+    table["episode_last"] = (episode + 1) * 200 - 1
+    start = time.perf_counter()
+    write_cache(path, {"synthetic": frames}, chunks, table, dtype="float16")
+    write_s = time.perf_counter() - start
+    size_mb = (path / "latents.npy").stat().st_size / 2**20
+    script = Path(__file__).with_name("cache_train.py")
+    proc = subprocess.run(
+        [sys.executable, str(script), str(path), str(steps), "256"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    res = json.loads(proc.stdout.strip().splitlines()[-1])
+    shutil.rmtree(path, ignore_errors=True)
+    return {
+        "frames": frames,
+        "latent_dim": dim,
+        "cache_file_mb": size_mb,
+        "write_s": write_s,
+        "train_peak_rss_mb": res["peak_rss_mb"],
+        "train_steps_per_s": res["steps_per_s"],
+        "rss_target_mb": 3072,
+    }
+
+
 def machine() -> dict:
     cpu = platform.processor()
     try:
@@ -323,6 +367,14 @@ def markdown(res: dict) -> str:
             f"baseline {m['python_torch_lerobot_baseline_mb']:.0f} MB",
         ),
     ]
+    cm = res["cache_memory"]
+    rows.append(
+        (
+            f"training on a memory-mapped {cm['frames'] / 1e6:.0f}M-frame {cm['latent_dim']}-D fp16 cache",
+            f"peak RSS {cm['train_peak_rss_mb']:.0f} MB, {cm['train_steps_per_s']:.0f} steps/s",
+            f"file {cm['cache_file_mb'] / 1024:.1f} GB; target < {cm['rss_target_mb'] / 1024:.0f} GB",
+        )
+    )
     mach = res["machine"]
     head = f"Machine: {mach['cpu']}, {mach['cores']} cores, torch {mach['torch']}\n\n"
     return (
@@ -407,6 +459,7 @@ def main() -> None:
         "planning": bench_planning(),
         "closed_loop": bench_closed_loop(root, out),
         "memory": bench_memory(root, out),
+        "cache_memory": bench_cache_memory(out),
     }
     (out / "bench.json").write_text(json.dumps(res, indent=2))
     (out / "bench.md").write_text(markdown(res))

@@ -8,7 +8,7 @@ from torch.testing import assert_close
 from transformers import Dinov2Config, IJepaConfig
 
 from lerobot_orbit.datasets.reading import open_dataset
-from lerobot_orbit.latents.cache import CacheMismatchError, get_or_build, load_cache
+from lerobot_orbit.latents.cache import CacheMismatchError, LatentCache, get_or_build, load_cache
 from lerobot_orbit.latents.encode import cache_fingerprint, encode_dataset
 from lerobot_orbit.latents.encoders import HFVisionEncoder, KeypointEncoder, pool_tokens
 
@@ -104,11 +104,12 @@ def test_cache_reuse_refusal_and_corruption(tiny_dataset, tmp_path):
     with pytest.raises(CacheMismatchError, match="scale"):
         load_cache(cache.path, other)
     # truncation is detected by the checksum and the cache is rebuilt
+    expected = cache.latents
     path = cache.path / "latents.npy"
     path.write_bytes(path.read_bytes()[:100])
     rebuilt, hit = encode_dataset(ds, enc, tmp_path)
     assert not hit
-    assert_close(rebuilt.latents, cache.latents)
+    assert_close(rebuilt.latents, expected)
     # a build that died before its meta.json is an unfinished cache, rebuilt on the next call
     (cache.path / "meta.json").unlink()
     _, hit = encode_dataset(ds, enc, tmp_path)
@@ -146,3 +147,38 @@ def test_two_processes_building_one_cache_do_not_corrupt_it(tmp_path):
         results = pool.map(_build_in_process, [(str(tmp_path), fp, 1.0), (str(tmp_path), fp, 1.0)])
     assert sorted(h for h, _ in results) == [False, True]  # the lock lets exactly one build
     assert all(v == 1.0 for _, v in results)
+
+
+def test_file_backed_cache_gives_the_in_memory_batches(tmp_path):
+    """Rows read from the file on demand equal the in-memory array's, so batches are identical."""
+    from lerobot_orbit.latents.cache import FileRows, write_cache
+
+    rng = np.random.default_rng(0)
+    latents = rng.normal(size=(3000, 40)).astype(np.float32)
+    frames = {
+        "episode_index": np.zeros(3000, np.int64),
+        "frame_index": np.arange(3000),
+        "episode_last": np.full(3000, 2999),
+    }
+    chunks = (latents[i : i + 700] for i in range(0, 3000, 700))  # streamed, as an encoder's batches
+    write_cache(tmp_path / "c", {"k": 1}, chunks, frames)
+    cache = load_cache(tmp_path / "c")
+    assert isinstance(cache.store, FileRows)
+    memory = LatentCache.in_memory(torch.from_numpy(latents), *(torch.from_numpy(frames[k]) for k in frames))
+    for _ in range(20):
+        index = torch.from_numpy(rng.integers(0, 3000, 256))
+        assert torch.equal(cache.rows(index), memory.rows(index))
+    assert torch.equal(cache.latents, torch.from_numpy(latents))
+    assert_close(cache.mean, memory.mean)
+    assert_close(cache.std, memory.std)
+    # float16 storage: half the bytes, rows read back as float32 of the rounded values
+    write_cache(tmp_path / "h", {"k": 1}, latents, frames, dtype="float16")
+    half = load_cache(tmp_path / "h")
+    assert (tmp_path / "h" / "latents.npy").stat().st_size < 0.51 * (
+        tmp_path / "c" / "latents.npy"
+    ).stat().st_size
+    assert torch.equal(
+        half.rows(torch.arange(5)), torch.from_numpy(latents[:5].astype(np.float16).astype(np.float32))
+    )
+    with pytest.raises(ValueError, match="dtype"):
+        write_cache(tmp_path / "b", {"k": 1}, latents, frames, dtype="int8")

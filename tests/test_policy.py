@@ -157,9 +157,9 @@ def test_policy_reads_latents_from_the_cache(tiny_dataset, tmp_path, policy_and_
     assert_close(valid_c, valid_d)
     assert_close(cached.predictor.latent_mean, cache.mean)
     # same raw latents, centred with the cache mean instead of the stats-derived mean
-    assert_close(cached.predictor.embed(cache.latents[processed["index"].long()]), z_c)
+    assert_close(cached.predictor.embed(cache.rows(processed["index"].long())), z_c[:, :18])
     raw = cached.encoder({k: processed[k][:, 0] for k in cached.encoder.input_keys})
-    assert_close(cache.latents[processed["index"].long()], raw)
+    assert_close(cache.rows(processed["index"].long()), raw)
     del y_c, y_d, z_d
     other = tmp_path / "other"
     from lerobot_orbit.envs.pusht.collect import collect

@@ -109,8 +109,8 @@ def test_short_episodes_are_skipped_with_a_count(caplog):
         torch.zeros(120, 3), torch.zeros(120, 2), torch.zeros(120, 2), episode, last, 40, [0, 39]
     )
     assert set(pairs.episode.tolist()) == {1} and len(pairs) == 50
-    cache = LatentCache(
-        Path("."), {}, torch.zeros(120, 3), torch.as_tensor(episode), torch.arange(120), torch.as_tensor(last)
+    cache = LatentCache.in_memory(
+        torch.zeros(120, 3), torch.as_tensor(episode), torch.arange(120), torch.as_tensor(last)
     )
 
     class Fake:

@@ -72,20 +72,19 @@ def load_protocol_data(
     for key, x in (("action", actions), ("observation.state", states)):
         if not torch.isfinite(x).all():
             raise ValueError(f"dataset column {key} contains NaN or inf values; clean the dataset first.")
-    if len(cache.latents) != len(actions):
+    if len(cache) != len(actions):
         raise ValueError(
-            f"latent cache has {len(cache.latents)} frames but the dataset has {len(actions)}: "
+            f"latent cache has {len(cache)} frames but the dataset has {len(actions)}: "
             "rebuild it with lerobot-orbit-encode."
         )
     episode, last = cache.episode_index.numpy(), cache.episode_last.numpy()
     short = int((np.bincount(episode)[np.unique(episode)] <= horizon).sum())
     if short:
         log.warning("%d episode(s) are not longer than Delta = %d frames and give no pairs.", short, horizon)
-    pairs, chain_ok = build_pairs(
-        cache.latents.float(), actions, states, episode, last, horizon, offsets, hops
-    )
+    latents = cache.latents  # the offline protocol holds all latents: small datasets only
+    pairs, chain_ok = build_pairs(latents, actions, states, episode, last, horizon, offsets, hops)
     return ProtocolData(
-        cache.latents.float(), actions, states, episode, last, pairs, chain_ok, horizon, list(offsets), hops
+        latents, actions, states, episode, last, pairs, chain_ok, horizon, list(offsets), hops
     )
 
 

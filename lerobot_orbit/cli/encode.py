@@ -49,6 +49,9 @@ class EncodeConfig:
     cache_dir: Path = Path("outputs/cache")
     batch_size: int = 64
     device: str = "cpu"
+    # Stored type of the cache: float32, or float16 (half the disk and page cache; the paper's
+    # ViT-H cache of 2 x 1280 floats per frame is about 5 GB per million frames in float16).
+    cache_dtype: str = "float32"
 
 
 def build_encoder(args: EncoderArgs, device: str) -> FrozenEncoder:
@@ -71,15 +74,18 @@ def run(cfg: EncodeConfig) -> dict:
     encoder = build_encoder(cfg.encoder, cfg.device)
     start = time.perf_counter()
     with tqdm(total=dataset.num_frames, desc=f"encode ({cfg.encoder.name})", unit="frame") as bar:
-        cache, hit = encode_dataset(dataset, encoder, cfg.cache_dir, cfg.batch_size, progress=bar.update)
+        cache, hit = encode_dataset(
+            dataset, encoder, cfg.cache_dir, cfg.batch_size, progress=bar.update, dtype=cfg.cache_dtype
+        )
     seconds = time.perf_counter() - start
     return {
         "cache": str(cache.path),
         "hit": hit,
-        "frames": len(cache.latents),
-        "latent_dim": int(cache.latents.shape[1]),
+        "frames": len(cache),
+        "latent_dim": cache.latent_dim,
+        "cache_dtype": cfg.cache_dtype,
         "seconds": round(seconds, 3),
-        "frames_per_s": None if hit else round(len(cache.latents) / max(seconds, 1e-9), 1),
+        "frames_per_s": None if hit else round(len(cache) / max(seconds, 1e-9), 1),
         "encoder": cfg.encoder.name,
     }
 

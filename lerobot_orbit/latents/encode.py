@@ -1,6 +1,6 @@
 """Encode every frame of a dataset once into the latent cache."""
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -24,16 +24,14 @@ def encode_frames(
     encoder: FrozenEncoder,
     batch_size: int = 64,
     progress: Callable[[int], None] | None = None,
-) -> np.ndarray:
-    """Latents (N, D) of every frame, batched; `progress(n)` is called after each batch of n frames."""
+) -> Iterator[np.ndarray]:
+    """Latents of every frame, one (n, D) float32 chunk per batch; `progress(n)` after each batch."""
     device = next(iter(encoder.buffers()), torch.empty(0)).device
-    out = []
     for batch in iter_frames(dataset, encoder.input_keys, batch_size):
         z = encoder({k: v.to(device) for k, v in batch.items()})
-        out.append(z.float().cpu().numpy())
+        yield z.float().cpu().numpy()
         if progress:
             progress(len(z))
-    return np.concatenate(out)
 
 
 def frame_table(dataset: LeRobotDataset) -> dict[str, np.ndarray]:
@@ -52,11 +50,14 @@ def encode_dataset(
     cache_root: str | Path,
     batch_size: int = 64,
     progress: Callable[[int], None] | None = None,
+    dtype: str = "float32",
 ) -> tuple[LatentCache, bool]:
-    """The dataset's latent cache under `cache_root`, encoding only when no valid cache exists."""
+    """The dataset's latent cache under `cache_root`, encoding only when no valid cache exists.
+
+    Latents are streamed to disk batch by batch in `dtype` (float16 halves a ViT-H cache)."""
     fingerprint = cache_fingerprint(dataset, encoder)
 
     def build():
         return encode_frames(dataset, encoder, batch_size, progress), frame_table(dataset)
 
-    return get_or_build(cache_root, fingerprint, build)
+    return get_or_build(cache_root, fingerprint, build, dtype)

@@ -200,7 +200,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
     def latent_stats(self, stats: dict) -> tuple[Tensor, Tensor]:
         """Mean and std (D,) of the raw latents over the training data."""
         if self.cache is not None:
-            return self.cache.mean, self.cache.latents.float().std(0)
+            return self.cache.mean, self.cache.std
         if self.config.encoder == "keypoints":  # affine encoder: mean and std map through exactly
             frames = {k: torch.as_tensor(stats[k]["mean"]).float()[None] for k in self.encoder.input_keys}
             std = torch.cat([torch.as_tensor(stats[k]["std"]).float() for k in self.encoder.input_keys])
@@ -264,9 +264,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
             target, valid = self.cache.future_index(index, h)
             prev = index - (self.cache.frame_index[index] > 0).long()
             dev = self.predictor.latent_mean.device
-            z, z_prev, nxt, nxt_prev = (
-                self.predictor.embed(self.cache.latents[i].to(dev)) for i in (index, prev, target, target - 1)
-            )
+            rows = self.cache.rows(torch.cat([index, prev, target, target - 1])).to(dev)  # one read
+            z, z_prev, nxt, nxt_prev = self.predictor.embed(rows).chunk(4)
             return self.model_input(z, z_prev), self.model_input(nxt, nxt_prev), valid.to(dev)
         # Frames per sample are t, t + Delta[, t - 1, t + Delta - 1] (observation_delta_indices).
         keys = self.encoder.input_keys

@@ -7,6 +7,10 @@ Importing the package registers the `orbit_wm` policy config and the processor s
 
 __version__ = "0.1.0"
 
+from lerobot_orbit.core.console import quiet_library_noise  # noqa: E402
+
+quiet_library_noise()
+
 from lerobot_orbit.core.processor import OrbitAbsoluteActionsStep, OrbitActionViewsStep  # noqa: E402
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig  # noqa: E402
 

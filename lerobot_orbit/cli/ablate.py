@@ -190,7 +190,7 @@ def run(cfg: AblateConfig) -> dict:
     cfg.validate()
     seed_everything(cfg.seeds[0])
     torch.set_grad_enabled(True)
-    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=cfg.encoder.name != "keypoints")
     encoder = build_encoder(cfg.encoder, "cpu")
     with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
         cache, _ = encode_dataset(dataset, encoder, cfg.cache_dir, progress=bar.update)

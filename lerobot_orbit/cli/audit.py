@@ -51,19 +51,10 @@ class AuditConfig:
 
 
 def load_orbit_policy(path: Path, flag: str = "--policy_path"):
-    """Load an orbit_wm checkpoint, refusing other policy types with a message naming `flag`."""
-    config_file = Path(path) / "config.json"
-    if not config_file.is_file():
-        raise FileNotFoundError(f"no checkpoint at {flag}={path} (missing {config_file}).")
-    policy_type = json.loads(config_file.read_text()).get("type")
-    if policy_type != "orbit_wm":
-        raise ValueError(
-            f"{flag}={path} is a {policy_type!r} policy; this tool needs an orbit_wm world model "
-            "(train one with lerobot-orbit-train)."
-        )
-    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
+    """An orbit_wm checkpoint in eval mode; other types and damaged files get a message naming them."""
+    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
 
-    return OrbitWMPolicy.from_pretrained(str(path)).eval()
+    return load_orbit_checkpoint(path, flag)
 
 
 def pool_rows(pairs: Pairs, cfg: AuditConfig) -> np.ndarray:
@@ -84,7 +75,7 @@ def run(cfg: AuditConfig) -> dict:
         raise ValueError("pass --policy_path=<checkpoint folder>.")
     seed_everything(cfg.seed)
     policy = load_orbit_policy(cfg.policy_path)
-    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=policy.config.encoder != "keypoints")
     if dataset.fps != policy.config.fps:
         raise ValueError(
             f"dataset fps {dataset.fps} != policy fps {policy.config.fps}: audit on data at the "

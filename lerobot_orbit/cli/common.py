@@ -30,11 +30,20 @@ USER_ERRORS = (FileNotFoundError, FileExistsError, RuntimeError, KeyError, Value
 
 
 def run_or_exit(run, cfg):
-    """`run(cfg)`, turning the errors bad input raises into `error: ...` and exit status 1."""
+    """`run(cfg)`, turning the errors bad input raises into one `error: ...` line and exit status 1.
+
+    The traceback goes to the log at DEBUG level; `LEROBOT_ORBIT_DEBUG=1` re-raises it instead.
+    """
+    from lerobot_orbit.core.errors import debug_enabled
+
     try:
         return run(cfg)
     except USER_ERRORS as e:
-        raise SystemExit(f"error: {e}") from e
+        if debug_enabled():
+            raise
+        logging.getLogger("lerobot_orbit").debug("traceback of the error below", exc_info=True)
+        message = e.args[0] if isinstance(e, KeyError) and e.args else e
+        raise SystemExit(f"error: {message}") from e
 
 
 def setup_logging(level: int = logging.INFO) -> None:

@@ -70,7 +70,7 @@ def build_encoder(args: EncoderArgs, device: str) -> FrozenEncoder:
 
 
 def run(cfg: EncodeConfig) -> dict:
-    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=cfg.encoder.name != "keypoints")
     encoder = build_encoder(cfg.encoder, cfg.device)
     start = time.perf_counter()
     with tqdm(total=dataset.num_frames, desc=f"encode ({cfg.encoder.name})", unit="frame") as bar:

@@ -145,8 +145,11 @@ def install_column_reader() -> None:
         return
 
     def make_train_eval_datasets(cfg):
+        from lerobot_orbit.datasets.reading import check_dataset_files
         from lerobot_orbit.datasets.windows import ColumnWindowDataset
 
+        if cfg.dataset.root is not None and (Path(cfg.dataset.root) / "meta" / "info.json").is_file():
+            check_dataset_files(Path(cfg.dataset.root), videos=not reads_no_frames(cfg.policy))
         dataset, eval_dataset = original(cfg)
         if not reads_no_frames(cfg.policy):
             return dataset, eval_dataset
@@ -186,7 +189,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     from lerobot.utils.import_utils import register_third_party_plugins
 
     import lerobot_policy_orbit  # noqa: F401  (registers orbit_wm even without plugin discovery)
-    from lerobot_orbit.core.errors import OrbitInputError
+    from lerobot_orbit.core.errors import OrbitInputError, debug_enabled
 
     register_third_party_plugins()
     install_column_reader()
@@ -194,7 +197,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     sys.argv = [sys.argv[0], *args]
     try:
         train()
-    except OrbitInputError as e:  # bad input found once LeRobot has read the dataset's features
+    except (OrbitInputError, FileExistsError) as e:  # bad or damaged input, an existing output_dir
+        if debug_enabled():
+            raise
+        logging.getLogger(__name__).debug("traceback of the error below", exc_info=True)
         raise SystemExit(f"error: {e}") from e
 
 

@@ -10,16 +10,20 @@ import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from torch import Tensor
 
+from lerobot_orbit.core.errors import DamagedInputError, first_line
 from lerobot_orbit.datasets.hub import hub_error
 
 log = logging.getLogger(__name__)
 VIDEO_BACKEND = "pyav"  # explicit, so a missing system FFmpeg for torchcodec never hides real errors
 
 
-def open_dataset(repo_id: str, root: str | Path | None = None, **kwargs) -> LeRobotDataset:
-    """`LeRobotDataset(repo_id, root=...)` with errors that name the flag to fix.
+def open_dataset(
+    repo_id: str, root: str | Path | None = None, videos: bool = False, **kwargs
+) -> LeRobotDataset:
+    """`LeRobotDataset(repo_id, root=...)` with errors that name the flag or the file to fix.
 
-    A local `root` must exist; without one the dataset comes from the hub, which fails fast
+    A local `root` must exist and pass `check_dataset_files` (its videos too when `videos`, for
+    readers that decode frames); without one the dataset comes from the hub, which fails fast
     offline with a message that names `--dataset.root`.
     """
     kwargs.setdefault("video_backend", VIDEO_BACKEND)
@@ -30,11 +34,81 @@ def open_dataset(repo_id: str, root: str | Path | None = None, **kwargs) -> LeRo
                 f"No LeRobot dataset at --dataset.root={root} (missing {root / 'meta' / 'info.json'}). "
                 "Create one with lerobot-orbit-collect or point --dataset.root at an existing dataset."
             )
-        return LeRobotDataset(repo_id, root=root, **kwargs)
+        check_dataset_files(root, videos=videos)
+        try:
+            return LeRobotDataset(repo_id, root=root, **kwargs)
+        except Exception as e:  # the files passed their checks; say what LeRobot could not read
+            raise DamagedInputError(
+                root, f"LeRobot cannot open this dataset ({first_line(e)})", RECOLLECT
+            ) from e
     try:
         return LeRobotDataset(repo_id, **kwargs)
     except Exception as e:  # hub errors come in many types; all mean "not reachable here"
         raise hub_error("dataset", repo_id, "--dataset.root=/path/to/local/dataset") from e
+
+
+RECOLLECT = (
+    "The dataset is damaged: collect it again (lerobot-orbit-collect) or restore this file from the "
+    "dataset's source."
+)
+
+
+def check_dataset_files(root: Path, videos: bool = False) -> None:
+    """Refuse a damaged local dataset before anything is read or written, naming the file.
+
+    Checks that `meta/info.json` (and `meta/stats.json`) are JSON with the fields LeRobot needs,
+    that every parquet file has an intact footer (a truncated or garbage file does not), and with
+    `videos` that every video file opens and decodes its last frame (a truncated one does not).
+    """
+    import pyarrow.parquet as pq
+
+    info_path = root / "meta" / "info.json"
+    info = read_json_file(info_path)
+    if not isinstance(info, dict) or not isinstance(info.get("features"), dict) or not info["features"]:
+        raise DamagedInputError(info_path, "has no 'features' mapping", RECOLLECT)
+    missing = [k for k in ("fps", "codebase_version") if k not in info]
+    if missing:
+        raise DamagedInputError(info_path, f"lacks {missing}", RECOLLECT)
+    if (root / "meta" / "stats.json").is_file():
+        read_json_file(root / "meta" / "stats.json")
+    for path in sorted([*(root / "data").rglob("*.parquet"), *(root / "meta").rglob("*.parquet")]):
+        try:
+            pq.ParquetFile(path)
+        except Exception as e:
+            raise DamagedInputError(
+                path, f"is not a readable parquet file ({first_line(e)})", RECOLLECT
+            ) from e
+    if videos:
+        for path in sorted((root / "videos").rglob("*.mp4")):
+            check_video_file(path)
+
+
+def read_json_file(path: Path):
+    import json
+
+    try:
+        return json.loads(path.read_text())
+    except (ValueError, UnicodeDecodeError) as e:
+        raise DamagedInputError(path, f"is not valid JSON ({first_line(e)})", RECOLLECT) from e
+
+
+def check_video_file(path: Path) -> None:
+    """Open a video and decode a frame near its end: a truncated file fails one or the other."""
+    import av
+
+    try:
+        with av.open(str(path)) as container:
+            stream = container.streams.video[0]
+            duration = float(stream.duration * stream.time_base) if stream.duration else 0.0
+            if duration > 0.5:
+                container.seek(int((duration - 0.5) / stream.time_base), stream=stream)
+            last = None
+            for last in container.decode(stream):  # noqa: B007  (decode to the end: truncation shows there)
+                pass
+            if last is None:
+                raise ValueError("no frame decodes")
+    except Exception as e:
+        raise DamagedInputError(path, f"is not a readable video ({first_line(e)})", RECOLLECT) from e
 
 
 def read_columns(dataset: LeRobotDataset, keys: Sequence[str]) -> dict[str, np.ndarray]:

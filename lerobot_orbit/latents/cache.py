@@ -23,6 +23,7 @@ import itertools
 import json
 import logging
 import os
+import shutil
 import tempfile
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -33,17 +34,19 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from lerobot_orbit.core.errors import OrbitInputError
+
 log = logging.getLogger(__name__)
 META = "meta.json"
 STATS = "stats.npz"
 STORAGE_DTYPES = ("float32", "float16")
 
 
-class CacheMismatchError(ValueError):
+class CacheMismatchError(OrbitInputError):
     """The cache on disk was built from a different dataset, camera or encoder."""
 
 
-class CacheCorruptError(ValueError):
+class CacheCorruptError(OrbitInputError):
     """The cache on disk is truncated or fails its checksum."""
 
 
@@ -221,7 +224,10 @@ def load_cache(path: str | Path, expected: dict[str, Any] | None = None) -> Late
     for name in names:
         f = path / name
         if not f.is_file() or file_sha256(f) != names[name]:
-            raise CacheCorruptError(f"latent cache file {f} is missing, truncated or corrupted (checksum).")
+            raise CacheCorruptError(
+                f"latent cache file {f} is missing, truncated or corrupted (checksum). Rebuild the cache "
+                "with lerobot-orbit-encode (a corrupt cache is never used)."
+            )
     if STATS not in names:
         raise CacheCorruptError(f"{path} predates stored statistics; rebuild it with lerobot-orbit-encode.")
     frames, stats = np.load(path / "frames.npz"), np.load(path / STATS)
@@ -308,12 +314,21 @@ def get_or_build(
     """
     keyed = fingerprint if dtype == "float32" else {**fingerprint, "dtype": dtype}  # one folder per dtype
     path = Path(cache_root) / fingerprint_key(keyed)
-    with file_lock(path.parent / f".{path.name}.lock"):
+    root_existed, lock = path.parent.exists(), path.parent / f".{path.name}.lock"
+    new = not path.exists()
+    with file_lock(lock):
         if (path / META).is_file():
             try:
                 return load_cache(path, fingerprint), True
             except CacheCorruptError as e:
                 log.warning("%s; rebuilding.", e)
-        latents, frames = build()
-        write_cache(path, fingerprint, latents, frames, dtype)
+        try:
+            latents, frames = build()
+            write_cache(path, fingerprint, latents, frames, dtype)
+        except BaseException:
+            if new:  # a failed first build leaves nothing behind (a lock of a live builder is kept)
+                shutil.rmtree(path, ignore_errors=True)
+                if not root_existed:
+                    shutil.rmtree(path.parent, ignore_errors=True)
+            raise
         return load_cache(path, fingerprint), False

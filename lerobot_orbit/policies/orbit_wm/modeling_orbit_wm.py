@@ -9,6 +9,7 @@ Verbs used by the loss, the metrics and the planner:
 `select_action(batch)` plans with `lerobot_orbit.planning.planner`, so `lerobot-eval` runs it as is.
 """
 
+import json
 import logging
 from collections import deque
 from dataclasses import replace
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor
@@ -45,6 +47,56 @@ def build_encoder(config: OrbitWMConfig) -> FrozenEncoder:
         layer=config.encoder_layer,
         dtype=config.encoder_dtype,
     )
+
+
+REEXPORT = (
+    "The checkpoint is damaged or from another model: point the flag at a checkpoint folder a "
+    "training run saved (<output_dir>/checkpoints/last/pretrained_model), or train again."
+)
+
+
+def load_orbit_checkpoint(path: str | Path, flag: str = "--policy_path") -> "OrbitWMPolicy":
+    """Load an orbit_wm checkpoint folder in eval mode, or fail with one message naming the file.
+
+    Refuses other policy types, a `config.json` that is not JSON or does not decode into
+    `OrbitWMConfig` (a wrong type, an unknown field), and weights that are unreadable or do not
+    match the config's shapes and names (loaded strictly: a partial load is never used).
+    """
+    import draccus
+
+    from lerobot_orbit.core.errors import DamagedInputError, OrbitInputError, first_line
+
+    path = Path(path)
+    config_file = path / "config.json"
+    if not config_file.is_file():
+        raise FileNotFoundError(f"no checkpoint at {flag}={path} (missing {config_file}).")
+    try:
+        raw = json.loads(config_file.read_text())
+    except (ValueError, UnicodeDecodeError) as e:
+        raise DamagedInputError(config_file, f"is not valid JSON ({first_line(e)})", REEXPORT) from e
+    policy_type = raw.get("type") if isinstance(raw, dict) else None
+    if policy_type != "orbit_wm":
+        raise OrbitInputError(
+            f"{flag}={path} is a {policy_type!r} policy; this tool needs an orbit_wm world model "
+            "(train one with lerobot-orbit-train)."
+        )
+    try:
+        config = PreTrainedConfig.from_pretrained(str(path))
+    except (draccus.utils.DecodingError, draccus.utils.ParsingError, TypeError, ValueError, KeyError) as e:
+        raise DamagedInputError(
+            config_file, f"does not decode as an orbit_wm config ({first_line(e)})", REEXPORT
+        ) from e
+    weights = path / "model.safetensors"
+    if not weights.is_file():
+        raise FileNotFoundError(f"no weights at {flag}={path} (missing {weights}).")
+    try:
+        return OrbitWMPolicy.from_pretrained(str(path), config=config, strict=True).eval()
+    except OrbitInputError:
+        raise
+    except Exception as e:  # safetensors header errors, size mismatches, missing or unexpected keys
+        raise DamagedInputError(
+            weights, f"does not hold this config's weights ({first_line(e)})", REEXPORT
+        ) from e
 
 
 class OrbitWMPolicy(PreTrainedPolicy):
@@ -94,7 +146,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
             self.predictor.set_statistics(*self.statistics_from_dataset(dataset_stats, dataset_meta))
         self.teacher = None
         if config.orbit.mode == "orbit_mean":
-            self.teacher = [OrbitWMPolicy.from_pretrained(config.orbit.teacher_path).eval()]
+            self.teacher = [load_orbit_checkpoint(config.orbit.teacher_path, "--policy.orbit.teacher_path")]
         self.reset()
 
     @staticmethod

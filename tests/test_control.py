@@ -156,3 +156,35 @@ def test_view_token_tells_the_predictor_the_notation():
     m.view_mean.zero_()
     m.view_std.fill_(1.0)
     assert not torch.allclose(m(z, w[0], "abs"), m(z, w[0], "rel"))
+
+
+def test_ensemble_members_train_apart_and_their_spread_is_penalised(tiny_dataset):
+    """Members start from their own weights; a window they disagree on costs its spread."""
+    from lerobot.policies.factory import make_policy
+
+    from lerobot_orbit.datasets.reading import open_dataset
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
+    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import ensemble_cost
+
+    cfg = OrbitWMConfig(
+        device="cpu",
+        hidden_dim=32,
+        latent_space="standardised",
+        horizon_s=0.5,
+        window_points=5,
+        ensemble=3,
+        orbit=OrbitConfig(task="mse"),
+    )
+    policy = make_policy(cfg, ds_meta=open_dataset("local/pusht_tiny", tiny_dataset).meta).eval()
+    assert len(policy.ensemble) == 3
+    assert len(list(policy.get_optim_params())) == 3 * len(list(policy.predictor.parameters()))
+    z, w = torch.randn(4, 18), torch.rand(4, 5, 2) * 512
+    with torch.no_grad():
+        preds = [policy.predict(z, w, "abs", k) for k in range(3)]
+    assert not torch.allclose(preds[0], preds[1])  # own initialisation
+    # Two candidates with the same mean member cost: the one the members disagree on loses.
+    cost = ensemble_cost(lambda p: p[:, 0], std_weight=1.0)
+    agree = torch.tensor([[2.0], [2.0], [2.0]])
+    disagree = torch.tensor([[0.0], [2.0], [4.0]])
+    combined = cost(torch.stack([agree, disagree]))
+    torch.testing.assert_close(combined, torch.tensor([2.0, 4.0]))

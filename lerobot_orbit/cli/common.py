@@ -2,7 +2,6 @@
 
 import logging
 import platform
-import random
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -47,16 +46,20 @@ def run_or_exit(run, cfg):
 
 
 def setup_logging(level: int = logging.INFO) -> None:
-    logging.basicConfig(
-        level=level, format="%(levelname)s %(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S"
-    )
+    """LeRobot's `init_logging` (its console format), with known library noise condensed."""
+    from lerobot.utils.utils import init_logging
+
+    from lerobot_orbit.core.console import quiet_cli_noise
+
+    quiet_cli_noise()
+    init_logging(console_level=logging.getLevelName(level))
 
 
 def seed_everything(seed: int) -> None:
-    """The one seeding block of an entry point."""
-    random.seed(seed)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
+    """The one seeding call of an entry point: LeRobot's `set_seed` (python, numpy, torch, CUDA)."""
+    from lerobot.utils.random_utils import set_seed
+
+    set_seed(seed)
 
 
 def run_metadata(device: str) -> dict:
@@ -122,13 +125,14 @@ def wandb_cell(
 
 
 def flatten(d: dict, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
+    """LeRobot's `flatten_dict` ("a/b" keys), lists first spread into "key/0", "key/1", ..."""
+    from lerobot.utils.utils import flatten_dict
+
+    def spread(v):
         if isinstance(v, dict):
-            out.update(flatten(v, f"{key}/"))
-        elif isinstance(v, list):
-            out.update({f"{key}/{i}": x for i, x in enumerate(v)})
-        else:
-            out[key] = v
-    return out
+            return {k: spread(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return {str(i): spread(x) for i, x in enumerate(v)}
+        return v
+
+    return flatten_dict(spread(d), parent_key=prefix.rstrip("/"))

@@ -189,8 +189,10 @@ def main(argv: Sequence[str] | None = None) -> None:
     from lerobot.utils.import_utils import register_third_party_plugins
 
     import lerobot_policy_orbit  # noqa: F401  (registers orbit_wm even without plugin discovery)
+    from lerobot_orbit.core.console import quiet_cli_noise
     from lerobot_orbit.core.errors import OrbitInputError, debug_enabled
 
+    quiet_cli_noise()
     register_third_party_plugins()
     install_column_reader()
     logging.getLogger(__name__).info("lerobot-train %s", " ".join(args))

@@ -16,8 +16,11 @@ from torch import Tensor, nn
 ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU, "silu": nn.SiLU}
 
 
-def mlp(in_dim: int, hidden_dim: int, depth: int, out_dim: int, activation: str = "gelu") -> nn.Sequential:
-    """`depth` linear layers (depth - 1 hidden layers of width `hidden_dim`, `activation` between).
+def mlp(
+    in_dim: int, hidden_dim: int, depth: int, out_dim: int, activation: str = "gelu", dropout: float = 0.0
+) -> nn.Sequential:
+    """`depth` linear layers (depth - 1 hidden layers of width `hidden_dim`, `activation` between,
+    each followed by dropout `dropout` when > 0: active in training, off in eval mode).
 
     The paper's "hidden 1024, depth 2" is read as two linear layers, in -> 1024 -> out; its
     capacity axis "2048/3" is then in -> 2048 -> 2048 -> out.
@@ -30,6 +33,8 @@ def mlp(in_dim: int, hidden_dim: int, depth: int, out_dim: int, activation: str 
         layers.append(nn.Linear(a, b))
         if i < depth - 1:
             layers.append(ACTIVATIONS[activation]())
+            if dropout > 0:
+                layers.append(nn.Dropout(dropout))
     return nn.Sequential(*layers)
 
 
@@ -61,6 +66,7 @@ class OrbitPredictor(nn.Module):
         extra_dim: int = 0,
         predict_extra: bool = False,
         view_token: bool = False,
+        dropout: float = 0.0,
     ):
         super().__init__()
         if activation not in ACTIVATIONS:
@@ -73,7 +79,7 @@ class OrbitPredictor(nn.Module):
         # With `predict_extra` the MLP also predicts the context at the horizon (the velocity there),
         # so its output can be fed back in for the next hop.
         out_dim = latent_dim + (extra_dim if predict_extra else 0)
-        self.net = mlp(in_dim, hidden_dim, depth, out_dim, activation)
+        self.net = mlp(in_dim, hidden_dim, depth, out_dim, activation, dropout)
         self.register_buffer("latent_mean", torch.zeros(latent_dim))
         self.register_buffer("latent_std", torch.ones(latent_dim))
         self.register_buffer("view_mean", torch.zeros(len(self.views), action_dim))

@@ -87,6 +87,11 @@ class OrbitWMConfig(PreTrainedConfig):
     # Linear layers of the MLP: 2 is in -> hidden -> out (the paper's "depth 2").
     depth: int = 2
     activation: str = "gelu"
+    # Dropout after each hidden layer in training (off when planning, in eval mode).
+    dropout: float = 0.0
+    # Predictors trained side by side from their own initialisation (a deep ensemble); the
+    # control planner penalises their disagreement (planner.ensemble_std). 1 = one predictor.
+    ensemble: int = 1
     # sphere: centred, l2-normalised latents (the paper's, InfoNCE); standardised: per-dim
     # standardised latents with a residual prediction (control; pair with --orbit.task=mse).
     latent_space: str = "sphere"
@@ -132,6 +137,10 @@ class OrbitWMConfig(PreTrainedConfig):
             )
         if self.hops < 1:
             raise ValueError(f"--policy.hops must be >= 1, got {self.hops=}.")
+        if self.ensemble < 1:
+            raise ValueError(f"--policy.ensemble must be >= 1, got {self.ensemble=}.")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"--policy.dropout must be in [0, 1), got {self.dropout=}.")
         if self.velocity and self.latent_space != "standardised":
             raise ValueError("--policy.velocity=true needs --policy.latent_space=standardised.")
         if self.fps <= 0 or self.horizon_s <= 0:

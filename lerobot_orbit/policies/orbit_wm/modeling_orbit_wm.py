@@ -20,7 +20,7 @@ import torch
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
-from torch import Tensor
+from torch import Tensor, nn
 
 from lerobot_orbit.core.loss import orbit_objective
 from lerobot_orbit.core.processor import first_frame_state
@@ -47,6 +47,20 @@ def build_encoder(config: OrbitWMConfig) -> FrozenEncoder:
         layer=config.encoder_layer,
         dtype=config.encoder_dtype,
     )
+
+
+def ensemble_cost(cost, std_weight: float):
+    """Per-member cost of predictions (N, K, D) -> mean + `std_weight` x std over the K members.
+
+    A window the members disagree on is one the data did not pin down; the spread penalises it,
+    so the search prefers plans every member expects to work.
+    """
+
+    def combined(p: Tensor) -> Tensor:
+        c = cost(p.flatten(0, 1)).view(p.shape[0], p.shape[1])
+        return c.mean(1) + std_weight * c.std(1)
+
+    return combined
 
 
 REEXPORT = (
@@ -122,19 +136,27 @@ class OrbitWMPolicy(PreTrainedPolicy):
         if self.cache is not None and dataset_meta is not None:
             self.check_cache(dataset_meta)
         self.action_dim = config.action_feature.shape[0]
-        self.predictor = OrbitPredictor(
-            self.encoder.latent_dim,
-            self.action_dim,
-            config.window_points,
-            VIEWS,
-            config.hidden_dim,
-            config.depth,
-            config.activation,
-            space=config.latent_space,
-            extra_dim=self.encoder.latent_dim if config.velocity else 0,
-            predict_extra=config.velocity,
-            view_token=config.view_token,
-        )
+
+        def new_predictor() -> OrbitPredictor:
+            return OrbitPredictor(
+                self.encoder.latent_dim,
+                self.action_dim,
+                config.window_points,
+                VIEWS,
+                config.hidden_dim,
+                config.depth,
+                config.activation,
+                space=config.latent_space,
+                extra_dim=self.encoder.latent_dim if config.velocity else 0,
+                predict_extra=config.velocity,
+                view_token=config.view_token,
+                dropout=config.dropout,
+            )
+
+        self.predictor = new_predictor()
+        # Further ensemble members (`ensemble` - 1): same data and loss, their own initialisation;
+        # their disagreement tells the planner where the model does not know (see plan_row).
+        self.members = nn.ModuleList([new_predictor() for _ in range(config.ensemble - 1)])
         self.register_buffer("window_offsets", torch.tensor(config.window_offsets))
         self.register_buffer("goal_latent", torch.zeros(0))  # set by set_goal; empty = fixed goal pose
         # Training windows written relative to their start state, for the planner's data sampler.
@@ -143,7 +165,9 @@ class OrbitWMPolicy(PreTrainedPolicy):
         self.register_buffer("window_bank", torch.zeros(bank_shape))
         self.register_buffer("window_bank_count", torch.zeros((), dtype=torch.long))
         if dataset_stats is not None:
-            self.predictor.set_statistics(*self.statistics_from_dataset(dataset_stats, dataset_meta))
+            stats = self.statistics_from_dataset(dataset_stats, dataset_meta)
+            for predictor in self.ensemble:
+                predictor.set_statistics(*stats)
         self.teacher = None
         if config.orbit.mode == "orbit_mean":
             self.teacher = [load_orbit_checkpoint(config.orbit.teacher_path, "--policy.orbit.teacher_path")]
@@ -266,9 +290,14 @@ class OrbitWMPolicy(PreTrainedPolicy):
         """Frames {key: (B, ...)} -> embedded latents (B, D)."""
         return self.predictor.embed(self.encoder(frames).to(self.predictor.latent_mean.device))
 
-    def predict(self, z: Tensor, window: Tensor, view: str) -> Tensor:
+    @property
+    def ensemble(self) -> list[OrbitPredictor]:
+        """The predictor and the further ensemble members (just the predictor when `ensemble` = 1)."""
+        return [self.predictor, *self.members]
+
+    def predict(self, z: Tensor, window: Tensor, view: str, member: int = 0) -> Tensor:
         """One hop: embedded z (B, D), window (B, T, A) written in `view` -> future (B, D)."""
-        return self.predictor(z, window, view)
+        return self.ensemble[member](z, window, view)
 
     def rollout(self, z: Tensor, windows: Tensor, view: str) -> Tensor:
         """H hops: z (B, D), windows (B, H, T, A) -> predictions (B, H, D), own output fed back."""
@@ -279,7 +308,13 @@ class OrbitWMPolicy(PreTrainedPolicy):
         return torch.stack(preds, dim=1)
 
     def outcome(
-        self, z: Tensor, windows_abs: Tensor, state: Tensor, view: str, hops: int | None = None
+        self,
+        z: Tensor,
+        windows_abs: Tensor,
+        state: Tensor,
+        view: str,
+        hops: int | None = None,
+        member: int = 0,
     ) -> Tensor:
         """Where `hops` (default `config.hops`) hops of targets lead: z (N, D'), windows (N, >= hops*T, A).
 
@@ -291,7 +326,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
         t, hops = self.config.window_points, hops or self.config.hops
         for h in range(hops):
             chunk = windows_abs[:, h * t : (h + 1) * t]
-            z = self.predict(z, to_view(chunk, state, view), view)
+            z = self.predict(z, to_view(chunk, state, view), view, member)
             if h + 1 < hops:
                 state = self.state_of(z)
         return z
@@ -342,22 +377,27 @@ class OrbitWMPolicy(PreTrainedPolicy):
             raise ValueError("no sample in this batch has a future frame Delta ahead inside its episode.")
         windows = torch.stack([batch[view_key(v)][valid] for v in orbit.views])
         z, target = z[valid], target[valid]
-        preds = dict(zip(orbit.views, self.predictor.forward_views(z, windows, orbit.views), strict=True))
         teacher_predict = None
         if self.teacher is not None:
             teacher = self.teacher[0].to(z.device)
             teacher_predict = lambda v: teacher.predict(z, windows[orbit.views.index(v)], v)  # noqa: E731
-        loss, info = orbit_objective(
-            preds.__getitem__,
-            target,
-            orbit.views,
-            orbit.canonical,
-            orbit.mode,
-            orbit.lambda_,
-            orbit.task,
-            orbit.temperature,
-            teacher_predict,
-        )
+        losses, infos = [], []
+        for predictor in self.ensemble:  # each member: the same objective, own weights
+            preds = dict(zip(orbit.views, predictor.forward_views(z, windows, orbit.views), strict=True))
+            loss_k, info_k = orbit_objective(
+                preds.__getitem__,
+                target,
+                orbit.views,
+                orbit.canonical,
+                orbit.mode,
+                orbit.lambda_,
+                orbit.task,
+                orbit.temperature,
+                teacher_predict,
+            )
+            losses.append(loss_k)
+            infos.append(info_k)
+        loss, info = torch.stack(losses).mean(), infos[0]  # logged figures are the first member's
         info["valid_fraction"] = float(valid.float().mean())
         if self.training and "rel" in orbit.views:
             self.remember_windows(windows[orbit.views.index("rel")])
@@ -375,7 +415,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
             self.window_bank_count += take
 
     def get_optim_params(self) -> dict:
-        return self.predictor.parameters()
+        return [p for predictor in self.ensemble for p in predictor.parameters()]
 
     # Planning ---------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -480,14 +520,20 @@ class OrbitWMPolicy(PreTrainedPolicy):
         # past the deadline has the agent settled where the real one is still moving).
         hops = min(self.config.hops, -(-remaining // self.config.window_points))
 
-        def outcome(zz: Tensor, cands: Tensor) -> Tensor:
-            anchor = state.to(dev).expand(cands.shape[0], -1)
-            return self.outcome(zz.to(dev), cands.to(dev), anchor, notation, hops).cpu()
+        members = len(self.ensemble)
 
+        def outcome(zz: Tensor, cands: Tensor) -> Tensor:
+            anchor, zz, cands = state.to(dev).expand(cands.shape[0], -1), zz.to(dev), cands.to(dev)
+            preds = [self.outcome(zz, cands, anchor, notation, hops, k) for k in range(members)]
+            return (preds[0] if members == 1 else torch.stack(preds, dim=1)).cpu()
+
+        cost = self.cost_fn(goal.cpu())
+        if members > 1:
+            cost = ensemble_cost(cost, cfg.ensemble_std)
         out = plan_control(
             outcome,
             z.cpu(),
-            self.cost_fn(goal.cpu()),
+            cost,
             state.cpu(),
             cfg,
             steps,

@@ -22,9 +22,14 @@ def standardise(x: Tensor, ref: Tensor) -> Tensor:
 
 
 def ridge_fit_r2(
-    x_train: Tensor, y_train: Tensor, x_test: Tensor, y_test: Tensor, alpha: float = 1e-3
+    x_train: Tensor, y_train: Tensor, x_test: Tensor, y_test: Tensor, alpha: float = 1e-5
 ) -> float:
-    """Held-out R^2 (1 - SSE/SST over all outputs) of ridge regression x -> y, inputs standardised."""
+    """Held-out R^2 (1 - SSE/SST over all outputs) of ridge regression x -> y, inputs standardised.
+
+    `alpha` only keeps the solve well posed: at 1e-3 the penalty shrank exact linear inverses
+    of differencing maps (step deltas: small differences of large, nearly collinear inputs)
+    to R^2 0.986, under the 0.99 bar, while lossy maps scored the same at either value.
+    """
     xs, xt = standardise(x_train, x_train).double(), standardise(x_test, x_train).double()
     xs = torch.cat([xs, torch.ones(len(xs), 1, dtype=xs.dtype)], 1)
     xt = torch.cat([xt, torch.ones(len(xt), 1, dtype=xt.dtype)], 1)

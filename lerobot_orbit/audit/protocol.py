@@ -177,19 +177,20 @@ def batch_objective(
 ) -> Tensor:
     """Eq. (repair) on one batch; all trained views go through the MLP in one batched pass.
 
-    w: (K, B, T, A) windows written in VIEWS order.
+    w: (K, B, T, A) windows written in the model's view order (`model.views`).
     """
+    order = model.views
     if mode == "teacher":
 
         def predict(v):
-            return model(z, w[VIEWS.index(v)], v)
+            return model(z, w[order.index(v)], v)
     else:
-        preds = model.forward_views(z, w[: len(views)], views)
+        preds = model.forward_views(z, w[[order.index(v) for v in views]], views)
 
         def predict(v):
             return preds[views.index(v)]
 
-    teacher_predict = None if teacher is None else (lambda v: teacher(z, w[VIEWS.index(v)], v))
+    teacher_predict = None if teacher is None else (lambda v: teacher(z, w[order.index(v)], v))
     loss, _ = orbit_objective(
         predict, y, views, "abs", mode, lambda_, "infonce", temperature, teacher_predict
     )
@@ -204,14 +205,20 @@ def train_predictor(
     seed: int,
     teacher: OrbitPredictor | None = None,
     progress: Callable[[int, float], None] | None = None,
+    views: Sequence[str] = VIEWS,
 ) -> OrbitPredictor:
-    """Train one predictor with Eq. (repair) in `mode` (teacher / pooled / repaired / orbit_mean)."""
-    model = new_predictor(train, settings, seed)
-    views = ["abs"] if mode == "teacher" else list(VIEWS)
+    """Train one predictor with Eq. (repair) in `mode` (teacher / pooled / repaired / orbit_mean).
+
+    `views` (K >= 2, `abs` first) are the notations the model knows; all are trained on except
+    in `teacher` mode (abs only). K > 2 is Eq. (repair) over every pair of them.
+    """
+    all_views = list(views)
+    model = new_predictor(train, settings, seed, all_views)
+    views = ["abs"] if mode == "teacher" else all_views
     opt = torch.optim.Adam(model.parameters(), lr=settings.lr)
     gen = torch.Generator().manual_seed(seed + 20_000)
     z_all, y_all = model.embed(train.z), model.embed(train.z_next)
-    written = torch.stack([to_view(train.windows, train.state, v) for v in VIEWS])  # (K, N, T, A)
+    written = torch.stack([to_view(train.windows, train.state, v) for v in all_views])  # (K, N, T, A)
     bs = min(settings.batch_size, len(train))
     for step in range(settings.steps):
         idx = torch.randperm(len(train), generator=gen)[:bs]

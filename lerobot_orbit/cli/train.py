@@ -25,7 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from lerobot_orbit.core.loss import MODES
-from lerobot_orbit.core.views import VIEWS
+from lerobot_orbit.core.views import NOTATIONS
 
 
 def flag_value(args: Sequence[str], name: str) -> str | None:
@@ -71,15 +71,15 @@ def check_orbit_args(args: Sequence[str]) -> None:
             raise SystemExit(f"error: --orbit.lambda must be a finite number >= 0, got {lam!r}.")
     views = flag_value(args, "policy.orbit.views")
     if views is not None:
-        unknown = [v for v in parse_list(views) if v not in VIEWS]
+        unknown = [v for v in parse_list(views) if v not in NOTATIONS]
         if unknown:
             raise SystemExit(
-                f"error: unknown view(s) {unknown} in --orbit.views; known views are {list(VIEWS)}."
+                f"error: unknown view(s) {unknown} in --orbit.views; known views are {list(NOTATIONS)}."
             )
     canonical = flag_value(args, "policy.orbit.canonical")
-    if canonical is not None and canonical not in VIEWS:
+    if canonical is not None and canonical not in NOTATIONS:
         raise SystemExit(
-            f"error: unknown view {canonical!r} in --orbit.canonical; known views are {list(VIEWS)}."
+            f"error: unknown view {canonical!r} in --orbit.canonical; known views are {list(NOTATIONS)}."
         )
     mode = flag_value(args, "policy.orbit.mode")
     if mode is not None and mode not in MODES:

@@ -141,6 +141,14 @@ def check_mode(mode: str, views: Sequence[str], canonical: str, lambda_: float) 
     if mode not in MODES:
         raise ValueError(f"Unknown --orbit.mode={mode!r}; expected one of {list(MODES)}.")
     check_view_names(list(views), flag="--orbit.views")
+    from lerobot_orbit.core.views import NOTATIONS
+
+    lossy = [v for v in views if NOTATIONS[v].lossy]
+    if lossy:
+        raise ValueError(
+            f"--orbit.views has lossy notation(s) {lossy}: they are not relabellings of the window "
+            "(the certificate rejects them) and cannot be executed; train on invertible ones."
+        )
     if canonical not in views:
         raise ValueError(f"--orbit.canonical={canonical!r} must be one of --orbit.views={list(views)}.")
     if mode != "teacher" and len(views) < 2:

@@ -101,6 +101,22 @@ class OrbitPredictor(nn.Module):
                 self.view_mean[k].copy_(view_mean[v])
                 self.view_std[k].copy_(view_std[v].clamp_min(1e-6))
 
+    def add_view(self, view: str, mean: Tensor, std: Tensor) -> None:
+        """Give the model a notation it was not built with, standardised by its own statistics.
+
+        The held-out case of the audit: a model fed a dataset stored in another notation, with
+        that notation's normaliser (as LeRobot would fit one to whatever a dataset stores).
+        """
+        if view in self.views:
+            return
+        if self.view_token:
+            raise ValueError(
+                f"a view-token model reads only the views it was built with; {view!r} is not one."
+            )
+        self.views.append(view)
+        self.view_mean = torch.cat([self.view_mean, mean.to(self.view_mean)[None]])
+        self.view_std = torch.cat([self.view_std, std.to(self.view_std).clamp_min(1e-6)[None]])
+
     def embed(self, z_raw: Tensor) -> Tensor:
         """Raw latents (..., D) -> the model's latent space (see the class docstring)."""
         if self.space == "standardised":

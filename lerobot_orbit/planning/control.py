@@ -120,16 +120,19 @@ def plan_control(
         pred = outcome(z.expand(cands.shape[0], -1), cands)
         return cost(pred), pred
 
-    best, best_cost, best_pred = None, torch.tensor(float("inf")), None
-    for r in range(cfg.rounds + cfg.refine_rounds):
-        if r < cfg.rounds:
-            cands = propose(cfg, state, steps, bank_rel, generator)
-            if r == 0 and warm is not None:
-                cands[0] = warm
-        else:
-            noise = smooth_noise(cfg.num_candidates, steps, state.shape[-1], cfg.refine_std, generator)
-            cands = best + noise
-            cands[0] = best
+    # The proposal rounds do not depend on each other: draw them in order, score them in one pass
+    # (the same candidates and the same pick as round by round, in a fraction of the time).
+    rounds = [propose(cfg, state, steps, bank_rel, generator) for _ in range(cfg.rounds)]
+    if warm is not None:
+        rounds[0][0] = warm
+    cands = torch.cat([finish(r, cfg, remaining, goal_agent) for r in rounds])
+    costs, preds = score(cands)
+    i = int(costs.argmin())
+    best, best_cost, best_pred = cands[i], costs[i], preds[i]
+    for _ in range(cfg.refine_rounds):  # each refinement round starts from the best so far
+        noise = smooth_noise(cfg.num_candidates, steps, state.shape[-1], cfg.refine_std, generator)
+        cands = best + noise
+        cands[0] = best
         cands = finish(cands, cfg, remaining, goal_agent)
         costs, preds = score(cands)
         i = int(costs.argmin())

@@ -49,6 +49,12 @@ def build_encoder(config: OrbitWMConfig) -> FrozenEncoder:
     )
 
 
+def model_views(config: OrbitWMConfig) -> list[str]:
+    """The notations the predictor has statistics (and a token) for: abs and rel, the trained
+    views (`--orbit.views`, K >= 2 allowed) and the planner's notation, in that order."""
+    return list(dict.fromkeys([*VIEWS, *config.orbit.views, config.planner.notation]))
+
+
 def ensemble_cost(cost, std_weight: float):
     """Per-member cost of predictions (N, K, D) -> mean + `std_weight` x std over the K members.
 
@@ -142,7 +148,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
                 self.encoder.latent_dim,
                 self.action_dim,
                 config.window_points,
-                VIEWS,
+                model_views(config),
                 config.hidden_dim,
                 config.depth,
                 config.activation,
@@ -232,12 +238,16 @@ class OrbitWMPolicy(PreTrainedPolicy):
         actions = torch.from_numpy(cols[ACTION]).float()
         windows = actions[torch.from_numpy(anchors)[:, None] + self.window_offsets.cpu()[None]]
         state = torch.from_numpy(cols[OBS_STATE][anchors]).float()
-        if orbit.stored == "rel":
-            windows = from_view(windows, state, "rel", orbit.exclude_dims, orbit.action_to_state)
+        if orbit.stored != "abs":
+            windows = from_view(windows, state, orbit.stored, orbit.exclude_dims, orbit.action_to_state)
         if self.config.hops > 1:
             self.fill_bank(cols, last)
         return view_statistics(
-            windows, state, VIEWS, exclude_dims=orbit.exclude_dims, action_to_state=orbit.action_to_state
+            windows,
+            state,
+            model_views(self.config),
+            exclude_dims=orbit.exclude_dims,
+            action_to_state=orbit.action_to_state,
         )
 
     @torch.no_grad()
@@ -262,6 +272,11 @@ class OrbitWMPolicy(PreTrainedPolicy):
 
     def view_stats_from_feature_stats(self, stats: dict):
         orbit = self.config.orbit
+        if set(model_views(self.config)) - {"abs", "rel"} or orbit.stored not in ("abs", "rel"):
+            raise ValueError(
+                f"views {model_views(self.config)} need statistics from the dataset's windows; pass a "
+                "dataset with a local root (LeRobot's per-feature statistics cover abs and rel only)."
+            )
         a_mean = torch.as_tensor(stats[ACTION]["mean"]).float()
         a_std = torch.as_tensor(stats[ACTION]["std"]).float()
         s_mean = anchor_state(

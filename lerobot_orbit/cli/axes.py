@@ -1,0 +1,184 @@
+"""`lerobot-orbit-axes`: find the notations a model breaks on, certify them, repair on all of them.
+
+    lerobot-orbit-axes --dataset.root=outputs/data/pusht_orbit \\
+        --policy_path=outputs/ablate/checkpoints/teacher --output_dir=outputs/axes
+
+Every registered notation (`lerobot_orbit.core.views.NOTATIONS`: abs, rel, step deltas,
+chunk-relative, other units, a flipped sign, rotated and translated planar frames, and two
+lossy summaries) gets the admissibility certificate against `abs`. With `--policy_path`, the
+checkpoint is measured on every certified notation (collapse, agreement, selection) and ranked:
+"this model breaks most on ...". With `--transfer=true`, protocol models (teacher, repaired on
+{abs, rel}, repaired on every certified notation but `--heldout`) are trained per seed and
+measured on every certified notation. Writes results.json, report.md and axes.png.
+"""
+
+import json
+import logging
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from tqdm import tqdm
+
+from lerobot_orbit.audit.axes import (
+    axes_figure,
+    candidate_notations,
+    certify_notations,
+    measure_notations,
+    ranked,
+    run_transfer,
+)
+from lerobot_orbit.audit.experiments import load_protocol_data
+from lerobot_orbit.audit.protocol import TrainSettings, sample_split
+from lerobot_orbit.cli.common import parse, run_metadata, run_or_exit, seed_everything, setup_logging
+from lerobot_orbit.cli.encode import DatasetArgs, EncoderArgs, build_encoder
+from lerobot_orbit.core.views import window_indices
+from lerobot_orbit.datasets.reading import open_dataset
+from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
+from lerobot_orbit.latents.encode import encode_dataset
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class AxesConfig:
+    dataset: DatasetArgs = field(default_factory=DatasetArgs)
+    # A checkpoint to measure on every certified notation (optional).
+    policy_path: Path | None = None
+    # Without a checkpoint: the encoder and window of the protocol data.
+    encoder: EncoderArgs = field(default_factory=EncoderArgs)
+    horizon_s: float = 4.0
+    window_points: int = 16
+    cache_dir: Path = Path("outputs/cache")
+    output_dir: Path = Path("outputs/axes")
+    # Notations to examine (default: every registered one but abs).
+    notations: list[str] | None = None
+    n_train: int = 1200
+    n_test: int = 384
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    # Train and compare protocol models on the certified notations (see the module docstring).
+    transfer: bool = False
+    heldout: str = "rot90"
+    lambda_: float = 16.0
+    steps: int = 800
+    hidden_dim: int = 1024
+
+    def validate(self) -> None:
+        candidate_notations(self.notations)
+        if not self.seeds:
+            raise ValueError("--seeds must name at least one seed.")
+        if self.n_test < 32:
+            raise ValueError(f"--n_test must be >= 32 (32-candidate selection), got {self.n_test}.")
+        if self.policy_path is None and not self.transfer:
+            log.info("no --policy_path and --transfer=false: only the certificates are computed.")
+
+
+def markdown(results: dict) -> str:
+    lines = ["## Certificates (each notation against abs)", ""]
+    lines += [
+        "| notation | verdict | task R2 gap | R2 joint | R2 action only | declared lossy |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, c in results["certificates"].items():
+        lines.append(
+            f"| {name} | {c['verdict']} | {c['task_r2_gap']:.4f} | {c['r2_joint']:.4f} | "
+            f"{c['r2_action_only']:.4f} | {c['declared_lossy']} |"
+        )
+    if "model" in results:
+        worst = results["ranked"][0] if results["ranked"] else None
+        lines += ["", "## The checkpoint on every certified notation", ""]
+        if worst:
+            lines += [f"This model breaks most on **{worst[0]}** (collapse x{worst[1]:.1f}).", ""]
+        lines += [
+            "| notation | rank | collapse | cos mean | cos worst | select |",
+            "|---|---|---|---|---|---|",
+        ]
+        for v, m in results["model"].items():
+            lines.append(
+                f"| {v} | {m['rank']:.1f} | {m['collapse']:.2f} | {m['cos_mean']:.3f} | "
+                f"{m['cos_worst']:.3f} | {m['select']:.3f} |"
+            )
+    if "transfer" in results:
+        t = results["transfer"]
+        lines += ["", f"## Transfer (held out of every training set: {t['heldout']}; seeds {t['seeds']})", ""]
+        axes = list(next(iter(t["models"].values()))["axes"])
+        lines += ["| model | trained views | " + " | ".join(f"{a} collapse / cos worst" for a in axes) + " |"]
+        lines += ["|---|---|" + "---|" * len(axes)]
+        for name, m in t["models"].items():
+            cells = [
+                f"{m['axes'][a]['collapse']['mean']:.2f} / {m['axes'][a]['cos_worst']['mean']:.3f}"
+                for a in axes
+            ]
+            lines.append(f"| {name} | {', '.join(m['trained_views'])} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def run(cfg: AxesConfig) -> dict:
+    cfg.validate()
+    seed_everything(cfg.seeds[0])
+    names = candidate_notations(cfg.notations)
+    policy = None
+    if cfg.policy_path is not None:
+        from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
+
+        policy = load_orbit_checkpoint(cfg.policy_path)
+    encoder = policy.encoder if policy is not None else build_encoder(cfg.encoder, "cpu")
+    encoder_name = policy.config.encoder if policy is not None else cfg.encoder.name
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=encoder_name != "keypoints")
+    with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
+        cache, _ = encode_dataset(dataset, encoder, cfg.cache_dir, progress=bar.update)
+    if policy is not None:
+        horizon, offsets = policy.config.horizon_steps, policy.config.window_offsets
+    else:
+        horizon = int(round(cfg.horizon_s * dataset.fps))
+        offsets = window_indices(horizon, cfg.window_points)
+    data = load_protocol_data(dataset, cache, horizon, offsets, 1)
+    certificates = certify_notations(data.pairs, names, cfg.seeds[0], cfg.n_train, cfg.n_test)
+    certified = [n for n, c in certificates.items() if c["certified"]]
+    results: dict = {"certificates": certificates, "certified": certified}
+    if policy is not None:
+        tr, te = sample_split(data.pairs, cfg.seeds[0], cfg.n_train, cfg.n_test, clip=True)
+        measured = measure_notations(
+            policy.predictor, data.pairs.take(tr), data.pairs.take(te), certified, cfg.seeds[0]
+        )
+        results["model"], results["ranked"] = measured, ranked(measured)
+    if cfg.transfer:
+        settings = TrainSettings(steps=cfg.steps, hidden_dim=cfg.hidden_dim)
+        with tqdm(total=3 * len(cfg.seeds), desc="transfer", unit="model") as bar:
+            results["transfer"] = run_transfer(
+                data.pairs,
+                certified,
+                cfg.heldout,
+                cfg.seeds,
+                cfg.n_train,
+                cfg.n_test,
+                settings,
+                cfg.lambda_,
+                progress=lambda _: bar.update(),
+            )
+    results.update(run_metadata("cpu"))
+    results["provenance"] = {
+        "dataset": str(cfg.dataset.root or cfg.dataset.repo_id),
+        "encoder": encoder_name,
+        "checkpoint": str(cfg.policy_path) if cfg.policy_path else None,
+        "horizon_steps": horizon,
+        "pairs": len(data.pairs),
+    }
+    results["config"] = json.loads(json.dumps(asdict(cfg), default=str))
+    out = Path(cfg.output_dir)
+    atomic_write_json(out / "results.json", results)
+    atomic_write(out / "report.md", lambda f: f.write(markdown(results)), mode="w")
+    if "model" in results or "transfer" in results:
+        atomic_write(out / "axes.png", lambda f: axes_figure(results, f))
+    return results
+
+
+def main(argv=None) -> None:
+    setup_logging()
+    cfg = parse(AxesConfig, argv)
+    results = run_or_exit(run, cfg)
+    print(markdown(results))
+    print(f"wrote {Path(cfg.output_dir) / 'results.json'}")
+
+
+if __name__ == "__main__":
+    main()

@@ -127,3 +127,22 @@ def test_axes_cli_writes_every_notation(tiny_dataset, tmp_path):
     assert set(results["certificates"]) == set(NOTATIONS) - {"abs"}
     assert (tmp_path / "axes" / "axes.png").stat().st_size > 0
     assert set(results["transfer"]["models"]["teacher"]["axes"]) == {"abs", *results["certified"]}
+
+
+def test_orbit_wm_trains_on_three_views_through_the_processor(tiny_dataset):
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+    from test_policy import training_batch
+
+    from lerobot_orbit.datasets.reading import open_dataset
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
+
+    cfg = OrbitWMConfig(device="cpu", hidden_dim=32, orbit=OrbitConfig(views=["abs", "rel", "flip_x"]))
+    ds = open_dataset("local/pusht_tiny", tiny_dataset)
+    policy = make_policy(cfg, ds_meta=ds.meta)
+    assert policy.predictor.views == ["abs", "rel", "flip_x"]
+    pre, _ = make_pre_post_processors(cfg, dataset_stats=ds.meta.stats)
+    _, batch = training_batch(tiny_dataset, cfg)
+    processed = pre(batch)
+    assert "action.flip_x" in processed
+    loss, info = policy.forward(processed)
+    assert torch.isfinite(loss) and "task_loss_v2" in info

@@ -130,8 +130,10 @@ def arrow_column(hf_dataset, key: str) -> np.ndarray:
         col = col.storage
     if pa.types.is_fixed_size_list(col.type) or pa.types.is_list(col.type):
         n = len(col)
-        return col.flatten().to_numpy(zero_copy_only=False).reshape(n, -1)
-    return col.to_numpy(zero_copy_only=False)
+        out = col.flatten().to_numpy(zero_copy_only=False).reshape(n, -1)
+    else:
+        out = col.to_numpy(zero_copy_only=False)
+    return np.require(out, requirements="W")  # Arrow's buffers are read-only; torch wants writable
 
 
 def episode_last_index(episode_index: np.ndarray) -> np.ndarray:

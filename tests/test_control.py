@@ -96,13 +96,18 @@ def test_control_preset_trains_and_runs_in_lerobot_eval(tiny_dataset, tmp_path):
         f"--policy.path={ckpt}",
         "--env.type=pusht",
         "--env.obs_type=environment_state_agent_pos",
-        "--eval.n_episodes=1",
-        "--eval.batch_size=1",
+        "--eval.n_episodes=2",
+        "--eval.batch_size=2",  # batched: orbit_wm plans every row of the vector env
+        "--eval.use_async_envs=false",  # LeRobot 0.6.1's async envs cannot start gym_pusht
         "--policy.device=cpu",
         "--env.episode_length=10",
         f"--output_dir={tmp_path / 'eval'}",
     )
     assert "pc_success" in proc.stdout + proc.stderr
+    import json
+
+    info = json.loads(next((tmp_path / "eval").rglob("eval_info.json")).read_text())
+    assert len(info["per_episode"]) == 2
 
 
 def test_interpolate_is_linear():

@@ -19,7 +19,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from lerobot_orbit.cli import ablate, audit, plan_eval
-from lerobot_orbit.cli.common import setup_logging
+from lerobot_orbit.cli.common import parse, setup_logging
 from lerobot_orbit.cli.encode import DatasetArgs
 from lerobot_orbit.envs.pusht.collect import collect, summarize
 
@@ -46,7 +46,8 @@ def ensure_dataset(root: Path, episodes: int, seed: int) -> dict:
 
 
 REPO = Path(__file__).resolve().parents[1]
-CONTROL_PRESET = REPO / "configs" / "train_control_pusht.yaml"
+CONFIGS = REPO / "configs"
+CONTROL_PRESET = CONFIGS / "train_control_pusht.yaml"
 
 
 def ensure_state_dataset(root: Path, repo_id: str, episodes: int, seed: int, wander: float) -> None:
@@ -94,13 +95,17 @@ def control_section(out: Path, episodes: int, steps: int, pairs: int) -> dict:
     ckpts = {}
     for name, mode in (("teacher", "teacher"), ("lambda_16", "repaired")):
         ckpts[name] = str(train_control(data, out / "control" / name, mode, steps))
-    cfg = plan_eval.PlanEvalConfig(
-        checkpoints=ckpts,
-        dataset=DatasetArgs(repo_id="local/pusht_ctrl_eval", root=str(held_out)),
-        output_dir=out / "control" / "plan_eval",
-        protocols=["goal25"],
-        episodes=pairs,
+    cfg = parse(
+        plan_eval.PlanEvalConfig,
+        [
+            f"--config_path={CONFIGS / 'plan_eval_goal25.yaml'}",
+            "--dataset.repo_id=local/pusht_ctrl_eval",
+            f"--dataset.root={held_out}",
+            f"--output_dir={out / 'control' / 'plan_eval'}",
+            f"--episodes={pairs}",
+        ],
     )
+    cfg.checkpoints = ckpts
     return plan_eval.run(cfg)
 
 
@@ -117,7 +122,16 @@ def main() -> None:
     out, data_root = args.out, args.out / "data" / "pusht_orbit_demo"
     dataset = DatasetArgs(repo_id="local/pusht_orbit_demo", root=str(data_root))
     summary = step("collect", lambda: ensure_dataset(data_root, args.episodes, seed=0))
-    acfg = ablate.AblateConfig(dataset=dataset, cache_dir=out / "cache", output_dir=out, sweeps=[])
+    dataset_flags = [f"--dataset.repo_id={dataset.repo_id}", f"--dataset.root={dataset.root}"]
+    acfg = parse(
+        ablate.AblateConfig,
+        [
+            f"--config_path={CONFIGS / 'ablate_demo.yaml'}",
+            *dataset_flags,
+            f"--cache_dir={out / 'cache'}",
+            f"--output_dir={out}",
+        ],
+    )
     results = step("encode + ablate (headline models x 3 seeds)", lambda: ablate.run(acfg))
     ck = results["checkpoints"]
     audit_cfg = audit.AuditConfig(
@@ -128,12 +142,16 @@ def main() -> None:
         output_dir=out / "audit",
     )
     audited = step("audit lambda_16 against the teacher", lambda: audit.run(audit_cfg))
-    pcfg = plan_eval.PlanEvalConfig(
-        checkpoints={name: str(ck[name]) for name in ("teacher", "lambda_0", "lambda_16")},
-        dataset=dataset,
-        output_dir=out / "plan_eval",
-        episodes=args.plan_episodes,
+    pcfg = parse(
+        plan_eval.PlanEvalConfig,
+        [
+            f"--config_path={CONFIGS / 'plan_eval_demo.yaml'}",
+            *dataset_flags,
+            f"--output_dir={out / 'plan_eval'}",
+            f"--episodes={args.plan_episodes}",
+        ],
     )
+    pcfg.checkpoints = {name: str(ck[name]) for name in ("teacher", "lambda_0", "lambda_16")}
     planned = step("closed-loop plan-eval", lambda: plan_eval.run(pcfg))
     control = step(
         "closed-loop control (state-only data, control preset, goal25)",

@@ -3,19 +3,9 @@
 import json
 
 import pytest
-from conftest import run_cli
+from conftest import REPO, run_cli
 
-TINY = [
-    "--n_train=300",
-    "--n_test=64",
-    "--steps=60",
-    "--batch_size=64",
-    "--hidden_dim=64",
-    "--hops=1",
-    "--wandb.enable=false",
-    "--montage_rows=1",
-]
-
+TINY = [f"--config_path={REPO / 'configs' / 'ablate_test.yaml'}"]  # the tiny test budget
 
 @pytest.fixture(scope="module")
 def ablated(tiny_dataset, tmp_path_factory):
@@ -26,10 +16,6 @@ def ablated(tiny_dataset, tmp_path_factory):
         "--dataset.repo_id=local/pusht_tiny",
         f"--cache_dir={cache}",
         *TINY,
-        "--seeds=[0,1]",
-        "--sweeps=[n]",
-        "--ns=[100,300]",
-        "--lambdas=[0,16]",
     ]
     run_cli("lerobot-orbit-ablate", *args, f"--output_dir={out / 'a'}", "--wandb.enable=true")
     run_cli("lerobot-orbit-ablate", *args, f"--output_dir={out / 'b'}", "--sweeps=[]")

@@ -1,0 +1,15 @@
+# The test suite's tiny budget (tests/test_cli_e2e.py): every code path of lerobot-orbit-ablate
+# on the 8-episode fixture in seconds; the figures mean nothing at this size.
+n_train: 300
+n_test: 64
+steps: 60
+batch_size: 64
+hidden_dim: 64
+hops: 1
+montage_rows: 1
+seeds: [0, 1]
+sweeps: [n]
+ns: [100, 300]
+lambdas: [0, 16]
+wandb:
+  enable: false

@@ -466,11 +466,12 @@ class OrbitWMPolicy(PreTrainedPolicy):
         return self._fixed_goal
 
     def planner_config(self):
-        """The planner settings; the fixed goal pose scores only the block keypoints (dims 0-15)
-        of the keypoint latent, since the goal pose says nothing about the agent."""
+        """The planner settings; the fixed goal pose scores only the dims the encoder names as the
+        block's (`BLOCK_DIMS`), since the goal pose says nothing about the agent."""
         cfg = self.config.planner
-        if not self.goal_latent.numel() and self.config.encoder == "keypoints" and cfg.goal_dims is None:
-            cfg = replace(cfg, goal_dims=list(range(16)))
+        block = getattr(self.encoder, "BLOCK_DIMS", None)
+        if not self.goal_latent.numel() and block is not None and cfg.goal_dims is None:
+            cfg = replace(cfg, goal_dims=list(block))
         return cfg
 
     def cost_fn(self, goal: Tensor):

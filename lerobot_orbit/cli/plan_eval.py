@@ -41,7 +41,6 @@ from lerobot_orbit.envs.pusht.closed_loop import (
 )
 from lerobot_orbit.envs.pusht.sim import make_env, state_from_frame
 from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
-from lerobot_orbit.planning.planner import SAMPLERS
 from lerobot_orbit.report.tables import table
 
 log = logging.getLogger(__name__)
@@ -82,11 +81,6 @@ class PlanEvalConfig:
     max_steps: int = 300
     goal_offset: int = 25
     goal_budget: int = 25
-    # Planner overrides applied to every checkpoint (unset: the checkpoint's own planner settings).
-    num_candidates: int | None = None
-    cem_iterations: int | None = None
-    n_action_steps: int | None = None
-    sampler: str | None = None
     videos: int = 0
     seed: int = 0
 
@@ -223,17 +217,19 @@ def evaluate_row(agent, protocol: str, cfg: PlanEvalConfig, pairs, name: str, ba
 
 
 def configure(policy, cfg: PlanEvalConfig):
+    """The checkpoint's own planner settings with `--planner.FIELD=VALUE` overrides (the one place
+    a planner knob is set from plan-eval), and plan-eval's seed."""
     p = policy.config.planner
-    for name in ("num_candidates", "cem_iterations", "n_action_steps", "sampler"):
-        if getattr(cfg, name) is not None:
-            setattr(p, name, getattr(cfg, name))
     types = {f.name: f.type for f in fields(p)}
     for name, value in cfg.planner.items():
         if name not in types:
             raise ValueError(f"--planner.{name}: no such planner field; known: {sorted(types)}.")
         setattr(p, name, draccus.decode(types[name], value))
     p.seed = cfg.seed
-    p.__post_init__()  # the checkpoint's planner settings with these overrides must still agree
+    try:
+        p.__post_init__()  # the checkpoint's planner settings with these overrides must still agree
+    except ValueError as e:
+        raise ValueError(f"--planner overrides {dict(cfg.planner)}: {e}") from e
     return policy
 
 
@@ -243,13 +239,8 @@ def validate(cfg: PlanEvalConfig) -> None:
     if bad:
         raise ValueError(f"unknown --protocols {bad}; expected a subset of {list(PROTOCOLS)}.")
     check_view_names(cfg.notations, flag="--notations")
-    if cfg.sampler is not None and cfg.sampler not in SAMPLERS:
-        raise ValueError(f"unknown --sampler={cfg.sampler!r}; expected one of {list(SAMPLERS)}.")
     for flag, value, low in (
         ("--episodes", cfg.episodes, 1),
-        ("--num_candidates", cfg.num_candidates or 2, 2),
-        ("--cem_iterations", cfg.cem_iterations or 0, 0),
-        ("--n_action_steps", cfg.n_action_steps or 1, 1),
         ("--max_steps", cfg.max_steps, 1),
         ("--goal_offset", cfg.goal_offset, 1),
         ("--goal_budget", cfg.goal_budget, 1),

@@ -142,6 +142,19 @@ def montage_rows(
     return out, counts
 
 
+def encoder_fields(args: EncoderArgs) -> dict:
+    """The OrbitWMConfig fields that name the same encoder as `--encoder.*` (dtype included)."""
+    return {
+        "encoder": args.name,
+        "encoder_name_or_path": args.name_or_path,
+        "camera_key": args.camera_key,
+        "image_size": args.image_size,
+        "pooling": args.pooling,
+        "encoder_layer": args.layer,
+        "encoder_dtype": args.dtype or "float32",
+    }
+
+
 def export_checkpoints(
     cfg: AblateConfig, dataset, data: ProtocolData, run_: dict, settings
 ) -> dict[str, str]:
@@ -149,14 +162,7 @@ def export_checkpoints(
     seed = cfg.seeds[0]
     tr, _ = sample_split(data.pairs, seed, cfg.n_train, cfg.n_test)
     train = data.pairs.take(tr)
-    enc = {
-        "encoder": cfg.encoder.name,
-        "encoder_name_or_path": cfg.encoder.name_or_path,
-        "camera_key": cfg.encoder.camera_key,
-        "image_size": cfg.encoder.image_size,
-        "pooling": cfg.encoder.pooling,
-        "encoder_layer": cfg.encoder.layer,
-    }
+    enc = encoder_fields(cfg.encoder)
     out = {}
     for name, predictor in run_["trained"][seed].items():
         if name == "orbit_mean":

@@ -5,10 +5,11 @@ models: [teacher, orbit_mean, lambda_0, lambda_1, lambda_4, lambda_16]
 seeds: [0, 1, 2]
 n_train: 1200
 n_test: 384
-steps: 800
-batch_size: 256
-hidden_dim: 1024
-depth: 2
+train:
+  steps: 800
+  batch_size: 256
+  hidden_dim: 1024
+  depth: 2
 horizon_s: 4.0
 window_points: 16
 hops: 2

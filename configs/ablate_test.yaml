@@ -2,9 +2,10 @@
 # on the 8-episode fixture in seconds; the figures mean nothing at this size.
 n_train: 300
 n_test: 64
-steps: 60
-batch_size: 64
-hidden_dim: 64
+train:
+  steps: 60
+  batch_size: 64
+  hidden_dim: 64
 hops: 1
 montage_rows: 1
 seeds: [0, 1]

@@ -117,8 +117,7 @@ def test_axes_cli_writes_every_notation(tiny_dataset, tmp_path):
         n_test=64,
         seeds=[0],
         transfer=True,
-        steps=10,
-        hidden_dim=32,
+        train=TrainSettings(steps=10, hidden_dim=32),
         horizon_s=2.0,
         window_points=8,
     )

@@ -65,12 +65,9 @@ class AblateConfig:
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     n_train: int = 1200
     n_test: int = 384
-    steps: int = 800
-    batch_size: int = 256
-    lr: float = 1e-3
-    hidden_dim: int = 1024
-    depth: int = 2
-    temperature: float = 0.1
+    # The protocol's training settings (`--train.steps=800 --train.hidden_dim=1024 ...`), the
+    # same dataclass lerobot-orbit-axes and the protocol code use.
+    train: TrainSettings = field(default_factory=TrainSettings)
     # Delta in seconds and points per window; fps comes from the dataset.
     horizon_s: float = 4.0
     window_points: int = 16
@@ -100,7 +97,7 @@ class AblateConfig:
 
 
 def settings_of(cfg: AblateConfig) -> TrainSettings:
-    return TrainSettings(cfg.steps, cfg.batch_size, cfg.lr, cfg.hidden_dim, cfg.depth, cfg.temperature)
+    return cfg.train
 
 
 def montage_rows(
@@ -258,7 +255,7 @@ def run(cfg: AblateConfig) -> dict:
             "cache": str(cache.path),
             "n_train": cfg.n_train,
             "n_test": cfg.n_test,
-            "steps": cfg.steps,
+            "steps": cfg.train.steps,
             "horizon_steps": horizon,
             "pairs": len(data.pairs),
         },
@@ -275,7 +272,7 @@ def log_wandb(cfg: AblateConfig, results: dict, figs: list[Path]) -> None:
         "dataset": results["provenance"]["dataset"],
         "encoder": cfg.encoder.name,
         "n_train": cfg.n_train,
-        "steps": cfg.steps,
+        "steps": cfg.train.steps,
     }
     for model, per_seed in results["per_seed"].items():
         for seed, metrics in zip(cfg.seeds, per_seed, strict=True):

@@ -59,8 +59,8 @@ class AxesConfig:
     transfer: bool = False
     heldout: str = "rot90"
     lambda_: float = 16.0
-    steps: int = 800
-    hidden_dim: int = 1024
+    # The protocol's training settings, as in lerobot-orbit-ablate (`--train.steps=800 ...`).
+    train: TrainSettings = field(default_factory=TrainSettings)
 
     def validate(self) -> None:
         candidate_notations(self.notations)
@@ -142,7 +142,7 @@ def run(cfg: AxesConfig) -> dict:
         )
         results["model"], results["ranked"] = measured, ranked(measured)
     if cfg.transfer:
-        settings = TrainSettings(steps=cfg.steps, hidden_dim=cfg.hidden_dim)
+        settings = cfg.train
         with tqdm(total=3 * len(cfg.seeds), desc="transfer", unit="model") as bar:
             results["transfer"] = run_transfer(
                 data.pairs,

@@ -324,6 +324,19 @@ def markdown(results: dict) -> str:
         if errors:
             header = ["model", "notation", "horizon steps", "block keypoint err px", "agent err px"]
             parts += ["Held-out prediction error at the goal (dataset actions):", table(header, errors), ""]
+        failed = [
+            [m, nt, *(f"{f[k]:.2f}" for k in ("block_xy", "angle", "agent_xy"))]
+            for m, per in models.items()
+            for nt, r in per.items()
+            if (f := r.get("failed_on"))
+        ]
+        if failed:
+            header = ["model", "notation", "block xy >= 20 px", "angle >= pi/9", "agent xy >= 20 px"]
+            parts += [
+                "Fraction of episodes failing each part of the success test:",
+                table(header, failed),
+                "",
+            ]
     return "\n".join(parts)
 
 

@@ -129,15 +129,25 @@ def plan_control(
     costs, preds = score(cands)
     i = int(costs.argmin())
     best, best_cost, best_pred = cands[i], costs[i], preds[i]
-    for _ in range(cfg.refine_rounds):  # each refinement round starts from the best so far
+    k = max(1, min(cfg.refine_elites, cfg.num_candidates))
+    top = costs.topk(k, largest=False).indices
+    elites, elite_costs = cands[top], costs[top]
+    for _ in range(cfg.refine_rounds):  # perturb the best k so far (k = 1: the best alone)
         noise = smooth_noise(cfg.num_candidates, steps, state.shape[-1], cfg.refine_std, generator)
-        cands = best + noise
+        parents = elites.repeat_interleave(-(-cfg.num_candidates // k), dim=0)[: cfg.num_candidates]
+        cands = parents + noise
         cands[0] = best
         cands = finish(cands, cfg, remaining, goal_agent)
         costs, preds = score(cands)
         i = int(costs.argmin())
         if costs[i] < best_cost:
             best, best_cost, best_pred = cands[i], costs[i], preds[i]
+        if k > 1:
+            pool, pool_costs = torch.cat([elites, cands]), torch.cat([elite_costs, costs])
+            keep = pool_costs.topk(k, largest=False).indices
+            elites, elite_costs = pool[keep], pool_costs[keep]
+        else:
+            elites = best[None]
     return {"window_abs": best, "cost": best_cost, "prediction": best_pred}
 
 

@@ -65,6 +65,9 @@ class PlannerConfig:
     # Standard deviation (action units) of the smooth local perturbations, and the reach of the
     # local wanders around the agent.
     refine_std: float = 15.0
+    # Windows the refinement rounds perturb: the best 1 (a local search around the best so far)
+    # or the best k so far, num_candidates / k perturbations each (alternatives stay in play).
+    refine_elites: int = 1
     wander_reach: float = 80.0
     # Weight of the agent's distance to its goal against the block's in the cost (pixels).
     agent_weight: float = 1.0

@@ -199,6 +199,14 @@ def summarise(episodes: list[dict], decision_ms: list[float], seed: int) -> dict
     ):
         if all(key in e for e in episodes):
             out[f"avg_{key}"] = float(np.mean([e[key] for e in episodes]))
+    if all("block_err_px" in e for e in episodes):  # goal25: which test each episode failed
+        out["failed_on"] = {
+            "block_xy": float(np.mean([e["block_err_px"] >= SUCCESS_XY_PX for e in episodes])),
+            "angle": float(np.mean([e["angle_err_rad"] >= SUCCESS_ANGLE for e in episodes])),
+            "agent_xy": float(np.mean([e["agent_err_px"] >= SUCCESS_XY_PX for e in episodes])),
+        }
+        keys = ("success", "block_err_px", "angle_err_rad", "agent_err_px", "predicted_cost")
+        out["per_episode"] = [{k: e[k] for k in keys if k in e} for e in episodes]
     return out
 
 

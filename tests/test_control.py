@@ -193,3 +193,31 @@ def test_ensemble_members_train_apart_and_their_spread_is_penalised(tiny_dataset
     disagree = torch.tensor([[0.0], [2.0], [4.0]])
     combined = cost(torch.stack([agree, disagree]))
     torch.testing.assert_close(combined, torch.tensor([2.0, 4.0]))
+
+
+def test_refinement_around_elites_never_loses_the_best_proposal():
+    """Refinement rounds (around the best k so far) only ever lower the chosen window's cost."""
+    from dataclasses import replace
+
+    torch.manual_seed(0)
+    goal = torch.tensor([400.0, 300.0])
+    bank = torch.randn(64, 25, 2).cumsum(1) * 5
+
+    def decide(cfg):
+        out = plan_control(
+            lambda z, w: w[:, -1] + 0.01 * w.sum(1),
+            torch.zeros(4),
+            lambda p: (p - goal).norm(dim=-1),
+            torch.tensor([100.0, 100.0]),
+            cfg,
+            25,
+            20,
+            bank,
+            torch.Generator().manual_seed(0),
+        )
+        return float(out["cost"])
+
+    base = PlannerConfig(mode="control", rounds=4, refine_rounds=0)
+    proposals_only = decide(base)
+    for k in (1, 4):
+        assert decide(replace(base, refine_rounds=6, refine_elites=k)) <= proposals_only

@@ -77,6 +77,10 @@ class PlannerConfig:
     goal_steps: int = 0
     # Training windows kept in the checkpoint for the data-manifold sampler.
     bank_size: int = 1024
+    # Control: draw the bank half of each round from the `retrieve` bank windows whose recorded
+    # effect (block relative to the agent, at the window's start and end) is nearest to the
+    # current state and the goal; 0 draws from the whole bank. Needs a bank with context.
+    retrieve: int = 0
 
     def __post_init__(self) -> None:
         check_view_names([self.notation], flag="--policy.planner.notation")

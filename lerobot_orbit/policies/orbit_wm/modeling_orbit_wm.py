@@ -170,6 +170,11 @@ class OrbitWMPolicy(PreTrainedPolicy):
         bank_shape = (config.planner.bank_size, config.hops * config.window_points, self.action_dim)
         self.register_buffer("window_bank", torch.zeros(bank_shape))
         self.register_buffer("window_bank_count", torch.zeros((), dtype=torch.long))
+        # What each bank window did, for retrieval (planner.retrieve): the block's dims relative
+        # to the agent at the window's start and at its end, in pixels (keypoint encoders).
+        context_dim = 2 * len(getattr(self.encoder, "BLOCK_DIMS", ()))
+        self.register_buffer("window_bank_context", torch.zeros(config.planner.bank_size, context_dim))
+        self._register_load_state_dict_pre_hook(self._bank_context_default)
         if dataset_stats is not None:
             stats = self.statistics_from_dataset(dataset_stats, dataset_meta)
             for predictor in self.ensemble:
@@ -178,6 +183,12 @@ class OrbitWMPolicy(PreTrainedPolicy):
         if config.orbit.mode == "orbit_mean":
             self.teacher = [load_orbit_checkpoint(config.orbit.teacher_path, "--policy.orbit.teacher_path")]
         self.reset()
+
+    def _bank_context_default(self, state_dict, prefix, *args) -> None:
+        """Checkpoints saved before the bank had context load with an empty one (no retrieval)."""
+        key = prefix + "window_bank_context"
+        if key not in state_dict:
+            state_dict[key] = torch.zeros_like(self.window_bank_context)
 
     @staticmethod
     def open_cache(path: str | None):
@@ -231,7 +242,10 @@ class OrbitWMPolicy(PreTrainedPolicy):
 
         orbit = self.config.orbit
         ds = open_dataset(dataset_meta.repo_id, dataset_meta.root)
-        cols = read_columns(ds, [ACTION, OBS_STATE, "episode_index"])
+        keys = [ACTION, OBS_STATE, "episode_index"]
+        if self.pixel_cost and OBS_ENV_STATE in self.encoder.input_keys:
+            keys.append(OBS_ENV_STATE)  # the bank's context (what each window did)
+        cols = read_columns(ds, keys)
         last = episode_last_index(cols["episode_index"].reshape(-1))
         anchors = np.flatnonzero(np.arange(len(last)) + self.config.horizon_steps <= last)
         anchors = np.random.default_rng(0).permutation(anchors)[:max_windows]
@@ -269,6 +283,39 @@ class OrbitWMPolicy(PreTrainedPolicy):
         rel = to_view(windows, state, "rel", orbit.exclude_dims, orbit.action_to_state)
         self.window_bank[: len(rel)] = rel
         self.window_bank_count.fill_(len(rel))
+        if self.window_bank_context.shape[1] and all(k in cols for k in self.encoder.input_keys):
+            ends = anchors + span - 1
+
+            def frames(rows):
+                return {k: torch.from_numpy(cols[k][rows]).float() for k in self.encoder.input_keys}
+
+            self.window_bank_context[: len(rel)] = torch.cat(
+                [
+                    self.block_from_agent(self.encoder(frames(anchors)), self.encoder(frames(anchors))),
+                    self.block_from_agent(self.encoder(frames(ends)), self.encoder(frames(anchors))),
+                ],
+                dim=1,
+            )
+
+    def block_from_agent(self, raw: Tensor, raw_agent: Tensor) -> Tensor:
+        """Block dims of raw latents (N, D) relative to the agent of `raw_agent` (N, D), in pixels."""
+        enc = self.encoder
+        px, agent_px = enc.to_pixels(raw), enc.to_pixels(raw_agent)[:, list(enc.AGENT_DIMS)]
+        block = px[:, list(enc.BLOCK_DIMS)].reshape(len(px), -1, 2) - agent_px[:, None]
+        return block.reshape(len(px), -1)
+
+    def retrieved_bank(self, bank: Tensor, z: Tensor, goal: Tensor, k: int) -> Tensor:
+        """The `k` bank windows whose recorded effect is nearest to taking the block from where
+        it is now (relative to the agent, from the embedded latent z) to the goal."""
+        d = self.encoder.latent_dim
+        raw_now = self.predictor.unembed(z[None, :d].cpu())
+        raw_goal = self.predictor.unembed(goal[None].cpu())
+        want = torch.cat(
+            [self.block_from_agent(raw_now, raw_now), self.block_from_agent(raw_goal, raw_now)], 1
+        )
+        context = self.window_bank_context[: len(bank)].cpu()
+        dist = (context - want).reshape(len(bank), -1, 2).norm(dim=-1).mean(-1)
+        return bank[dist.topk(min(k, len(bank)), largest=False).indices]
 
     def view_stats_from_feature_stats(self, stats: dict):
         orbit = self.config.orbit
@@ -537,6 +584,9 @@ class OrbitWMPolicy(PreTrainedPolicy):
         hops = min(self.config.hops, -(-remaining // self.config.window_points))
 
         members = len(self.ensemble)
+
+        if cfg.retrieve and bank is not None and bool(self.window_bank_context.abs().sum()):
+            bank = self.retrieved_bank(bank, z, goal, cfg.retrieve)
 
         def outcome(zz: Tensor, cands: Tensor) -> Tensor:
             anchor, zz, cands = state.to(dev).expand(cands.shape[0], -1), zz.to(dev), cands.to(dev)

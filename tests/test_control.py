@@ -221,3 +221,34 @@ def test_refinement_around_elites_never_loses_the_best_proposal():
     proposals_only = decide(base)
     for k in (1, 4):
         assert decide(replace(base, refine_rounds=6, refine_elites=k)) <= proposals_only
+
+
+def test_retrieval_picks_the_bank_windows_whose_effect_fits_the_goal(tiny_dataset):
+    from lerobot.policies.factory import make_policy
+
+    from lerobot_orbit.datasets.reading import open_dataset
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
+
+    cfg = OrbitWMConfig(
+        device="cpu",
+        hidden_dim=32,
+        latent_space="standardised",
+        velocity=True,
+        horizon_s=0.5,
+        window_points=5,
+        hops=3,
+        orbit=OrbitConfig(task="mse"),
+    )
+    policy = make_policy(cfg, ds_meta=open_dataset("local/pusht_tiny", tiny_dataset).meta).eval()
+    n = int(policy.window_bank_count)
+    context = policy.window_bank_context[:n]
+    assert n > 10 and context.abs().sum() > 0  # cut from the dataset with what each window did
+    # A state and goal equal to window 7's recorded start and end: window 7 comes first.
+    raw = torch.rand(2, 18) * 512
+    raw[:, 16:] = 256.0  # the agent at the workspace centre, now and at the goal
+    raw[0, :16] = context[7, :16] + 256.0
+    raw[1, :16] = context[7, 16:] + 256.0
+    frames = {"observation.environment_state": raw[:, :16], "observation.state": raw[:, 16:]}
+    z, goal = policy.predictor.embed(policy.encoder(frames))
+    got = policy.retrieved_bank(policy.window_bank[:n], torch.cat([z, torch.zeros(18)]), goal, 3)
+    assert torch.equal(got[0], policy.window_bank[7])

@@ -6,11 +6,11 @@
 #   lerobot-orbit-train --config_path=configs/train_control_pusht.yaml \
 #       --dataset.repo_id=local/pusht_ctrl --dataset.root=outputs/data/pusht_ctrl --output_dir=...
 # Override the mode for the teacher: --policy.orbit.mode=teacher.
-steps: 24000
+steps: 40000
 batch_size: 512
 num_workers: 0
 log_freq: 1000
-save_freq: 24000
+save_freq: 40000
 seed: 0
 policy:
   type: orbit_wm
@@ -34,7 +34,8 @@ policy:
     mode: control
     num_candidates: 32
     rounds: 8
-    refine_rounds: 4
+    refine_rounds: 8
+    refine_elites: 8  # perturb the best 8 so far (validation pairs: 0.85 / 0.83 vs 0.71 / 0.72 for 1)
     n_action_steps: 5
     goal_steps: 0  # rolling horizon; plan-eval goal25 sets the 25-step deadline
     bank_size: 4096

@@ -107,7 +107,7 @@ def test_control_preset_trains_and_runs_in_lerobot_eval(tiny_dataset, tmp_path):
     import json
 
     info = json.loads(next((tmp_path / "eval").rglob("eval_info.json")).read_text())
-    assert len(info["per_episode"]) == 2
+    assert info["overall"]["n_episodes"] == 2
 
 
 def test_interpolate_is_linear():

@@ -197,6 +197,7 @@ def batch_objective(
     return loss
 
 
+@torch.enable_grad()  # a caller may have switched autograd off (plan-eval does)
 def train_predictor(
     train: Pairs,
     mode: str,

@@ -253,12 +253,18 @@ def _chunk_rel_inv(c: Tensor, s: Tensor, m: Tensor) -> Tensor:
     return _where(m, out, c)
 
 
-def _planar(fn: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]]) -> WriteFn:
-    """A map of the first two (planar x, y) dims; the others pass through."""
+def _planar(fn: Callable[[Tensor, Tensor], tuple[Tensor, Tensor]], coupled: bool = False) -> WriteFn:
+    """A map of the first two (planar x, y) dims; the others pass through.
+
+    A `coupled` map (a rotation mixes x and y) is applied only when both dims are rewritten: with
+    one of them excluded it would not be invertible, so the pair is then left as it is.
+    """
 
     def apply(x: Tensor, s: Tensor, m: Tensor) -> Tensor:
         if x.shape[-1] < 2:
             raise ValueError("a planar notation needs at least two action dims (x, y).")
+        if coupled and not bool(m[0] and m[1]):
+            return x.clone()
         out = x.clone()
         out[..., 0], out[..., 1] = fn(x[..., 0], x[..., 1])
         return _where(m, out, x)
@@ -303,8 +309,8 @@ register_notation(
 )
 register_notation(
     "rot90",
-    _planar(lambda x, y: (-y, x)),
-    _planar(lambda x, y: (y, -x)),
+    _planar(lambda x, y: (-y, x), coupled=True),
+    _planar(lambda x, y: (y, -x), coupled=True),
     "a base frame rotated by 90 degrees in the plane of the first two dims",
 )
 register_notation(

@@ -370,7 +370,7 @@ def markdown(res: dict) -> str:
     cm = res["cache_memory"]
     rows.append(
         (
-            f"training on a memory-mapped {cm['frames'] / 1e6:.0f}M-frame {cm['latent_dim']}-D fp16 cache",
+            f"training on a disk-read {cm['frames'] / 1e6:.0f}M-frame {cm['latent_dim']}-D fp16 cache",
             f"peak RSS {cm['train_peak_rss_mb']:.0f} MB, {cm['train_steps_per_s']:.0f} steps/s",
             f"file {cm['cache_file_mb'] / 1024:.1f} GB; target < {cm['rss_target_mb'] / 1024:.0f} GB",
         )

@@ -7,6 +7,7 @@ from conftest import REPO, run_cli
 
 TINY = [f"--config_path={REPO / 'configs' / 'ablate_test.yaml'}"]  # the tiny test budget
 
+
 @pytest.fixture(scope="module")
 def ablated(tiny_dataset, tmp_path_factory):
     out = tmp_path_factory.mktemp("ablate")

@@ -116,14 +116,14 @@ def test_interpolate_is_linear():
     assert out[0, :, 0].tolist() == [0.0, 2.5, 10.0] and math.isfinite(float(out.sum()))
 
 
-def test_multi_hop_outcome_anchors_each_hop_at_its_own_start(tiny_dataset):
+def control_policy(root, **overrides):
+    """A tiny control-style orbit_wm (standardised keypoints, velocity, 3 hops of 5 steps)."""
     from lerobot.policies.factory import make_policy
 
-    from lerobot_orbit.core.views import to_view
     from lerobot_orbit.datasets.reading import open_dataset
     from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
 
-    cfg = OrbitWMConfig(
+    fields = dict(
         device="cpu",
         hidden_dim=32,
         latent_space="standardised",
@@ -133,7 +133,14 @@ def test_multi_hop_outcome_anchors_each_hop_at_its_own_start(tiny_dataset):
         hops=3,
         orbit=OrbitConfig(task="mse"),
     )
-    policy = make_policy(cfg, ds_meta=open_dataset("local/pusht_tiny", tiny_dataset).meta).eval()
+    cfg = OrbitWMConfig(**{**fields, **overrides})
+    return make_policy(cfg, ds_meta=open_dataset("local/pusht_tiny", root).meta).eval()
+
+
+def test_multi_hop_outcome_anchors_each_hop_at_its_own_start(tiny_dataset):
+    from lerobot_orbit.core.views import to_view
+
+    policy = control_policy(tiny_dataset)
     assert int(policy.window_bank_count) > 0
     assert policy.window_bank.shape[1] == 15  # planning windows span every hop
     z = torch.randn(4, 36)
@@ -165,22 +172,9 @@ def test_view_token_tells_the_predictor_the_notation():
 
 def test_ensemble_members_train_apart_and_their_spread_is_penalised(tiny_dataset):
     """Members start from their own weights; a window they disagree on costs its spread."""
-    from lerobot.policies.factory import make_policy
-
-    from lerobot_orbit.datasets.reading import open_dataset
-    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
     from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import ensemble_cost
 
-    cfg = OrbitWMConfig(
-        device="cpu",
-        hidden_dim=32,
-        latent_space="standardised",
-        horizon_s=0.5,
-        window_points=5,
-        ensemble=3,
-        orbit=OrbitConfig(task="mse"),
-    )
-    policy = make_policy(cfg, ds_meta=open_dataset("local/pusht_tiny", tiny_dataset).meta).eval()
+    policy = control_policy(tiny_dataset, velocity=False, hops=1, ensemble=3)
     assert len(policy.ensemble) == 3
     assert len(list(policy.get_optim_params())) == 3 * len(list(policy.predictor.parameters()))
     z, w = torch.randn(4, 18), torch.rand(4, 5, 2) * 512
@@ -224,22 +218,7 @@ def test_refinement_around_elites_never_loses_the_best_proposal():
 
 
 def test_retrieval_picks_the_bank_windows_whose_effect_fits_the_goal(tiny_dataset):
-    from lerobot.policies.factory import make_policy
-
-    from lerobot_orbit.datasets.reading import open_dataset
-    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
-
-    cfg = OrbitWMConfig(
-        device="cpu",
-        hidden_dim=32,
-        latent_space="standardised",
-        velocity=True,
-        horizon_s=0.5,
-        window_points=5,
-        hops=3,
-        orbit=OrbitConfig(task="mse"),
-    )
-    policy = make_policy(cfg, ds_meta=open_dataset("local/pusht_tiny", tiny_dataset).meta).eval()
+    policy = control_policy(tiny_dataset)
     n = int(policy.window_bank_count)
     context = policy.window_bank_context[:n]
     assert n > 10 and context.abs().sum() > 0  # cut from the dataset with what each window did

@@ -23,7 +23,8 @@ def files_under(*folders: Path) -> set[Path]:
 def fixtures(tiny_dataset, tmp_path_factory):
     """Pristine inputs: a frame-free and a video dataset, a keypoint cache, two checkpoints, a tiny ViT."""
     from lerobot.policies.factory import make_policy
-    from transformers import IJepaConfig, IJepaModel
+    from test_encoders_cache import tiny_ijepa
+    from transformers import IJepaModel
 
     from lerobot_orbit.datasets.reading import open_dataset
     from lerobot_orbit.envs.pusht.collect import collect
@@ -40,16 +41,7 @@ def fixtures(tiny_dataset, tmp_path_factory):
     make_policy(OrbitWMConfig(device="cpu", hidden_dim=32), ds_meta=ds.meta).save_pretrained(small)
     make_policy(OrbitWMConfig(device="cpu", hidden_dim=64), ds_meta=ds.meta).save_pretrained(big)
     vit = base / "tiny_ijepa"
-    IJepaModel(
-        IJepaConfig(
-            hidden_size=32,
-            num_hidden_layers=6,
-            num_attention_heads=2,
-            intermediate_size=64,
-            image_size=32,
-            patch_size=8,
-        )
-    ).save_pretrained(vit)
+    IJepaModel(tiny_ijepa()).save_pretrained(vit)
     return {
         "dataset": tiny_dataset,
         "video": video,

@@ -35,6 +35,7 @@ from lerobot_orbit.core.views import window_indices
 from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
 from lerobot_orbit.latents.encode import encode_dataset
+from lerobot_orbit.report.tables import table
 
 log = logging.getLogger(__name__)
 
@@ -73,43 +74,36 @@ class AxesConfig:
 
 
 def markdown(results: dict) -> str:
-    lines = ["## Certificates (each notation against abs)", ""]
-    lines += [
-        "| notation | verdict | task R2 gap | R2 joint | R2 action only | declared lossy |",
-        "|---|---|---|---|---|---|",
+    """The report: certificates, the checkpoint per notation, and the transfer experiment."""
+    certs = [
+        [n, c["verdict"], f"{c['task_r2_gap']:.4f}", f"{c['r2_joint']:.4f}", f"{c['r2_action_only']:.4f}"]
+        + [str(c["declared_lossy"])]
+        for n, c in results["certificates"].items()
     ]
-    for name, c in results["certificates"].items():
-        lines.append(
-            f"| {name} | {c['verdict']} | {c['task_r2_gap']:.4f} | {c['r2_joint']:.4f} | "
-            f"{c['r2_action_only']:.4f} | {c['declared_lossy']} |"
-        )
+    header = ["notation", "verdict", "task R2 gap", "R2 joint", "R2 action only", "declared lossy"]
+    parts = ["## Certificates (each notation against abs)", "", table(header, certs)]
     if "model" in results:
-        worst = results["ranked"][0] if results["ranked"] else None
-        lines += ["", "## The checkpoint on every certified notation", ""]
-        if worst:
-            lines += [f"This model breaks most on **{worst[0]}** (collapse x{worst[1]:.1f}).", ""]
-        lines += [
-            "| notation | rank | collapse | cos mean | cos worst | select |",
-            "|---|---|---|---|---|---|",
-        ]
-        for v, m in results["model"].items():
-            lines.append(
-                f"| {v} | {m['rank']:.1f} | {m['collapse']:.2f} | {m['cos_mean']:.3f} | "
-                f"{m['cos_worst']:.3f} | {m['select']:.3f} |"
-            )
+        parts += ["", "## The checkpoint on every certified notation", ""]
+        if results["ranked"]:
+            worst, factor = results["ranked"][0]
+            parts += [f"This model breaks most on **{worst}** (collapse x{factor:.1f}).", ""]
+        keys = [("rank", 1), ("collapse", 2), ("cos_mean", 3), ("cos_worst", 3), ("select", 3)]
+        rows = [[v, *(f"{m[k]:.{d}f}" for k, d in keys)] for v, m in results["model"].items()]
+        parts.append(table(["notation", "rank", "collapse", "cos mean", "cos worst", "select"], rows))
     if "transfer" in results:
         t = results["transfer"]
-        lines += ["", f"## Transfer (held out of every training set: {t['heldout']}; seeds {t['seeds']})", ""]
+        parts += ["", f"## Transfer (held out of every training set: {t['heldout']}; seeds {t['seeds']})", ""]
         axes = list(next(iter(t["models"].values()))["axes"])
-        lines += ["| model | trained views | " + " | ".join(f"{a} collapse / cos worst" for a in axes) + " |"]
-        lines += ["|---|---|" + "---|" * len(axes)]
-        for name, m in t["models"].items():
-            cells = [
+        rows = [
+            [name, ", ".join(m["trained_views"])]
+            + [
                 f"{m['axes'][a]['collapse']['mean']:.2f} / {m['axes'][a]['cos_worst']['mean']:.3f}"
                 for a in axes
             ]
-            lines.append(f"| {name} | {', '.join(m['trained_views'])} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+            for name, m in t["models"].items()
+        ]
+        parts.append(table(["model", "trained views", *(f"{a} collapse / cos worst" for a in axes)], rows))
+    return "\n".join(parts) + "\n"
 
 
 def run(cfg: AxesConfig) -> dict:

@@ -289,13 +289,9 @@ class OrbitWMPolicy(PreTrainedPolicy):
             def frames(rows):
                 return {k: torch.from_numpy(cols[k][rows]).float() for k in self.encoder.input_keys}
 
-            self.window_bank_context[: len(rel)] = torch.cat(
-                [
-                    self.block_from_agent(self.encoder(frames(anchors)), self.encoder(frames(anchors))),
-                    self.block_from_agent(self.encoder(frames(ends)), self.encoder(frames(anchors))),
-                ],
-                dim=1,
-            )
+            start, end = self.encoder(frames(anchors)), self.encoder(frames(ends))
+            context = [self.block_from_agent(start, start), self.block_from_agent(end, start)]
+            self.window_bank_context[: len(rel)] = torch.cat(context, dim=1)
 
     def block_from_agent(self, raw: Tensor, raw_agent: Tensor) -> Tensor:
         """Block dims of raw latents (N, D) relative to the agent of `raw_agent` (N, D), in pixels."""

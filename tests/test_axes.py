@@ -94,9 +94,10 @@ def test_a_teacher_is_measured_on_notations_it_never_saw():
     model = train_predictor(train, "teacher", 0.0, TrainSettings(steps=30, hidden_dim=32), seed=0)
     got = measure_notations(model, train, test, ["rel", "flip_x", "milli"], seed=0)
     assert set(got) == {"abs", "rel", "flip_x", "milli"} and "flip_x" in model.views
-    assert got["abs"]["collapse"] == 1.0
     # a per-notation normaliser undoes a change of units exactly: the same model output
     assert got["milli"]["cos_worst"] > 0.999
+    # a flipped sign it never saw breaks it (collapse 4.0-4.4 over seeds 0-2 at this size)
+    assert got["flip_x"]["collapse"] > 2.0 and got["flip_x"]["cos_worst"] < 0.5
 
 
 def test_repair_trains_on_more_than_two_views():

@@ -12,7 +12,9 @@ targets); `d` is 1 - cosine or squared distance. Modes:
   (the paper's negative control; Proposition no-Jensen says why it loses).
 
 The wrapper protocol (`ActionConditionedWorldModel`) is two methods, so a model not written
-for this project can be trained through `OrbitLoss`.
+for this project can be trained through `OrbitLoss`; a model with a task loss of its own (TD-MPC's
+discounted, padding-masked consistency, see `lerobot_orbit.models.tdmpc`) adds a third,
+`task_loss(pred, target, batch)`, and `OrbitLoss` uses it for `l`.
 """
 
 from collections.abc import Callable, Sequence
@@ -34,8 +36,14 @@ def info_nce(pred: Tensor, target: Tensor, temperature: float = 0.1) -> Tensor:
     return F.cross_entropy(logits, torch.arange(pred.shape[0], device=pred.device))
 
 
-def task_loss(pred: Tensor, target: Tensor, task: str = "infonce", temperature: float = 0.1) -> Tensor:
-    """Per-view task loss `l`: InfoNCE for direction targets, mean squared error for regression."""
+TaskLoss = str | Callable[[Tensor, Tensor], Tensor]
+
+
+def task_loss(pred: Tensor, target: Tensor, task: TaskLoss = "infonce", temperature: float = 0.1) -> Tensor:
+    """Per-view task loss `l`: InfoNCE for direction targets, mean squared error for regression,
+    or a model's own `task(pred, target)`."""
+    if callable(task):
+        return task(pred, target)
     if task == "infonce":
         return info_nce(pred, target, temperature)
     if task == "mse":
@@ -45,6 +53,8 @@ def task_loss(pred: Tensor, target: Tensor, task: str = "infonce", temperature: 
 
 def pairwise_disagreement(preds: Tensor, kind: str = "cosine") -> Tensor:
     """Mean pairwise disagreement 2/(K(K-1)) sum_{v<w} mean_b d(p_v, p_w) over preds (K, B, D).
+
+    Predictions (K, B, H, D) (a rollout of H hops) are compared hop by hop, averaged over hops.
 
     `cosine`: d = 1 - cos; `sq`: d = squared difference averaged over the D dimensions (the
     scale of the mean-squared-error task loss, so lambda weighs the two alike). Zero when all
@@ -67,7 +77,7 @@ def orbit_consistency_loss(
     preds: Tensor,
     target: Tensor,
     lambda_: float,
-    task: str = "infonce",
+    task: TaskLoss = "infonce",
     temperature: float = 0.1,
     disagreement: str | None = None,
 ) -> tuple[Tensor, dict[str, float]]:
@@ -103,9 +113,10 @@ def orbit_objective(
     canonical: str,
     mode: str,
     lambda_: float,
-    task: str = "infonce",
+    task: TaskLoss = "infonce",
     temperature: float = 0.1,
     teacher_predict: Callable[[str], Tensor] | None = None,
+    disagreement: str | None = None,
 ) -> tuple[Tensor, dict[str, float]]:
     """The training objective for one batch under `mode`.
 
@@ -133,7 +144,7 @@ def orbit_objective(
         lambda_ = 0.0
     if mode == "pooled":
         lambda_ = 0.0
-    return orbit_consistency_loss(preds, target, lambda_, task, temperature)
+    return orbit_consistency_loss(preds, target, lambda_, task, temperature, disagreement)
 
 
 def check_mode(mode: str, views: Sequence[str], canonical: str, lambda_: float) -> None:
@@ -166,6 +177,8 @@ class ActionConditionedWorldModel(Protocol):
     - `predict(batch, action_view) -> (B, D)`: the predicted future when the action window is
       read from `batch["action.<action_view>"]`;
     - `target(batch) -> (B, D)`: the true future the prediction is scored against.
+
+    Optional: `task_loss(pred, target, batch) -> scalar`, the model's own per-view loss `l`.
     """
 
     def predict(self, batch: dict, action_view: str) -> Tensor: ...
@@ -190,6 +203,7 @@ class OrbitLoss(nn.Module):
         task: str = "infonce",
         temperature: float = 0.1,
         teacher: nn.Module | None = None,
+        disagreement: str | None = None,
     ) -> None:
         super().__init__()
         if not isinstance(model, ActionConditionedWorldModel):
@@ -200,11 +214,15 @@ class OrbitLoss(nn.Module):
         self.model, self.teacher = model, teacher
         self.views, self.canonical, self.mode = list(views), canonical, mode
         self.lambda_, self.task, self.temperature = float(lambda_), task, temperature
+        self.disagreement = disagreement
 
     def forward(self, batch: dict) -> tuple[Tensor, dict[str, float]]:
         teacher_predict = None
         if self.teacher is not None:
             teacher_predict = lambda v: self.teacher.predict(batch, v)  # noqa: E731
+        task = self.task
+        if callable(getattr(self.model, "task_loss", None)):
+            task = lambda p, t: self.model.task_loss(p, t, batch)  # noqa: E731
         return orbit_objective(
             lambda v: self.model.predict(batch, v),
             self.model.target(batch),
@@ -212,7 +230,8 @@ class OrbitLoss(nn.Module):
             self.canonical,
             self.mode,
             self.lambda_,
-            self.task,
+            task,
             self.temperature,
             teacher_predict,
+            self.disagreement,
         )

@@ -6,6 +6,11 @@
 Prints and writes the admissibility certificate, per-view rank and R@10, collapse, agreement
 mean/worst, action selection per view, rollout agreement, and (with --reference_path, e.g. a
 teacher) the make/break verdict of Definition 1, as results.json plus report.md.
+
+A LeRobot TD-MPC checkpoint (stock, or trained with `--policy.type=tdmpc --orbit.lambda=16`) gets
+the TD-MPC audit instead (`lerobot_orbit.audit.tdmpc`): per-hop agreement of its latent rollouts
+across abs and rel, retrieval of the true next latent under each view, its consistency loss per
+view, and make/break against --reference_path (the stock-trained TD-MPC).
 """
 
 import json
@@ -28,6 +33,7 @@ from lerobot_orbit.cli.encode import DatasetArgs
 from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
 from lerobot_orbit.latents.encode import encode_dataset
+from lerobot_orbit.latents.encoders import reads_frames
 from lerobot_orbit.report import tables as report
 
 log = logging.getLogger(__name__)
@@ -70,12 +76,54 @@ def pool_rows(pairs: Pairs, cfg: AuditConfig) -> np.ndarray:
     return np.sort(rng.choice(rows, min(cfg.n_test, len(rows)), replace=False))
 
 
+def checkpoint_type(path: Path) -> str | None:
+    config = Path(path) / "config.json"
+    try:
+        return json.loads(config.read_text()).get("type")
+    except (OSError, ValueError, AttributeError):
+        return None  # load_orbit_policy says what is wrong with the file
+
+
+def run_tdmpc(cfg: AuditConfig) -> dict:
+    from lerobot_orbit.audit.tdmpc import audit_tdmpc
+
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
+    results = audit_tdmpc(cfg.policy_path, dataset, cfg.n_test, cfg.seed, cfg.reference_path, cfg.episodes)
+    results.update(
+        {
+            **run_metadata("cpu"),
+            "seeds": [cfg.seed],
+            "provenance": {
+                "dataset": cfg.dataset.root or cfg.dataset.repo_id,
+                "frames": dataset.num_frames,
+                "episodes": dataset.num_episodes,
+                "model": f"tdmpc checkpoint {cfg.policy_path}",
+            },
+            "config": json.loads(json.dumps(asdict(cfg), default=str)),
+        }
+    )
+    models = {
+        "model": results["model"],
+        **({"reference": results["reference"]} if "reference" in results else {}),
+    }
+    text = "# TD-MPC audit\n\n" + report.tdmpc_audit_table(models) + "\n"
+    if results.get("make_break"):
+        text += "\n" + report.make_break_table(results["make_break"]) + "\n"
+    out = Path(cfg.output_dir)
+    atomic_write_json(out / "results.json", results)
+    atomic_write(out / "report.md", lambda f: f.write(text), mode="w")
+    results["report"] = text
+    return results
+
+
 def run(cfg: AuditConfig) -> dict:
     if cfg.policy_path is None:
         raise ValueError("pass --policy_path=<checkpoint folder>.")
     seed_everything(cfg.seed)
+    if checkpoint_type(cfg.policy_path) == "tdmpc":
+        return run_tdmpc(cfg)
     policy = load_orbit_policy(cfg.policy_path)
-    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=policy.config.encoder != "keypoints")
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=reads_frames(policy.config.encoder))
     if dataset.fps != policy.config.fps:
         raise ValueError(
             f"dataset fps {dataset.fps} != policy fps {policy.config.fps}: audit on data at the "
@@ -84,7 +132,12 @@ def run(cfg: AuditConfig) -> dict:
     with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
         cache, _ = encode_dataset(dataset, policy.encoder, cfg.cache_dir, progress=bar.update)
     data = load_protocol_data(
-        dataset, cache, policy.config.horizon_steps, policy.config.window_offsets, cfg.hops
+        dataset,
+        cache,
+        policy.config.horizon_steps,
+        policy.config.window_offsets,
+        cfg.hops,
+        policy.config.orbit.exclude_dims,
     )
     test = data.pairs.take(pool_rows(data.pairs, cfg))
     chains = heldout_chains(data, cfg.seed, cfg.n_test)
@@ -139,6 +192,10 @@ def main(argv=None) -> None:
     setup_logging()
     cfg = parse(AuditConfig, argv)
     results = run_or_exit(run, cfg)
+    if "report" in results:  # a TD-MPC checkpoint
+        print(results["report"])
+        print(f"wrote {Path(cfg.output_dir) / 'results.json'}")
+        return
     print(report.certificate_table(results["certificate"]))
     print(report.repair_table(results["models"]))
     if results["make_break"]:

@@ -16,6 +16,12 @@ calls `lerobot.scripts.lerobot_train.train`:
   served by `ColumnWindowDataset`: its non-video columns in memory, a batch at a time, no video
   decoded;
 - orbit values and the dataset root are checked before any work, naming the flag or path.
+
+`--policy.type=tdmpc` with `--orbit.*` flags trains LeRobot's own TD-MPC with Eq. (repair)
+(`lerobot_orbit.models.tdmpc`): the `--orbit.*` flags are taken off the command line (TD-MPC's
+config has no orbit group, and its checkpoint stays a plain `tdmpc` one), `make_policy` is
+wrapped to attach the orbit loss, and the settings are saved beside each checkpoint in
+`orbit_tdmpc.json`. A TD-MPC reading no camera is served by the column reader as well.
 """
 
 import logging
@@ -118,18 +124,92 @@ def default_args(args: list[str], fps: int | None) -> list[str]:
     return args + extra
 
 
+# The orbit settings of a TD-MPC run, taken off its command line by `build_argv`.
+TDMPC_ORBIT: list = []
+
+
+def policy_type(args: Sequence[str]) -> str | None:
+    """The policy type named by --policy.type, the config.json of --policy.path or the preset."""
+    kind = flag_value(args, "policy.type")
+    path, preset = flag_value(args, "policy.path"), flag_value(args, "config_path")
+    if kind is None and path is not None and (Path(path) / "config.json").is_file():
+        import json
+
+        kind = json.loads((Path(path) / "config.json").read_text()).get("type")
+    if kind is None and preset is not None and Path(preset).is_file():
+        import yaml
+
+        kind = ((yaml.safe_load(Path(preset).read_text()) or {}).get("policy") or {}).get("type")
+    return kind
+
+
+def split_tdmpc_orbit(args: Sequence[str]):
+    """(arguments without --policy.orbit.*, the OrbitConfig they spell) for a TD-MPC run."""
+    import draccus
+
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig
+
+    rest = [a for a in args if not a.startswith("--policy.orbit.")]
+    orbit_args = ["--" + a[len("--policy.orbit.") :] for a in args if a.startswith("--policy.orbit.")]
+    try:
+        orbit = draccus.parse(OrbitConfig, args=orbit_args)
+        orbit.validate()
+    except (ValueError, SystemExit) as e:
+        raise SystemExit(f"error: --orbit flags {orbit_args}: {e}") from None
+    return rest, orbit
+
+
 def build_argv(argv: Sequence[str]) -> list[str]:
     args = rewrite_orbit_args(argv)
     check_orbit_args(args)
     fps = check_dataset_args(args)
+    TDMPC_ORBIT.clear()
+    if policy_type(args) == "tdmpc":
+        fps = None  # TD-MPC's config has no fps field
+        if any(a.startswith("--policy.orbit.") for a in args):  # stock TD-MPC without them
+            args, orbit = split_tdmpc_orbit(args)
+            TDMPC_ORBIT.append(orbit)
     return default_args(args, fps)
 
 
 def reads_no_frames(policy_cfg) -> bool:
-    """True for an orbit_wm config whose encoder reads no camera frame during training."""
+    """True for a policy that reads no camera frame during training: an orbit_wm config whose
+    encoder reads none, or a TD-MPC on a dataset without camera features."""
+    from lerobot.policies.tdmpc.configuration_tdmpc import TDMPCConfig
+
     from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 
+    if isinstance(policy_cfg, TDMPCConfig):
+        return not policy_cfg.image_features
     return isinstance(policy_cfg, OrbitWMConfig) and not policy_cfg.reads_frames
+
+
+def install_tdmpc_orbit(orbit) -> None:
+    """Wrap `lerobot-train`'s `make_policy` so the TD-MPC it builds trains with Eq. (repair)."""
+    import lerobot.scripts.lerobot_train as lerobot_train
+
+    original = getattr(lerobot_train.make_policy, "orbit_original", lerobot_train.make_policy)
+
+    def make_policy(cfg, ds_meta=None, **kwargs):
+        from lerobot_orbit.models.tdmpc import attach, read_sidecar, window_view_statistics
+
+        policy = original(cfg=cfg, ds_meta=ds_meta, **kwargs)
+        saved = read_sidecar(cfg.pretrained_path) if cfg.pretrained_path else None
+        if saved is not None:  # resuming: the statistics the run started with
+            means, stds = saved["view_mean"], saved["view_std"]
+        else:
+            means, stds = window_view_statistics(ds_meta.root, ds_meta.repo_id, cfg.horizon, orbit)
+        attach(policy, orbit, ds_meta.stats, means, stds)
+        logging.getLogger(__name__).info(
+            "TD-MPC trains with Eq. (repair): views %s, mode %s, lambda %s",
+            orbit.views,
+            orbit.mode,
+            orbit.lambda_,
+        )
+        return policy
+
+    make_policy.orbit_original = original
+    lerobot_train.make_policy = make_policy
 
 
 def install_column_reader() -> None:
@@ -153,7 +233,9 @@ def install_column_reader() -> None:
         dataset, eval_dataset = original(cfg)
         if not reads_no_frames(cfg.policy):
             return dataset, eval_dataset
-        logging.getLogger(__name__).info("orbit_wm reads no frame: serving the dataset from its columns")
+        logging.getLogger(__name__).info(
+            "%s reads no frame: serving the dataset from its columns", cfg.policy.type
+        )
         wrap = ColumnWindowDataset
         return wrap(dataset), None if eval_dataset is None else wrap(eval_dataset)
 
@@ -179,7 +261,9 @@ def hook_stock_lerobot_train() -> None:
     if any(a.startswith("--orbit.") for a in args):
         args = build_argv(args)
         sys.argv[1:] = args
-    if flag_value(args, "policy.type") == "orbit_wm":
+        if TDMPC_ORBIT:
+            install_tdmpc_orbit(TDMPC_ORBIT[0])
+    if policy_type(args) in ("orbit_wm", "tdmpc"):
         install_column_reader()
 
 
@@ -195,6 +279,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     quiet_cli_noise()
     register_third_party_plugins()
     install_column_reader()
+    if TDMPC_ORBIT:
+        install_tdmpc_orbit(TDMPC_ORBIT[0])
     logging.getLogger(__name__).info("lerobot-train %s", " ".join(args))
     sys.argv = [sys.argv[0], *args]
     try:

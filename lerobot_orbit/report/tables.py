@@ -130,6 +130,41 @@ def make_break_table(mb: dict) -> str:
     )
 
 
+def tdmpc_audit_table(models: dict) -> str:
+    """TD-MPC audits {model: metrics}, each metric a per-hop list (or {"mean": list} over seeds)."""
+
+    def hops(entry, digits: int = 3) -> str:
+        v = entry["mean"] if isinstance(entry, dict) else entry
+        return f"{v[0]:.{digits}f} / {v[-1]:.{digits}f}"
+
+    def scalar(entry) -> str:
+        return f"{entry['mean'] if isinstance(entry, dict) else entry:.5f}"
+
+    return table(
+        [
+            "model",
+            "agree mean (hop 1 / H)",
+            "agree worst",
+            "rank abs",
+            "rank rel",
+            "consistency abs",
+            "consistency rel",
+        ],
+        [
+            [
+                name,
+                hops(m["agreement_mean"]),
+                hops(m["agreement_worst"]),
+                hops(m["rank_abs"], 2),
+                hops(m["rank_rel"], 2),
+                scalar(m["consistency_abs"]),
+                scalar(m["consistency_rel"]),
+            ]
+            for name, m in models.items()
+        ],
+    )
+
+
 def n_sweep_table(sweep: dict) -> str:
     rows = [
         [n, fmt(r["rank_canon"], 1), fmt(r["rank_heldout"], 1), fmt(r["collapse"], 2), fmt(r["cos_mean"])]

@@ -1,0 +1,129 @@
+"""The audit of a TD-MPC checkpoint: do its latent rollouts depend on how the actions are written?
+
+Measured on held-out episodes' horizon windows (TD-MPC's own `horizon` steps, every frame
+valid), per hop h = 1..H:
+- `agreement`: cosine between the rollouts of the same commanded actions written in each view,
+  mean and worst over windows and view pairs. The latents are centred on the pool's mean target
+  latent at that hop first: TD-MPC's latents share a large common component, so raw cosines sit
+  near 1 whatever the actions did;
+- `retrieval`: rank of the true next latent (the target encoder's latent of the observation
+  reached, among the pool's) by distance to each view's rollout, and its R@1;
+- `consistency`: TD-MPC's own consistency loss per view.
+The make/break verdict against a reference (the stock-trained TD-MPC) uses, per window, the
+negative rank averaged over the views as the metric and 1 - cos between the views (averaged over
+hops) as the dispersion, as for orbit_wm.
+"""
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lerobot_orbit.audit.experiments import make_break_table
+from lerobot_orbit.audit.protocol import split_episodes
+from lerobot_orbit.core.errors import OrbitInputError
+
+
+def load_tdmpc(path: Path, dataset, flag: str = "--policy_path"):
+    """(stock TDMPCPolicy in eval mode, its preprocessor, its TDMPCWorldModel) from a checkpoint.
+
+    The view statistics come from `orbit_tdmpc.json` when the checkpoint was trained through the
+    adapter, else from the dataset's windows (a stock checkpoint), with views abs and rel.
+    """
+    from lerobot.policies.factory import make_pre_post_processors
+    from lerobot.policies.tdmpc.modeling_tdmpc import TDMPCPolicy
+
+    from lerobot_orbit.models.tdmpc import TDMPCWorldModel, read_sidecar, window_view_statistics
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig
+
+    try:
+        policy = TDMPCPolicy.from_pretrained(str(path))
+    except Exception as e:
+        raise OrbitInputError(f"{flag}={path}: not a loadable TD-MPC checkpoint ({e}).") from e
+    policy.eval()
+    pre, post = make_pre_post_processors(policy.config, pretrained_path=str(path))
+    saved = read_sidecar(path)
+    if saved is not None:
+        orbit = OrbitConfig(**saved["orbit"])
+        means, stds = saved["view_mean"], saved["view_std"]
+    else:
+        orbit = OrbitConfig(mode="teacher", views=["abs", "rel"])
+        means, stds = window_view_statistics(dataset.root, dataset.repo_id, policy.config.horizon, orbit)
+    world = TDMPCWorldModel(policy, orbit, dataset.meta.stats, means, stds)
+    return policy, pre, post, world
+
+
+def window_pool(dataset, policy, n: int, seed: int, episodes: str = "test") -> dict:
+    """A batch of `n` horizon windows from held-out episodes (no padded frame), preprocessed later."""
+    from lerobot.datasets.factory import resolve_delta_timestamps
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    from lerobot_orbit.datasets.windows import ColumnWindowDataset
+
+    deltas = resolve_delta_timestamps(policy.config, dataset.meta)
+    ds = ColumnWindowDataset(
+        LeRobotDataset(dataset.repo_id, root=dataset.root, delta_timestamps=deltas, video_backend="pyav")
+    )
+    ep = ds.columns["episode_index"].long().reshape(-1).numpy()
+    frame_ok = (ds.abs_index + policy.config.horizon < ds.ep_to[ep]).numpy()
+    if episodes == "test":
+        _, test_eps = split_episodes(ep, seed)
+        frame_ok &= np.isin(ep, list(test_eps))
+    rows = np.flatnonzero(frame_ok)
+    if len(rows) < 32:
+        raise OrbitInputError(f"only {len(rows)} full horizon windows in the audit pool; need >= 32.")
+    rows = np.sort(np.random.default_rng(seed).choice(rows, min(n, len(rows)), replace=False))
+    return ds.get_batch(torch.from_numpy(rows))
+
+
+@torch.no_grad()
+def rollout_metrics(world, batch: dict, views: list[str]) -> tuple[dict, dict]:
+    """Per-hop agreement, retrieval and consistency (summary) and per-window samples."""
+    rollouts = torch.stack([world.predict(batch, v) for v in views])  # (K, N, H, D)
+    target = world.target(batch)  # (N, H, D)
+    k, n, h, _ = rollouts.shape
+    i, j = torch.triu_indices(k, k, offset=1)
+    centred = rollouts - target.mean(0)  # (K, N, H, D) minus the mean latent of each hop
+    cos = torch.nn.functional.cosine_similarity(centred[i], centred[j], dim=-1)  # (P, N, H)
+    out = {
+        "agreement_mean": cos.mean((0, 1)).tolist(),
+        "agreement_worst": cos.amin((0, 1)).tolist(),
+        "views": list(views),
+        "hops": h,
+        "n": n,
+    }
+    ranks = torch.empty(k, n, h)
+    for hop in range(h):
+        dist = torch.cdist(rollouts[:, :, hop], target[None, :, hop].expand(k, n, -1))  # (K, N, N)
+        true = dist.diagonal(dim1=1, dim2=2)[..., None]
+        ranks[:, :, hop] = (dist < true).sum(-1).float() + 1
+    for v_i, v in enumerate(views):
+        out[f"rank_{v}"] = ranks[v_i].mean(0).tolist()
+        out[f"r1_{v}"] = (ranks[v_i] == 1).float().mean(0).tolist()
+        out[f"consistency_{v}"] = float(world.task_loss(rollouts[v_i], target, batch))
+    # make_break_table takes the rank (lower is better) and the dispersion, per window.
+    samples = {"rank": ranks.mean((0, 2)).numpy(), "dispersion": (1 - cos).mean((0, 2)).numpy()}
+    return out, samples
+
+
+def audit_tdmpc(
+    policy_path: Path,
+    dataset,
+    n: int,
+    seed: int,
+    reference_path: Path | None = None,
+    episodes: str = "test",
+) -> dict:
+    """The TD-MPC audit's results (see the module docstring), and make/break against a reference."""
+    policy, pre, _, world = load_tdmpc(policy_path, dataset)
+    batch = pre(window_pool(dataset, policy, n, seed, episodes))
+    views = ["abs", "rel"]
+    metrics, samples = rollout_metrics(world, batch, views)
+    results = {"model": metrics, "orbit": {"mode": world.orbit.mode, "lambda": world.orbit.lambda_}}
+    if reference_path is not None:
+        ref_policy, ref_pre, _, ref_world = load_tdmpc(reference_path, dataset, "--reference_path")
+        ref_batch = ref_pre(window_pool(dataset, ref_policy, n, seed, episodes))
+        ref_metrics, ref_samples = rollout_metrics(ref_world, ref_batch, views)
+        results["reference"] = ref_metrics
+        results["make_break"] = make_break_table({"teacher": [ref_samples], "model": [samples]})
+    return results

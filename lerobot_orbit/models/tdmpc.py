@@ -1,0 +1,251 @@
+"""LeRobot's own TD-MPC trained with Eq. (repair), through the loss's written protocol.
+
+TD-MPC's TOLD model rolls a latent forward under per-step actions
+(`model.latent_dynamics(z, a)`) and trains that rollout with a latent consistency loss against
+its target encoder. `TDMPCWorldModel` presents it as an `ActionConditionedWorldModel`:
+
+- `predict(batch, view)`: the latent rollout (B, H, D) of the horizon's actions written in
+  `view` (`rel` against the state at the start of the horizon, `exclude_dims` kept absolute);
+- `target(batch)`: the target encoder's latents of the next H observations (B, H, D);
+- `task_loss(pred, target, batch)`: TD-MPC's own consistency loss (hops discounted by
+  `temporal_decay_coeff`, padded frames masked). The protocol grew by this one optional method:
+  a plain MSE could not say which frames are padding nor how TD-MPC weighs far hops.
+
+`orbit_forward` is the training loss: TD-MPC's stock `forward` (consistency on `abs`, reward,
+Q, V and pi losses, all unchanged) with its consistency term replaced by Eq. (repair) over the
+views. With one view (or `--orbit.mode=teacher`) it is exactly the stock loss. Nothing of the
+adapter enters the module tree, so the checkpoint is a plain `tdmpc` one: stock
+`TDMPCPolicy.from_pretrained` loads it and stock `lerobot-eval` runs it. The orbit settings and
+the view statistics are written beside it in `orbit_tdmpc.json`.
+
+Each non-`abs` view is moved to the `abs` window's per-dimension mean and spread (measured on
+the dataset's horizon windows by `view_statistics`, the function orbit_wm and the protocol use),
+then normalised by TD-MPC's own action normaliser; `abs` is exactly what stock TD-MPC reads.
+"""
+
+import json
+import os
+import tempfile
+from dataclasses import asdict
+from functools import partial
+from pathlib import Path
+
+import numpy as np
+import torch
+from lerobot.configs import NormalizationMode
+from lerobot.utils.constants import ACTION, OBS_STATE
+from torch import Tensor
+
+from lerobot_orbit.core.errors import OrbitInputError
+from lerobot_orbit.core.loss import OrbitLoss
+from lerobot_orbit.core.views import from_view, to_view
+from lerobot_orbit.models.predictor import view_statistics
+
+SIDECAR = "orbit_tdmpc.json"
+
+
+class FeatureScale:
+    """One feature's LeRobot normalisation (IDENTITY, MEAN_STD or MIN_MAX) and its inverse."""
+
+    def __init__(self, mode: NormalizationMode, stats: dict, eps: float = 1e-8):
+        self.mode = mode
+        if mode is NormalizationMode.MIN_MAX:
+            lo, hi = (torch.as_tensor(np.asarray(stats[k]), dtype=torch.float32) for k in ("min", "max"))
+            width = hi - lo
+            self.shift, self.scale = lo, torch.where(width == 0, torch.full_like(width, eps), width) / 2
+            self.offset = 1.0
+        elif mode is NormalizationMode.MEAN_STD:
+            self.shift = torch.as_tensor(np.asarray(stats["mean"]), dtype=torch.float32)
+            self.scale, self.offset = (
+                torch.as_tensor(np.asarray(stats["std"]), dtype=torch.float32) + eps,
+                0.0,
+            )
+        elif mode is NormalizationMode.IDENTITY:
+            self.shift, self.scale, self.offset = torch.zeros(()), torch.ones(()), 0.0
+        else:
+            raise OrbitInputError(f"the TD-MPC adapter handles IDENTITY, MEAN_STD and MIN_MAX, not {mode}.")
+
+    def raw(self, x: Tensor) -> Tensor:
+        return (x + self.offset) * self.scale.to(x) + self.shift.to(x)
+
+    def normalise(self, x: Tensor) -> Tensor:
+        return (x - self.shift.to(x)) / self.scale.to(x) - self.offset
+
+
+class TDMPCWorldModel:
+    """A `TDMPCPolicy` seen as an `ActionConditionedWorldModel` (not an `nn.Module` of its own).
+
+    Args:
+        policy: the TD-MPC policy being trained (its modules and config are used as they are).
+        orbit: the `OrbitConfig` (views, exclude_dims, action_to_state, ...).
+        dataset_stats: the dataset's per-feature statistics (what TD-MPC's normaliser uses).
+        view_mean, view_std: per-view raw window statistics {view: (A,)}.
+    """
+
+    def __init__(self, policy, orbit, dataset_stats: dict, view_mean: dict, view_std: dict):
+        self.policy, self.orbit = policy, orbit
+        norm = policy.config.normalization_mapping
+        self.action_scale = FeatureScale(NormalizationMode(norm["ACTION"]), dataset_stats[ACTION])
+        self.state_scale = FeatureScale(NormalizationMode(norm["STATE"]), dataset_stats[OBS_STATE])
+        self.view_mean = {v: torch.as_tensor(m, dtype=torch.float32) for v, m in view_mean.items()}
+        self.view_std = {v: torch.as_tensor(s, dtype=torch.float32) for v, s in view_std.items()}
+        missing = [v for v in orbit.views if v not in self.view_mean]
+        if missing:
+            raise OrbitInputError(f"no view statistics for {missing}; they cover {list(self.view_mean)}.")
+
+    # Actions -----------------------------------------------------------------------------------
+    def view_kwargs(self) -> dict:
+        return {"exclude_dims": self.orbit.exclude_dims, "action_to_state": self.orbit.action_to_state}
+
+    def raw_state(self, batch: dict) -> Tensor:
+        """The state at the start of the horizon (B, S), in the dataset's units."""
+        state = batch[OBS_STATE]
+        return self.state_scale.raw(state[:, 0] if state.ndim == 3 else state)
+
+    def to_model_input(self, raw_v: Tensor, view: str) -> Tensor:
+        """Raw actions written in `view` -> what TD-MPC's dynamics reads for that view."""
+        if view == "abs":
+            return self.action_scale.normalise(raw_v)
+        mean_a, std_a = self.view_mean["abs"].to(raw_v), self.view_std["abs"].to(raw_v)
+        moved = (raw_v - self.view_mean[view].to(raw_v)) / self.view_std[view].to(raw_v) * std_a + mean_a
+        return self.action_scale.normalise(moved)
+
+    def from_model_input(self, x: Tensor, view: str) -> Tensor:
+        """Inverse of `to_model_input`: raw actions in `view` from the model's input space."""
+        moved = self.action_scale.raw(x)
+        if view == "abs":
+            return moved
+        mean_a, std_a = self.view_mean["abs"].to(x), self.view_std["abs"].to(x)
+        return (moved - mean_a) / std_a * self.view_std[view].to(x) + self.view_mean[view].to(x)
+
+    def view_actions(self, batch: dict, view: str) -> Tensor:
+        """The horizon's actions (B, H, A) written in `view`, in the model's input space."""
+        action = batch[ACTION]
+        if view == "abs":
+            return action  # exactly what stock TD-MPC reads
+        raw_abs = self.action_scale.raw(action)
+        raw_v = to_view(raw_abs, self.raw_state(batch), view, **self.view_kwargs())
+        return self.to_model_input(raw_v, view)
+
+    def execute(self, x: Tensor, state_raw: Tensor, view: str) -> Tensor:
+        """A planned action (B, A) in `view`'s model space -> the absolute target to execute."""
+        return from_view(self.from_model_input(x, view), state_raw, view, **self.view_kwargs())
+
+    # The protocol ------------------------------------------------------------------------------
+    def observations(self, batch: dict, frames: slice) -> dict:
+        obs = {k: v for k, v in batch.items() if k.startswith("observation.") and not k.endswith("_is_pad")}
+        if self.policy.config.image_features:
+            obs["observation.image"] = batch[next(iter(self.policy.config.image_features))]
+        return {k: v[:, frames] for k, v in obs.items()}
+
+    def predict(self, batch: dict, action_view: str) -> Tensor:
+        model = self.policy.model
+        actions = self.view_actions(batch, action_view)
+        current = {k: v[:, 0] for k, v in self.observations(batch, slice(0, 1)).items()}
+        z = model.encode(current)
+        rollout = []
+        for t in range(actions.shape[1]):
+            z = model.latent_dynamics(z, actions[:, t])
+            rollout.append(z)
+        return torch.stack(rollout, dim=1)
+
+    def target(self, batch: dict) -> Tensor:
+        with torch.no_grad():
+            return self.policy.model_target.encode(self.observations(batch, slice(1, None)))
+
+    def task_loss(self, pred: Tensor, target: Tensor, batch: dict) -> Tensor:
+        """TD-MPC's consistency loss on one view's rollout (B, H, D)."""
+        h = pred.shape[1]
+        decay = self.policy.config.temporal_decay_coeff ** torch.arange(h, device=pred.device)
+        state_pad = batch[f"{OBS_STATE}_is_pad"]
+        valid = ~state_pad[:, :1] & ~batch["action_is_pad"] & ~state_pad[:, 1:]
+        per_hop = (pred - target).pow(2).mean(-1) * decay[None] * valid
+        return per_hop.sum(1).mean()
+
+
+def orbit_forward(world_model: TDMPCWorldModel, loss_fn: OrbitLoss, batch: dict, reduction: str = "mean"):
+    """TD-MPC's stock loss with its consistency term replaced by Eq. (repair) over the views."""
+    from lerobot.policies.tdmpc.modeling_tdmpc import TDMPCPolicy
+
+    if reduction != "mean":
+        raise ValueError("the orbit TD-MPC loss is a batch mean; per-sample losses are not supported.")
+    policy = world_model.policy
+    loss, info = TDMPCPolicy.forward(policy, batch)
+    if loss_fn.mode == "teacher" and len(loss_fn.views) == 1:
+        return loss, info
+    orbit_loss, orbit_info = loss_fn(batch)
+    canonical = world_model.task_loss(
+        world_model.predict(batch, loss_fn.canonical), world_model.target(batch), batch
+    )
+    loss = loss + policy.config.consistency_coeff * (orbit_loss - canonical)
+    info.update({f"orbit_{k}": v for k, v in orbit_info.items()})
+    return loss, info
+
+
+def window_view_statistics(dataset_root: Path, repo_id: str, horizon: int, orbit) -> tuple[dict, dict]:
+    """Raw per-view statistics of the dataset's horizon windows, each anchored at its first state."""
+    from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns
+
+    ds = open_dataset(repo_id, dataset_root)
+    cols = read_columns(ds, [ACTION, OBS_STATE, "episode_index"])
+    last = episode_last_index(cols["episode_index"].reshape(-1))
+    anchors = np.flatnonzero(np.arange(len(last)) + horizon - 1 <= last)
+    anchors = np.random.default_rng(0).permutation(anchors)[:50_000]
+    actions = torch.from_numpy(cols[ACTION]).float()
+    windows = actions[torch.from_numpy(anchors)[:, None] + torch.arange(horizon)[None]]
+    state = torch.from_numpy(cols[OBS_STATE][anchors]).float()
+    kwargs = {"exclude_dims": orbit.exclude_dims, "action_to_state": orbit.action_to_state}
+    if orbit.stored != "abs":
+        windows = from_view(windows, state, orbit.stored, **kwargs)
+    views = sorted(set(orbit.views) | {"abs", "rel"})
+    means, stds = view_statistics(windows, state, views, **kwargs)
+    return {v: m.tolist() for v, m in means.items()}, {v: s.tolist() for v, s in stds.items()}
+
+
+def write_sidecar(directory: Path, orbit, view_mean: dict, view_std: dict) -> None:
+    """`orbit_tdmpc.json` beside a TD-MPC checkpoint, written atomically."""
+    payload = {"orbit": asdict(orbit), "view_mean": view_mean, "view_std": view_std}
+    directory.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
+    with os.fdopen(fd, "w") as f:
+        json.dump(payload, f, indent=2)
+    os.replace(tmp, directory / SIDECAR)
+
+
+def read_sidecar(directory: Path) -> dict | None:
+    path = Path(directory) / SIDECAR
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise OrbitInputError(
+            f"{path}: not JSON ({e}); train the checkpoint again or delete the file."
+        ) from e
+
+
+def attach(policy, orbit, dataset_stats: dict, view_mean: dict, view_std: dict) -> TDMPCWorldModel:
+    """Make `policy.forward` the orbit loss and let its checkpoints carry `orbit_tdmpc.json`.
+
+    Both are instance attributes that are not modules, so `state_dict()`, `config.json` and the
+    saved weights stay those of a stock TD-MPC.
+    """
+    orbit.validate()
+    world_model = TDMPCWorldModel(policy, orbit, dataset_stats, view_mean, view_std)
+    loss_fn = OrbitLoss(
+        world_model,
+        views=orbit.views,
+        canonical=orbit.canonical,
+        mode=orbit.mode,
+        lambda_=orbit.lambda_,
+        disagreement="sq",
+    )
+    policy.forward = partial(orbit_forward, world_model, loss_fn)
+    save = policy._save_pretrained
+
+    def save_with_sidecar(save_directory: Path, **kwargs) -> None:
+        save(save_directory, **kwargs)
+        write_sidecar(Path(save_directory), orbit, view_mean, view_std)
+
+    policy._save_pretrained = save_with_sidecar
+    return world_model

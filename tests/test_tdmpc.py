@@ -1,0 +1,165 @@
+"""LeRobot's own TD-MPC trained through the orbit adapter (lerobot_orbit.models.tdmpc)."""
+
+import json
+import sys
+
+import pytest
+import torch
+from lerobot.configs import NormalizationMode
+from lerobot.datasets.factory import resolve_delta_timestamps
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from lerobot.policies.factory import make_pre_post_processors
+from lerobot.policies.tdmpc.configuration_tdmpc import TDMPCConfig
+from lerobot.policies.tdmpc.modeling_tdmpc import TDMPCPolicy
+from lerobot.utils.feature_utils import dataset_to_policy_features
+
+from lerobot_orbit.datasets.windows import ColumnWindowDataset
+from lerobot_orbit.models.tdmpc import SIDECAR, attach, window_view_statistics
+from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig
+
+TINY = {"latent_dim": 16, "mlp_dim": 64, "state_encoder_hidden_dim": 64, "q_ensemble_size": 2}
+NORM = {
+    "VISUAL": NormalizationMode.IDENTITY,
+    "STATE": NormalizationMode.MIN_MAX,
+    "ENV": NormalizationMode.MIN_MAX,
+    "ACTION": NormalizationMode.MIN_MAX,
+}
+
+
+@pytest.fixture(scope="module")
+def state_dataset(tmp_path_factory):
+    """6 state-only PushT episodes (TD-MPC reads the state and the block keypoints)."""
+    from lerobot_orbit.envs.pusht.collect import collect
+
+    root = tmp_path_factory.mktemp("tdmpc") / "pusht_state"
+    collect("local/pusht_state", root, num_episodes=6, seed=4, min_steps=60, max_steps=70, frames=False)
+    return root
+
+
+def make(root, orbit: OrbitConfig | None, seed: int = 0):
+    """(policy, preprocessor, batches) for a tiny TD-MPC on the state dataset."""
+    torch.manual_seed(seed)
+    meta = LeRobotDataset("local/pusht_state", root=root).meta
+    feats = dataset_to_policy_features(meta.features)
+    cfg = TDMPCConfig(device="cpu", normalization_mapping=dict(NORM), **TINY)
+    cfg.output_features = {k: f for k, f in feats.items() if k == "action"}
+    cfg.input_features = {k: f for k, f in feats.items() if k != "action"}
+    policy = TDMPCPolicy(cfg)
+    pre, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
+    ds = ColumnWindowDataset(
+        LeRobotDataset("local/pusht_state", root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta))
+    )
+    g = torch.Generator().manual_seed(seed)
+    batches = [pre(ds.get_batch(torch.randint(0, len(ds), (64,), generator=g))) for _ in range(8)]
+    world = None
+    if orbit is not None:
+        means, stds = window_view_statistics(root, "local/pusht_state", cfg.horizon, orbit)
+        world = attach(policy, orbit, meta.stats, means, stds)
+    return policy, batches, world
+
+
+def train(policy, batches, steps: int) -> list[dict]:
+    opt = torch.optim.Adam(policy.parameters(), lr=1e-3)
+    infos = []
+    for step in range(steps):
+        loss, info = policy.forward(dict(batches[step % len(batches)]))
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        policy.update()
+        infos.append(info)
+    return infos
+
+
+def test_one_view_is_exactly_the_stock_loss(state_dataset):
+    stock, batches, _ = make(state_dataset, None)
+    wrapped, _, _ = make(state_dataset, OrbitConfig(mode="teacher", views=["abs"]))
+    wrapped.load_state_dict(stock.state_dict())
+    a, _ = TDMPCPolicy.forward(stock, dict(batches[0]))
+    b, _ = wrapped.forward(dict(batches[0]))
+    assert torch.equal(a, b)
+
+
+def test_abs_view_is_what_stock_reads_and_rel_executes_back(state_dataset):
+    policy, batches, world = make(state_dataset, OrbitConfig(lambda_=16.0))
+    batch = batches[0]
+    assert torch.equal(world.view_actions(batch, "abs"), batch["action"])
+    rel = world.view_actions(batch, "rel")
+    assert not torch.allclose(rel, batch["action"], atol=1e-2)  # another writing of the same actions
+    raw_abs = world.action_scale.raw(batch["action"][:, 0])
+    executed = world.execute(rel[:, 0], world.raw_state(batch), "rel")
+    torch.testing.assert_close(executed, raw_abs, atol=1e-3, rtol=0)
+    # The canonical rollout is stock TD-MPC's: its consistency equals the stock loss's term.
+    _, info = TDMPCPolicy.forward(policy, dict(batch))
+    own = world.task_loss(world.predict(batch, "abs"), world.target(batch), batch)
+    assert abs(float(own.detach()) - info["consistency_loss"]) < 1e-6
+
+
+def test_lambda_16_brings_the_rollouts_together(state_dataset):
+    """Same seed, same batches: lambda 16 ends with less disagreement than lambda 0 (pooled)."""
+    ends = {}
+    for lam, mode in ((0.0, "pooled"), (16.0, "repaired")):
+        policy, batches, _ = make(state_dataset, OrbitConfig(lambda_=lam, mode=mode))
+        infos = train(policy, batches, 60)
+        ends[lam] = sum(i["orbit_disagreement"] for i in infos[-10:]) / 10
+        assert all("reward_loss" in i and "pi_loss" in i for i in infos)  # TD-MPC's own terms kept
+    assert ends[16.0] < 0.5 * ends[0.0], ends
+
+
+def test_cli_checkpoint_is_a_plain_tdmpc(state_dataset, tmp_path, monkeypatch):
+    from lerobot_orbit.cli import train as train_cli
+
+    out = tmp_path / "run"
+    args = [
+        "--policy.type=tdmpc",
+        "--orbit.lambda=16",
+        "--dataset.repo_id=local/pusht_state",
+        f"--dataset.root={state_dataset}",
+        f"--output_dir={out}",
+        "--steps=4",
+        "--batch_size=16",
+        "--save_freq=4",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        *[f"--policy.{k}={v}" for k, v in TINY.items()],
+    ]
+    monkeypatch.setattr(sys, "argv", ["lerobot-orbit-train"])
+    train_cli.main(args)
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    assert json.loads((ckpt / "config.json").read_text())["type"] == "tdmpc"
+    sidecar = json.loads((ckpt / SIDECAR).read_text())
+    assert sidecar["orbit"]["lambda_"] == 16.0 and set(sidecar["view_mean"]) >= {"abs", "rel"}
+    loaded = TDMPCPolicy.from_pretrained(str(ckpt)).eval()
+    assert set(loaded.state_dict()) == set(TDMPCPolicy(loaded.config).state_dict())
+    pre, _ = make_pre_post_processors(loaded.config, pretrained_path=str(ckpt))
+    ds = LeRobotDataset("local/pusht_state", root=state_dataset)
+    obs = {
+        k: v[None] for k, v in ds[10].items() if k in ("observation.state", "observation.environment_state")
+    }
+    actions = []
+    for _ in range(2):
+        again = TDMPCPolicy.from_pretrained(str(ckpt)).eval()
+        again.config.n_gaussian_samples, again.config.cem_iterations = 32, 2
+        torch.manual_seed(0)
+        actions.append(again.select_action(pre(dict(obs))))
+    assert torch.equal(actions[0], actions[1])
+
+
+def test_audit_reports_per_hop_agreement(state_dataset, tmp_path, monkeypatch):
+    """lerobot-orbit-audit on a stock TD-MPC checkpoint: per-hop numbers for both views."""
+    from lerobot_orbit.cli import audit
+
+    policy, _, _ = make(state_dataset, None)
+    ckpt = tmp_path / "stock"
+    policy.save_pretrained(ckpt)
+    meta = LeRobotDataset("local/pusht_state", root=state_dataset).meta
+    for pipeline in make_pre_post_processors(policy.config, dataset_stats=meta.stats):
+        pipeline.save_pretrained(ckpt)
+    cfg = audit.AuditConfig(policy_path=ckpt, output_dir=tmp_path / "audit", n_test=64, episodes="all")
+    cfg.dataset.repo_id, cfg.dataset.root = "local/pusht_state", str(state_dataset)
+    results = audit.run(cfg)
+    m = results["model"]
+    h = policy.config.horizon
+    assert len(m["agreement_mean"]) == h and len(m["rank_rel"]) == h
+    assert all(w <= a + 1e-6 for w, a in zip(m["agreement_worst"], m["agreement_mean"], strict=True))
+    assert (tmp_path / "audit" / "report.md").read_text().startswith("# TD-MPC audit")

@@ -63,12 +63,27 @@ class ProtocolData:
 
 
 def load_protocol_data(
-    dataset, cache: LatentCache, horizon: int, offsets: Sequence[int], hops: int
+    dataset,
+    cache: LatentCache,
+    horizon: int,
+    offsets: Sequence[int],
+    hops: int,
+    exclude_dims: Sequence[int] = (),
 ) -> ProtocolData:
-    """Cut pairs from a dataset's columns and its latent cache (which must cover every frame)."""
+    """Cut pairs from a dataset's columns and its latent cache (which must cover every frame).
+
+    The protocol writes every view against `states`. With `exclude_dims` (ALOHA's grippers) those
+    action dims get an anchor of 0, so they stay absolute in `rel` and every other view, as
+    `--orbit.exclude_dims` does in training.
+    """
     cols = read_columns(dataset, ["action", "observation.state"])
     actions = torch.from_numpy(cols["action"]).float()
     states = torch.from_numpy(cols["observation.state"]).float()
+    if exclude_dims:
+        bad = [d for d in exclude_dims if not 0 <= d < min(actions.shape[1], states.shape[1])]
+        if bad:
+            raise ValueError(f"--exclude_dims {bad} out of range for actions of width {actions.shape[1]}.")
+        states[:, list(exclude_dims)] = 0.0
     for key, x in (("action", actions), ("observation.state", states)):
         if not torch.isfinite(x).all():
             raise ValueError(f"dataset column {key} contains NaN or inf values; clean the dataset first.")
@@ -265,7 +280,15 @@ def run_axes(
 
 
 def export_policy(
-    predictor, ds_meta, train: Pairs, path, mode: str, lambda_: float, settings: TrainSettings, encoder: dict
+    predictor,
+    ds_meta,
+    train: Pairs,
+    path,
+    mode: str,
+    lambda_: float,
+    settings: TrainSettings,
+    encoder: dict,
+    exclude_dims: Sequence[int] = (),
 ) -> None:
     """Save a protocol predictor as an `orbit_wm` checkpoint (usable by plan-eval and lerobot-eval).
 
@@ -286,7 +309,7 @@ def export_policy(
         hidden_dim=settings.hidden_dim,
         depth=settings.depth,
         activation=settings.activation,
-        orbit=OrbitConfig(mode=mode, lambda_=lambda_),
+        orbit=OrbitConfig(mode=mode, lambda_=lambda_, exclude_dims=list(exclude_dims)),
         **encoder,
     )
     config.output_features = {k: f for k, f in feats.items() if k == "action"}

@@ -42,6 +42,7 @@ from lerobot_orbit.core.views import window_indices
 from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
 from lerobot_orbit.latents.encode import encode_dataset
+from lerobot_orbit.latents.encoders import reads_frames
 from lerobot_orbit.report import tables as report
 
 log = logging.getLogger(__name__)
@@ -49,6 +50,8 @@ SWEEPS = ("n", "axes")
 ENCODER_NOTES = {
     "keypoints": "PushT simulator keypoint state (16) + agent xy (2), standardised; reads simulator state, "
     "not pixels (the CPU default, not the paper's I-JEPA)",
+    "aloha_state": "ALOHA simulator state: cube pose (7) + 14 joint positions, standardised; reads "
+    "simulator state, not pixels (not the paper's I-JEPA)",
     "ijepa": "frozen I-JEPA ViT, concat(mean, std) of patch tokens of the 4th-from-last block",
     "dinov2": "frozen DINOv2 ViT, pooled patch tokens of the 4th-from-last block",
 }
@@ -73,6 +76,8 @@ class AblateConfig:
     window_points: int = 16
     # Rollout hops (PushT episodes are short: 2).
     hops: int = 2
+    # Action dims that stay absolute in every view (ALOHA's grippers: [6, 13]).
+    exclude_dims: list[int] = field(default_factory=list)
     # Sweeps to run: n (n sweep and lambda x n), axes (800 vs long_steps, 1024/2 vs 2048/3).
     sweeps: list[str] = field(default_factory=lambda: list(SWEEPS))
     ns: list[int] = field(default_factory=lambda: [150, 300, 600, 1200])
@@ -166,7 +171,7 @@ def export_checkpoints(
             continue  # its training needs the teacher; it is an offline control, not a planner
         mode, lam = parse_model(name)
         path = Path(cfg.output_dir) / "checkpoints" / name
-        export_policy(predictor, dataset.meta, train, path, mode, lam, settings, enc)
+        export_policy(predictor, dataset.meta, train, path, mode, lam, settings, enc, cfg.exclude_dims)
         out[name] = str(path)
     return out
 
@@ -193,12 +198,13 @@ def run(cfg: AblateConfig) -> dict:
     cfg.validate()
     seed_everything(cfg.seeds[0])
     torch.set_grad_enabled(True)
-    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=cfg.encoder.name != "keypoints")
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=reads_frames(cfg.encoder.name))
     encoder = build_encoder(cfg.encoder, "cpu")
     with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
         cache, _ = encode_dataset(dataset, encoder, cfg.cache_dir, progress=bar.update)
     horizon = int(round(cfg.horizon_s * dataset.fps))
-    data = load_protocol_data(dataset, cache, horizon, window_indices(horizon, cfg.window_points), cfg.hops)
+    offsets = window_indices(horizon, cfg.window_points)
+    data = load_protocol_data(dataset, cache, horizon, offsets, cfg.hops, cfg.exclude_dims)
     settings = settings_of(cfg)
     start = time.perf_counter()
     total = len(cfg.models) * len(cfg.seeds)

@@ -35,6 +35,7 @@ from lerobot_orbit.core.views import window_indices
 from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
 from lerobot_orbit.latents.encode import encode_dataset
+from lerobot_orbit.latents.encoders import reads_frames
 from lerobot_orbit.report.tables import table
 
 log = logging.getLogger(__name__)
@@ -117,7 +118,7 @@ def run(cfg: AxesConfig) -> dict:
         policy = load_orbit_checkpoint(cfg.policy_path)
     encoder = policy.encoder if policy is not None else build_encoder(cfg.encoder, "cpu")
     encoder_name = policy.config.encoder if policy is not None else cfg.encoder.name
-    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=encoder_name != "keypoints")
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=reads_frames(encoder_name))
     with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
         cache, _ = encode_dataset(dataset, encoder, cfg.cache_dir, progress=bar.update)
     if policy is not None:

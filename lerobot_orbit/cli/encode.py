@@ -18,7 +18,7 @@ from tqdm import tqdm
 from lerobot_orbit.cli.common import parse, run_or_exit, setup_logging
 from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.encode import encode_dataset
-from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
+from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder, reads_frames
 
 
 @dataclass
@@ -30,7 +30,8 @@ class DatasetArgs:
 
 @dataclass
 class EncoderArgs:
-    # keypoints (PushT simulator state, CPU default) | ijepa | dinov2.
+    # keypoints (PushT simulator state, CPU default) | aloha_state (ALOHA joints + cube) |
+    # ijepa | dinov2.
     name: str = "keypoints"
     # Hub id or local folder of the weights (ijepa: facebook/ijepa_vith14_1k).
     name_or_path: str | None = None
@@ -55,8 +56,8 @@ class EncodeConfig:
 
 
 def build_encoder(args: EncoderArgs, device: str) -> FrozenEncoder:
-    if args.name == "keypoints":
-        return make_encoder("keypoints")
+    if not reads_frames(args.name):
+        return make_encoder(args.name)
     dtype = args.dtype or ("float16" if device.startswith("cuda") else "float32")
     return make_encoder(
         args.name,
@@ -70,7 +71,7 @@ def build_encoder(args: EncoderArgs, device: str) -> FrozenEncoder:
 
 
 def run(cfg: EncodeConfig) -> dict:
-    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=cfg.encoder.name != "keypoints")
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=reads_frames(cfg.encoder.name))
     encoder = build_encoder(cfg.encoder, cfg.device)
     start = time.perf_counter()
     with tqdm(total=dataset.num_frames, desc=f"encode ({cfg.encoder.name})", unit="frame") as bar:

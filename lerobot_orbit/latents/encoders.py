@@ -4,6 +4,9 @@ Registry:
 - `keypoints`: the PushT simulator's keypoint state (8 keypoints, 16 numbers) + agent xy,
   standardised with fixed constants of the 512 x 512 workspace. CPU-friendly default for PushT;
   it reads simulator state, not pixels, and every report names it as such.
+- `aloha_state`: ALOHA's 14 joint positions (6 joints + gripper per arm) and the cube pose
+  (xyz + quaternion), standardised with fixed constants of the gym-aloha scene; the state
+  encoder of the bimanual morphology, reads simulator state, not pixels.
 - `ijepa`: `transformers` I-JEPA (paper: `facebook/ijepa_vith14_1k`), frames resized to 224,
   embedding = concat(mean, std) over the patch tokens of the 4th-from-last block.
 - `dinov2`: `transformers` DINOv2 (the DINO-WM encoder), same pooling options.
@@ -21,7 +24,16 @@ from torch import Tensor, nn
 
 from lerobot_orbit.datasets.hub import hub_error
 
-ENCODERS: tuple[str, ...] = ("keypoints", "ijepa", "dinov2")
+ENCODERS: tuple[str, ...] = ("keypoints", "aloha_state", "ijepa", "dinov2")
+# Encoders that read simulator state columns, never a camera frame.
+STATE_ENCODERS: tuple[str, ...] = ("keypoints", "aloha_state")
+
+
+def reads_frames(name: str) -> bool:
+    """Whether the encoder `name` decodes camera frames (its dataset's videos must be readable)."""
+    return name not in STATE_ENCODERS
+
+
 DEFAULT_WEIGHTS = {"ijepa": "facebook/ijepa_vith14_1k", "dinov2": "facebook/dinov2-small"}
 POOLINGS: tuple[str, ...] = ("mean_std", "mean", "cls")
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -80,6 +92,50 @@ class KeypointEncoder(FrozenEncoder):
             "inputs": list(self.input_keys),
             "center": self.CENTER,
             "scale": self.SCALE,
+            "version": 1,
+        }
+
+
+class AlohaStateEncoder(FrozenEncoder):
+    """ALOHA cube pose (B, 7) and joint positions (B, 14) -> standardised (B, 21), fixed constants.
+
+    Joints are in radians and grippers in [0, 1] (gym-aloha's layout): centred on the arms' start
+    pose, in units of 0.5 rad (grippers: centred on 0.5, units of 0.5). The cube's xyz is centred
+    on the middle of its spawn area, in units of 10 cm; its quaternion is kept as is.
+    """
+
+    START = (0.0, -0.96, 1.16, 0.0, -0.3, 0.0, 0.5)  # per arm: 6 joints, then the gripper
+    CUBE_CENTER, CUBE_SCALE = (0.1, 0.5, 0.05), 0.1
+
+    def __init__(self, env_key: str = "observation.environment_state", state_key: str = "observation.state"):
+        super().__init__()
+        self.input_keys = (env_key, state_key)
+        self.latent_dim = 21
+        center = [*self.CUBE_CENTER, 0.0, 0.0, 0.0, 0.0, *self.START, *self.START]
+        scale = [self.CUBE_SCALE] * 3 + [1.0] * 4 + [0.5] * 14
+        self.register_buffer("center", torch.tensor(center), persistent=False)
+        self.register_buffer("scale", torch.tensor(scale), persistent=False)
+        self.freeze()
+
+    def forward(self, frames: dict[str, Tensor]) -> Tensor:
+        x = torch.cat([frames[k].float() for k in self.input_keys], dim=-1)
+        if x.shape[-1] != self.latent_dim:
+            raise ValueError(
+                f"aloha_state encoder expects {self.input_keys} of widths 7 + 14, got total width "
+                f"{x.shape[-1]}."
+            )
+        return (x - self.center.to(x.device)) / self.scale.to(x.device)
+
+    @property
+    def SCALE(self) -> Tensor:  # noqa: N802  (the keypoint encoder's name for its scale)
+        return self.scale
+
+    def fingerprint(self) -> dict[str, Any]:
+        return {
+            "encoder": "aloha_state",
+            "inputs": list(self.input_keys),
+            "center": self.center.tolist(),
+            "scale": self.scale.tolist(),
             "version": 1,
         }
 
@@ -191,9 +247,9 @@ def load_backbone(kind: str, name_or_path: str, config: Any = None) -> nn.Module
 
 def make_encoder(name: str = "keypoints", **kwargs: Any) -> FrozenEncoder:
     """Build a frozen encoder from the registry by name (see module docstring)."""
-    if name == "keypoints":
+    if name in STATE_ENCODERS:
         allowed = {k: v for k, v in kwargs.items() if k in ("env_key", "state_key")}
-        return KeypointEncoder(**allowed)
+        return KeypointEncoder(**allowed) if name == "keypoints" else AlohaStateEncoder(**allowed)
     if name in ("ijepa", "dinov2"):
         return HFVisionEncoder(name, **kwargs)
     raise ValueError(f"Unknown encoder {name!r}; expected one of {list(ENCODERS)}.")

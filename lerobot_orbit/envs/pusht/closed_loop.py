@@ -21,6 +21,7 @@ import torch
 
 from lerobot_orbit.audit.metrics import bootstrap_ci
 from lerobot_orbit.envs.pusht.sim import agent_xy, block_pose, keypoints, reset_request
+from lerobot_orbit.latents.encoders import reads_frames
 
 SUCCESS_XY_PX = 20.0
 SUCCESS_ANGLE = math.pi / 9
@@ -42,7 +43,7 @@ class PlannerAgent:
 
     def __init__(self, policy, notation: str):
         self.policy, self.notation = policy, notation
-        self.camera_key = None if policy.config.encoder == "keypoints" else policy.config.camera_key
+        self.camera_key = policy.config.camera_key if reads_frames(policy.config.encoder) else None
         self.decision_ms: list[float] = []
 
     def reset(self, goal_frames: dict[str, torch.Tensor] | None, goal_steps: int = 0) -> None:

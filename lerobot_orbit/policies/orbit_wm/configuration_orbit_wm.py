@@ -9,7 +9,7 @@ from lerobot.optim import AdamWConfig
 from lerobot_orbit.core.errors import OrbitInputError
 from lerobot_orbit.core.loss import TASKS, check_mode
 from lerobot_orbit.core.views import check_view_names, window_indices
-from lerobot_orbit.latents.encoders import ENCODERS, POOLINGS
+from lerobot_orbit.latents.encoders import ENCODERS, POOLINGS, reads_frames
 from lerobot_orbit.models.predictor import LATENT_SPACES
 from lerobot_orbit.planning.planner import PlannerConfig
 
@@ -159,7 +159,7 @@ class OrbitWMConfig(PreTrainedConfig):
     @property
     def reads_frames(self) -> bool:
         """Whether training decodes camera frames: not for the state encoder or a built latent cache."""
-        if self.encoder == "keypoints":
+        if not reads_frames(self.encoder):
             return False
         return not (self.latent_cache and (Path(self.latent_cache) / "meta.json").is_file())
 
@@ -201,12 +201,12 @@ class OrbitWMConfig(PreTrainedConfig):
                 "orbit_wm needs 'observation.state' to write actions relative to the state; the dataset "
                 f"features are {sorted(self.input_features)}."
             )
-        if self.encoder == "keypoints" and self.env_state_feature is None:
+        if not reads_frames(self.encoder) and self.env_state_feature is None:
             raise OrbitInputError(
-                "encoder 'keypoints' needs 'observation.environment_state'; pick a vision encoder "
+                f"encoder {self.encoder!r} needs 'observation.environment_state'; pick a vision encoder "
                 "(--policy.encoder=ijepa) for datasets without it."
             )
-        if self.encoder != "keypoints" and self.camera_key not in self.image_features:
+        if reads_frames(self.encoder) and self.camera_key not in self.image_features:
             raise OrbitInputError(
                 f"camera {self.camera_key!r} is not an image feature of the dataset "
                 f"({sorted(self.image_features)}); pass --policy.camera_key."

@@ -26,7 +26,7 @@ from lerobot_orbit.core.loss import orbit_objective
 from lerobot_orbit.core.processor import first_frame_state
 from lerobot_orbit.core.views import VIEWS, anchor_state, from_view, to_view, view_key
 from lerobot_orbit.latents.cache import load_cache
-from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
+from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder, reads_frames
 from lerobot_orbit.models.predictor import OrbitPredictor
 from lerobot_orbit.planning.control import plan_control, shift_plan
 from lerobot_orbit.planning.planner import plan, window_to_steps
@@ -36,8 +36,8 @@ log = logging.getLogger(__name__)
 
 
 def build_encoder(config: OrbitWMConfig) -> FrozenEncoder:
-    if config.encoder == "keypoints":
-        return make_encoder("keypoints", env_key=OBS_ENV_STATE, state_key=OBS_STATE)
+    if not reads_frames(config.encoder):
+        return make_encoder(config.encoder, env_key=OBS_ENV_STATE, state_key=OBS_STATE)
     return make_encoder(
         config.encoder,
         camera_key=config.camera_key,
@@ -335,7 +335,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
         """Mean and std (D,) of the raw latents over the training data."""
         if self.cache is not None:
             return self.cache.mean, self.cache.std
-        if self.config.encoder == "keypoints":  # affine encoder: mean and std map through exactly
+        if not reads_frames(self.config.encoder):  # affine encoder: mean and std map through exactly
             frames = {k: torch.as_tensor(stats[k]["mean"]).float()[None] for k in self.encoder.input_keys}
             std = torch.cat([torch.as_tensor(stats[k]["std"]).float() for k in self.encoder.input_keys])
             return self.encoder(frames)[0], std / self.encoder.SCALE

@@ -1,0 +1,193 @@
+"""LeRobot's TD-MPC, stock vs trained through the orbit adapter (lambda 0 and 16), 3 seeds.
+
+    python benchmarks/tdmpc_orbit.py --out outputs/bench_tdmpc            # ~60 min on 2 CPU cores
+
+Steps (each skipped when its output exists, so an interrupted run resumes):
+1. a state-only PushT dataset from the project's collector (3,000 episodes, seed 1, wander 0.3);
+2. per seed, three TD-MPCs with `configs/train_tdmpc_pusht.yaml` through `lerobot-orbit-train`:
+   `stock` (no orbit flag: TD-MPC's own loss), `pooled` (abs + rel, lambda 0), `repaired`
+   (abs + rel, lambda 16);
+3. the TD-MPC audit of each on held-out episodes (per-hop agreement mean/worst, retrieval of the
+   true next latent per view, TD-MPC's consistency loss per view), make/break against `stock`;
+4. closed loop in gym-pusht (LeRobot's fixed-goal task: coverage reward, success = coverage >
+   0.95 within 300 steps): TD-MPC's MPPI with the actions written in abs and in rel, stock vs
+   repaired, and `hold`, on the same episode seeds.
+Writes results.json and report.md under --out and prints the tables.
+"""
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+REPO = Path(__file__).resolve().parents[1]
+BIN = Path(sys.executable).parent
+VARIANTS = {
+    "stock": [],
+    "pooled": ["--orbit.mode=pooled", "--orbit.lambda=0"],
+    "repaired": ["--orbit.lambda=16"],
+}
+
+
+def ensure_dataset(root: Path, episodes: int) -> None:
+    if (root / "meta" / "info.json").is_file():
+        return
+    subprocess.run(
+        [
+            str(BIN / "lerobot-orbit-collect"),
+            f"--root={root}",
+            "--repo_id=local/pusht_tdmpc",
+            f"--num_episodes={episodes}",
+            "--seed=1",
+            "--frames=false",
+            "--wander_prob=0.3",
+        ],
+        check=True,
+    )
+
+
+def train(runs: Path, data: Path, variant: str, seed: int, steps: int | None) -> Path:
+    out = runs / f"{variant}_s{seed}"
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    if ckpt.is_dir():
+        return ckpt
+    args = [
+        str(BIN / "lerobot-orbit-train"),
+        f"--config_path={REPO / 'configs' / 'train_tdmpc_pusht.yaml'}",
+        "--dataset.repo_id=local/pusht_tdmpc",
+        f"--dataset.root={data}",
+        f"--seed={seed}",
+        f"--output_dir={out}",
+        *VARIANTS[variant],
+    ]
+    if steps:
+        args.append(f"--steps={steps}")
+    log = runs / f"{variant}_s{seed}.log"
+    with open(log, "w") as f:
+        subprocess.run(
+            args, check=True, stdout=f, stderr=subprocess.STDOUT, env={**os.environ, "OMP_NUM_THREADS": "1"}
+        )
+    return ckpt
+
+
+def closed_loop(ckpt: Path | None, dataset, view: str, episodes: int, planner: dict) -> dict:
+    from lerobot_orbit.audit.tdmpc import load_tdmpc
+    from lerobot_orbit.envs.pusht.closed_loop import HoldAgent, fixed_goal_episode, summarise
+    from lerobot_orbit.envs.pusht.sim import make_env
+    from lerobot_orbit.planning.tdmpc import TDMPCAgent
+
+    if ckpt is None:
+        agent = HoldAgent()
+    else:
+        policy, pre, post, world = load_tdmpc(ckpt, dataset)
+        agent = TDMPCAgent(policy, pre, post, world, view, **planner)
+    env = make_env("environment_state_agent_pos", max_episode_steps=301)
+    rows = []
+    for e in range(episodes):
+        torch.manual_seed(e)
+        rows.append(fixed_goal_episode(agent, env, 100_000 + e, 300))
+    env.close()
+    return summarise(rows, agent.decision_ms, seed=0)
+
+
+def mean_std(values: list) -> dict:
+    a = np.asarray(values, dtype=np.float64)
+    return {"mean": a.mean(0).tolist(), "std": a.std(0).tolist()}
+
+
+def report(res: dict) -> str:
+    lines = ["## TD-MPC audit (held-out PushT windows, mean over seeds; hop 1 / hop 5)", ""]
+    lines.append(
+        "| model | agree mean | agree worst | rank abs | rank rel | consistency abs | consistency rel |"
+    )
+    lines.append("|---|---|---|---|---|---|---|")
+    for name, m in res["audit"].items():
+
+        def hop(k, m=m):
+            v = m[k]["mean"]
+            return f"{v[0]:.3f} / {v[-1]:.3f}"
+
+        lines.append(
+            f"| {name} | {hop('agreement_mean')} | {hop('agreement_worst')} | {hop('rank_abs')} | "
+            f"{hop('rank_rel')} | {m['consistency_abs']['mean']:.5f} | {m['consistency_rel']['mean']:.5f} |"
+        )
+    lines += [
+        "",
+        "make/break against stock (per seed): "
+        + ", ".join(f"{name}: {'/'.join(v)}" for name, v in res["make_break"].items()),
+    ]
+    lines += ["", "## Closed loop (gym-pusht fixed goal, 300 steps; mean over seeds)", ""]
+    lines.append("| agent | success | avg max coverage | ms / decision |")
+    lines.append("|---|---|---|---|")
+    for name, m in res["closed_loop"].items():
+        lines.append(
+            f"| {name} | {m['success']['mean']:.2f} | {m['avg_max_coverage']['mean']:.3f} "
+            f"+- {m['avg_max_coverage']['std']:.3f} | {m['decision_ms']['mean']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--out", type=Path, default=Path("outputs/bench_tdmpc"))
+    parser.add_argument("--dataset_root", type=Path, default=None, help="default: <out>/data/pusht_tdmpc")
+    parser.add_argument("--episodes", type=int, default=3000, help="episodes to collect")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--steps", type=int, default=None, help="default: the preset's")
+    parser.add_argument("--eval_episodes", type=int, default=10)
+    parser.add_argument("--samples", type=int, default=64, help="MPPI samples per iteration")
+    parser.add_argument("--iterations", type=int, default=3, help="MPPI iterations")
+    args = parser.parse_args()
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    from lerobot_orbit.audit.tdmpc import audit_tdmpc
+    from lerobot_orbit.datasets.reading import open_dataset
+
+    data = args.dataset_root or args.out / "data" / "pusht_tdmpc"
+    runs = args.out / "runs"
+    runs.mkdir(parents=True, exist_ok=True)
+    ensure_dataset(data, args.episodes)
+    dataset = open_dataset("local/pusht_tdmpc", data)
+    ckpts = {(v, s): train(runs, data, v, s, args.steps) for s in args.seeds for v in VARIANTS}
+    audits, make_break = {v: [] for v in VARIANTS}, {v: [] for v in VARIANTS if v != "stock"}
+    for s in args.seeds:
+        for v in VARIANTS:
+            ref = None if v == "stock" else ckpts[("stock", s)]
+            r = audit_tdmpc(ckpts[(v, s)], dataset, 384, s, ref)
+            audits[v].append(r["model"])
+            if ref is not None:
+                make_break[v].append(r["make_break"]["model"]["verdict"])
+    keys = [k for k in audits["stock"][0] if k not in ("views", "hops", "n")]
+    planner = {"samples": args.samples, "iterations": args.iterations, "elites": 8}
+    loops = {"hold": [closed_loop(None, dataset, "abs", args.eval_episodes, planner)] * len(args.seeds)}
+    for v in ("stock", "repaired"):
+        for view in ("abs", "rel"):
+            loops[f"{v} ({view})"] = [
+                closed_loop(ckpts[(v, s)], dataset, view, args.eval_episodes, planner) for s in args.seeds
+            ]
+    metrics = ("success", "avg_max_coverage", "decision_ms")
+    res = {
+        "dataset": str(data),
+        "seeds": args.seeds,
+        "planner": planner,
+        "audit": {v: {k: mean_std([r[k] for r in rs]) for k in keys} for v, rs in audits.items()},
+        "audit_per_seed": audits,
+        "make_break": make_break,
+        "closed_loop": {n: {k: mean_std([r[k] for r in rs]) for k in metrics} for n, rs in loops.items()},
+        "closed_loop_per_seed": loops,
+    }
+    (args.out / "results.json").write_text(json.dumps(res, indent=2))
+    text = report(res)
+    (args.out / "report.md").write_text(text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

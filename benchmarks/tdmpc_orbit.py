@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 REPO = Path(__file__).resolve().parents[1]
@@ -76,7 +77,7 @@ def train(runs: Path, data: Path, variant: str, seed: int, steps: int | None) ->
     return ckpt
 
 
-def closed_loop(ckpt: Path | None, dataset, view: str, episodes: int, planner: dict) -> dict:
+def closed_loop(ckpt: Path | None, dataset, view: str, episodes: int, planner: dict, bar=None) -> dict:
     from lerobot_orbit.audit.tdmpc import load_tdmpc
     from lerobot_orbit.envs.pusht.closed_loop import HoldAgent, fixed_goal_episode, summarise
     from lerobot_orbit.envs.pusht.sim import make_env
@@ -92,6 +93,8 @@ def closed_loop(ckpt: Path | None, dataset, view: str, episodes: int, planner: d
     for e in range(episodes):
         torch.manual_seed(e)
         rows.append(fixed_goal_episode(agent, env, 100_000 + e, 300))
+        if bar is not None:
+            bar.update(1)
     env.close()
     return summarise(rows, agent.decision_ms, seed=0)
 
@@ -166,12 +169,16 @@ def main() -> None:
                 make_break[v].append(r["make_break"]["model"]["verdict"])
     keys = [k for k in audits["stock"][0] if k not in ("views", "hops", "n")]
     planner = {"samples": args.samples, "iterations": args.iterations, "elites": 8}
-    loops = {"hold": [closed_loop(None, dataset, "abs", args.eval_episodes, planner)] * len(args.seeds)}
-    for v in ("stock", "repaired"):
-        for view in ("abs", "rel"):
-            loops[f"{v} ({view})"] = [
-                closed_loop(ckpts[(v, s)], dataset, view, args.eval_episodes, planner) for s in args.seeds
-            ]
+    total = args.eval_episodes * (1 + 4 * len(args.seeds))
+    with tqdm(total=total, desc="closed loop", unit="ep") as bar:
+        hold = closed_loop(None, dataset, "abs", args.eval_episodes, planner, bar)
+        loops = {"hold": [hold] * len(args.seeds)}
+        for v in ("stock", "repaired"):
+            for view in ("abs", "rel"):
+                loops[f"{v} ({view})"] = [
+                    closed_loop(ckpts[(v, s)], dataset, view, args.eval_episodes, planner, bar)
+                    for s in args.seeds
+                ]
     metrics = ("success", "avg_max_coverage", "decision_ms")
     res = {
         "dataset": str(data),

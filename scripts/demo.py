@@ -3,7 +3,8 @@
 collect (120 scripted PushT episodes) -> encode (keypoint encoder) -> ablate (headline models,
 3 seeds) -> audit (repaired vs teacher) -> plan-eval (both protocols, short) -> control
 (state-only data, the control preset's teacher and lambda 16, goal25 on held-out episodes)
--> outputs/demo/.
+-> ALOHA (80 state-only bimanual transfers from gym-aloha, the ALOHA preset's headline models x
+3 seeds, its own results.json under outputs/demo/aloha/) -> outputs/demo/.
 Idempotent: an existing dataset and latent cache are reused; results are recomputed.
 """
 
@@ -109,6 +110,45 @@ def control_section(out: Path, episodes: int, steps: int, pairs: int) -> dict:
     return plan_eval.run(cfg)
 
 
+def aloha_section(out: Path, episodes: int) -> dict:
+    """The second morphology: gym-aloha's bimanual transfer through lerobot-orbit-ablate."""
+    from lerobot_orbit.cli import collect as collect_cli
+
+    root = out / "data" / "aloha_orbit_demo"
+    if (root / "meta" / "info.json").is_file():
+        print(f"reusing the dataset at {root}")
+    else:
+        ccfg = collect_cli.resolve(
+            parse(
+                collect_cli.CollectConfig,
+                [
+                    "--env.type=aloha",
+                    "--repo_id=local/aloha_orbit_demo",
+                    f"--root={root}",
+                    f"--num_episodes={episodes}",
+                    "--min_steps=500",
+                    "--frames=false",
+                    "--wander_prob=0.2",
+                ],
+            )
+        )
+        with tqdm(total=episodes, desc="collect aloha", unit="ep") as bar:
+            _, summary = collect_cli.run_collect(ccfg, on_episode=lambda s: bar.update(1))
+        (root / "meta" / "orbit_collect.json").write_text(json.dumps({"summary": summary}, indent=2))
+        print(json.dumps(summary, indent=2))
+    acfg = parse(
+        ablate.AblateConfig,
+        [
+            f"--config_path={CONFIGS / 'ablate_aloha.yaml'}",
+            "--dataset.repo_id=local/aloha_orbit_demo",
+            f"--dataset.root={root}",
+            f"--cache_dir={out / 'cache'}",
+            f"--output_dir={out / 'aloha'}",
+        ],
+    )
+    return ablate.run(acfg)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
@@ -117,6 +157,7 @@ def main() -> None:
     parser.add_argument("--control_episodes", type=int, default=1000)
     parser.add_argument("--control_steps", type=int, default=3000)
     parser.add_argument("--control_pairs", type=int, default=30)
+    parser.add_argument("--aloha_episodes", type=int, default=80, help="0 skips the ALOHA section")
     args = parser.parse_args()
     setup_logging(logging.WARNING)
     out, data_root = args.out, args.out / "data" / "pusht_orbit_demo"
@@ -157,6 +198,12 @@ def main() -> None:
         "closed-loop control (state-only data, control preset, goal25)",
         lambda: control_section(out, args.control_episodes, args.control_steps, args.control_pairs),
     )
+    aloha = None
+    if args.aloha_episodes:
+        aloha = step(
+            "ALOHA: gym-aloha bimanual transfers, headline models x 3 seeds",
+            lambda: aloha_section(out, args.aloha_episodes),
+        )
     with open(out / "report.md", "a") as f:
         f.write("\n## Audit of the λ=16 checkpoint against the teacher\n")
         f.write(ablate.report.make_break_table(audited["make_break"]) + "\n")
@@ -168,9 +215,15 @@ def main() -> None:
         )
         f.write(plan_eval.markdown({k: v for k, v in control.items() if k != "meta"}))
         f.write(f"\n## Dataset\n```\n{json.dumps(summary, indent=2)}\n```\n")
+        if aloha is not None:
+            f.write(f"\n## ALOHA ({args.aloha_episodes} episodes; full report in aloha/report.md)\n")
+            f.write(ablate.report.gap_table(aloha["models"]) + "\n\n")
+            f.write(ablate.report.repair_table(aloha["models"]) + "\n")
     print(ablate.report.repair_table(results["models"]))
     print(plan_eval.markdown({k: v for k, v in planned.items() if k != "meta"}))
     print(plan_eval.markdown({k: v for k, v in control.items() if k != "meta"}))
+    if aloha is not None:
+        print("\nALOHA\n" + ablate.report.repair_table(aloha["models"]))
     print(f"\nreport: {out / 'report.md'}")
 
 

@@ -59,6 +59,16 @@ class FrozenEncoder(nn.Module):
         raise NotImplementedError
 
 
+def state_columns(encoder: FrozenEncoder, frames: dict[str, Tensor], name: str, widths: str) -> Tensor:
+    """The state columns a state encoder reads, concatenated (B, D), their total width checked."""
+    x = torch.cat([frames[k].float() for k in encoder.input_keys], dim=-1)
+    if x.shape[-1] != encoder.latent_dim:
+        raise ValueError(
+            f"{name} encoder expects {encoder.input_keys} of widths {widths}, got total width {x.shape[-1]}."
+        )
+    return x
+
+
 class KeypointEncoder(FrozenEncoder):
     """PushT keypoints (B, 16) and agent xy (B, 2) -> standardised (B, 18), fixed constants."""
 
@@ -71,13 +81,7 @@ class KeypointEncoder(FrozenEncoder):
         self.freeze()
 
     def forward(self, frames: dict[str, Tensor]) -> Tensor:
-        x = torch.cat([frames[k].float() for k in self.input_keys], dim=-1)
-        if x.shape[-1] != self.latent_dim:
-            raise ValueError(
-                f"keypoints encoder expects {self.input_keys} of widths 16 + 2, got total width "
-                f"{x.shape[-1]}."
-            )
-        return (x - self.CENTER) / self.SCALE
+        return (state_columns(self, frames, "keypoints", "16 + 2") - self.CENTER) / self.SCALE
 
     # Which latent dims are the block's 8 keypoints and the agent's xy (for a planner's cost).
     BLOCK_DIMS, AGENT_DIMS = tuple(range(16)), (16, 17)
@@ -118,12 +122,7 @@ class AlohaStateEncoder(FrozenEncoder):
         self.freeze()
 
     def forward(self, frames: dict[str, Tensor]) -> Tensor:
-        x = torch.cat([frames[k].float() for k in self.input_keys], dim=-1)
-        if x.shape[-1] != self.latent_dim:
-            raise ValueError(
-                f"aloha_state encoder expects {self.input_keys} of widths 7 + 14, got total width "
-                f"{x.shape[-1]}."
-            )
+        x = state_columns(self, frames, "aloha_state", "7 + 14")
         return (x - self.center.to(x.device)) / self.scale.to(x.device)
 
     @property

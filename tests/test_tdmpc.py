@@ -62,6 +62,7 @@ def make(root, orbit: OrbitConfig | None, seed: int = 0):
 def train(policy, batches, steps: int) -> list[dict]:
     opt = torch.optim.Adam(policy.parameters(), lr=1e-3)
     infos = []
+    torch.set_grad_enabled(True)  # an earlier in-process CLI run may have turned it off
     for step in range(steps):
         loss, info = policy.forward(dict(batches[step % len(batches)]))
         opt.zero_grad()

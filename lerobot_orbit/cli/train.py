@@ -277,6 +277,9 @@ def main(argv: Sequence[str] | None = None) -> None:
     from lerobot_orbit.core.errors import OrbitInputError, debug_enabled
 
     quiet_cli_noise()
+    import torch
+
+    torch.set_grad_enabled(True)  # a caller (another CLI run in the same process) may have disabled it
     register_third_party_plugins()
     install_column_reader()
     if TDMPC_ORBIT:

@@ -3,6 +3,7 @@
 import json
 import sys
 
+import numpy as np
 import pytest
 import torch
 from conftest import run_cli
@@ -180,3 +181,32 @@ def test_audit_reports_per_hop_agreement(state_dataset, tmp_path, monkeypatch):
     assert len(m["agreement_mean"]) == h and len(m["rank_rel"]) == h
     assert all(w <= a + 1e-6 for w, a in zip(m["agreement_worst"], m["agreement_mean"], strict=True))
     assert (tmp_path / "audit" / "report.md").read_text().startswith("# TD-MPC audit")
+
+
+def test_mppi_acts_in_gym_pusht_in_both_notations(state_dataset):
+    """TD-MPC's planner through the agent: abs goes through the postprocessor, rel executes
+    each planned action against the state its plan started from (held over the action repeat)."""
+    from lerobot_orbit.envs.pusht.sim import agent_xy, make_env
+    from lerobot_orbit.planning.tdmpc import TDMPCAgent
+
+    policy, _, world = make(state_dataset, OrbitConfig(lambda_=16.0))
+    policy.eval()
+    meta = LeRobotDataset("local/pusht_state", root=state_dataset).meta
+    pre, post = make_pre_post_processors(policy.config, dataset_stats=meta.stats)
+    env = make_env("environment_state_agent_pos", max_episode_steps=20)
+    for view in ("abs", "rel"):
+        agent = TDMPCAgent(policy, pre, post, world, view, samples=16, iterations=2, elites=4)
+        obs, _ = env.reset(seed=3)
+        agent.reset()
+        targets, starts = [], []
+        for _ in range(4):
+            starts.append(agent_xy(env).copy())
+            targets.append(agent.act(env, obs))
+            obs, *_ = env.step(targets[-1])
+        assert all(t.shape == (2,) and t.dtype == np.float32 and np.isfinite(t).all() for t in targets)
+        assert len(agent.decision_ms) == 2  # n_action_repeats = 2: one plan per two steps
+        # The repeated action is the same target: in rel it stays anchored at the plan's start
+        # state although the agent moved in between (a per-step anchor would shift it).
+        assert np.array_equal(targets[0], targets[1]) and np.array_equal(targets[2], targets[3])
+        assert not np.allclose(starts[0], starts[1]) or view == "abs"
+    env.close()

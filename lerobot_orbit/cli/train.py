@@ -184,16 +184,27 @@ def reads_no_frames(policy_cfg) -> bool:
     return isinstance(policy_cfg, OrbitWMConfig) and not policy_cfg.reads_frames
 
 
-def install_tdmpc_orbit(orbit) -> None:
-    """Wrap `lerobot-train`'s `make_policy` so the TD-MPC it builds trains with Eq. (repair)."""
+def install_tdmpc_orbit() -> None:
+    """Wrap `lerobot-train`'s `make_policy` so a TD-MPC trains with Eq. (repair) (idempotent).
+
+    The wrapper reads `TDMPC_ORBIT` when the policy is made: with no orbit settings (a stock
+    TD-MPC run, or any other policy) it returns LeRobot's policy untouched.
+    """
     import lerobot.scripts.lerobot_train as lerobot_train
 
-    original = getattr(lerobot_train.make_policy, "orbit_original", lerobot_train.make_policy)
+    if getattr(lerobot_train.make_policy, "orbit_original", None) is not None:
+        return
+    original = lerobot_train.make_policy
 
     def make_policy(cfg, ds_meta=None, **kwargs):
+        from lerobot.policies.tdmpc.configuration_tdmpc import TDMPCConfig
+
         from lerobot_orbit.models.tdmpc import attach, read_sidecar, window_view_statistics
 
         policy = original(cfg=cfg, ds_meta=ds_meta, **kwargs)
+        if not TDMPC_ORBIT or not isinstance(cfg, TDMPCConfig):
+            return policy
+        orbit = TDMPC_ORBIT[0]
         saved = read_sidecar(cfg.pretrained_path) if cfg.pretrained_path else None
         if saved is not None:  # resuming: the statistics the run started with
             means, stds = saved["view_mean"], saved["view_std"]
@@ -262,7 +273,7 @@ def hook_stock_lerobot_train() -> None:
         args = build_argv(args)
         sys.argv[1:] = args
         if TDMPC_ORBIT:
-            install_tdmpc_orbit(TDMPC_ORBIT[0])
+            install_tdmpc_orbit()
     if policy_type(args) in ("orbit_wm", "tdmpc"):
         install_column_reader()
 
@@ -283,7 +294,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     register_third_party_plugins()
     install_column_reader()
     if TDMPC_ORBIT:
-        install_tdmpc_orbit(TDMPC_ORBIT[0])
+        install_tdmpc_orbit()
     logging.getLogger(__name__).info("lerobot-train %s", " ".join(args))
     sys.argv = [sys.argv[0], *args]
     try:

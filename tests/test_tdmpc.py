@@ -210,3 +210,27 @@ def test_mppi_acts_in_gym_pusht_in_both_notations(state_dataset):
         assert np.array_equal(targets[0], targets[1]) and np.array_equal(targets[2], targets[3])
         assert not np.allclose(starts[0], starts[1]) or view == "abs"
     env.close()
+
+
+def test_stock_lerobot_train_spelling(state_dataset, tmp_path):
+    """`lerobot-train --policy.type=tdmpc --orbit.lambda=16`: the plugin takes the orbit flags."""
+    out = tmp_path / "stock_spelling"
+    proc = run_cli(
+        "lerobot-train",
+        "--policy.type=tdmpc",
+        "--orbit.lambda=16",
+        "--dataset.repo_id=local/pusht_state",
+        f"--dataset.root={state_dataset}",
+        f"--output_dir={out}",
+        "--steps=2",
+        "--batch_size=8",
+        "--save_freq=2",
+        "--num_workers=0",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        *[f"--policy.{k}={v}" for k, v in TINY.items()],
+    )
+    assert "TD-MPC trains with Eq. (repair)" in proc.stdout + proc.stderr
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    assert json.loads((ckpt / SIDECAR).read_text())["orbit"]["mode"] == "repaired"
+    assert json.loads((ckpt / "config.json").read_text())["type"] == "tdmpc"

@@ -274,7 +274,7 @@ def hook_stock_lerobot_train() -> None:
         sys.argv[1:] = args
         if TDMPC_ORBIT:
             install_tdmpc_orbit()
-    if policy_type(args) in ("orbit_wm", "tdmpc"):
+    if policy_type(args) == "orbit_wm" or TDMPC_ORBIT:  # a stock TD-MPC run is left as it is
         install_column_reader()
 
 

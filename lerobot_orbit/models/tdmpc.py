@@ -139,6 +139,15 @@ class TDMPCWorldModel:
         return {k: v[:, frames] for k, v in obs.items()}
 
     def predict(self, batch: dict, action_view: str) -> Tensor:
+        step = getattr(self, "step_cache", None)
+        if step is not None and ("predict", action_view) in step:
+            return step[("predict", action_view)]
+        out = self.rollout(batch, action_view)
+        if step is not None:
+            step[("predict", action_view)] = out
+        return out
+
+    def rollout(self, batch: dict, action_view: str) -> Tensor:
         model = self.policy.model
         actions = self.view_actions(batch, action_view)
         current = {k: v[:, 0] for k, v in self.observations(batch, slice(0, 1)).items()}
@@ -150,8 +159,14 @@ class TDMPCWorldModel:
         return torch.stack(rollout, dim=1)
 
     def target(self, batch: dict) -> Tensor:
+        step = getattr(self, "step_cache", None)
+        if step is not None and "target" in step:
+            return step["target"]
         with torch.no_grad():
-            return self.policy.model_target.encode(self.observations(batch, slice(1, None)))
+            out = self.policy.model_target.encode(self.observations(batch, slice(1, None)))
+        if step is not None:
+            step["target"] = out
+        return out
 
     def task_loss(self, pred: Tensor, target: Tensor, batch: dict) -> Tensor:
         """TD-MPC's consistency loss on one view's rollout (B, H, D)."""
@@ -173,10 +188,14 @@ def orbit_forward(world_model: TDMPCWorldModel, loss_fn: OrbitLoss, batch: dict,
     loss, info = TDMPCPolicy.forward(policy, batch)
     if loss_fn.mode == "teacher" and len(loss_fn.views) == 1:
         return loss, info
-    orbit_loss, orbit_info = loss_fn(batch)
-    canonical = world_model.task_loss(
-        world_model.predict(batch, loss_fn.canonical), world_model.target(batch), batch
-    )
+    world_model.step_cache = {}  # one rollout per view and one target per step, reused below
+    try:
+        orbit_loss, orbit_info = loss_fn(batch)
+        canonical = world_model.task_loss(
+            world_model.predict(batch, loss_fn.canonical), world_model.target(batch), batch
+        )
+    finally:
+        world_model.step_cache = None
     loss = loss + policy.config.consistency_coeff * (orbit_loss - canonical)
     info.update({f"orbit_{k}": v for k, v in orbit_info.items()})
     return loss, info

@@ -15,7 +15,7 @@ import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 
 from lerobot_orbit.latents.cache import load_cache
-from lerobot_orbit.latents.encoders import FrozenEncoder
+from lerobot_orbit.latents.encoders import EncoderConfig, FrozenEncoder
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
@@ -33,7 +33,7 @@ class CachedOnly(FrozenEncoder):
 
 path, steps, batch = sys.argv[1], int(sys.argv[2]), int(sys.argv[3])
 cache = load_cache(path)
-cfg = OrbitWMConfig(device="cpu", encoder="ijepa", latent_cache=path, horizon_s=2.0)
+cfg = OrbitWMConfig(device="cpu", encoder=EncoderConfig(name="ijepa"), latent_cache=path, horizon_s=2.0)
 cfg.input_features = {
     "observation.state": PolicyFeature(FeatureType.STATE, (2,)),
     "observation.image": PolicyFeature(FeatureType.VISUAL, (3, 96, 96)),

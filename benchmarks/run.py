@@ -187,6 +187,7 @@ def bench_closed_loop(root: Path, out: Path) -> dict:
     from lerobot_orbit.datasets.reading import open_dataset
     from lerobot_orbit.envs.pusht.closed_loop import PlannerAgent, RandomAgent, fixed_goal_episode
     from lerobot_orbit.envs.pusht.sim import make_env
+    from lerobot_orbit.latents.encoders import EncoderConfig
 
     pairs = synthetic_pairs(1200)
     settings = TrainSettings(steps=50)
@@ -200,7 +201,7 @@ def bench_closed_loop(root: Path, out: Path) -> dict:
         "repaired",
         16.0,
         settings,
-        {"encoder": "keypoints"},
+        EncoderConfig(name="keypoints"),
     )
     env = make_env("environment_state_agent_pos", max_episode_steps=301)
     steps = 300

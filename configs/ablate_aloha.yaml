@@ -16,8 +16,9 @@ n_test: 384
 train:
   steps: 800
   batch_size: 256
-  hidden_dim: 1024
-  depth: 2
+  predictor:
+    hidden_dim: 1024
+    depth: 2
 horizon_s: 4.0
 window_points: 16
 hops: 2

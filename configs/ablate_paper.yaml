@@ -9,9 +9,10 @@ train:
   steps: 800
   batch_size: 256
   lr: 0.001
-  hidden_dim: 1024
-  depth: 2
   temperature: 0.1
+  predictor:
+    hidden_dim: 1024
+    depth: 2
 horizon_s: 4.0
 window_points: 16
 hops: 2

@@ -5,7 +5,8 @@ n_test: 64
 train:
   steps: 60
   batch_size: 64
-  hidden_dim: 64
+  predictor:
+    hidden_dim: 64
 hops: 1
 montage_rows: 1
 seeds: [0, 1]

@@ -16,15 +16,17 @@ policy:
   type: orbit_wm
   device: cpu
   push_to_hub: false
-  encoder: keypoints
+  encoder:
+    name: keypoints
   latent_space: standardised
   velocity: true
   horizon_s: 0.5
   window_points: 5
   hops: 5
   view_token: true
-  hidden_dim: 512
-  depth: 3
+  predictor:
+    hidden_dim: 512
+    depth: 3
   optimizer_lr: 0.001
   orbit:
     mode: repaired

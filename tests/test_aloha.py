@@ -87,7 +87,7 @@ def test_ablate_runs_on_aloha(aloha_state, tmp_path):
             "--n_train=80",
             "--n_test=32",
             "--train.steps=40",
-            "--train.hidden_dim=64",
+            "--train.predictor.hidden_dim=64",
             "--hops=1",
         ],
     )

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from lerobot_orbit.audit.axes import certify_notations, measure_notations
 from lerobot_orbit.audit.protocol import Pairs, TrainSettings, train_predictor
 from lerobot_orbit.core.views import NOTATIONS, from_view, make_views, register_notation, to_view
+from lerobot_orbit.models.predictor import PredictorConfig
 
 INVERTIBLE = [n for n, v in NOTATIONS.items() if not v.lossy]
 LOSSY = [n for n, v in NOTATIONS.items() if v.lossy]
@@ -91,7 +92,9 @@ def test_certificate_accepts_every_invertible_notation_and_rejects_every_lossy_o
 def test_a_teacher_is_measured_on_notations_it_never_saw():
     pairs = synthetic_pairs(600)
     train, test = pairs.take(np.arange(400)), pairs.take(np.arange(400, 600))
-    model = train_predictor(train, "teacher", 0.0, TrainSettings(steps=30, hidden_dim=32), seed=0)
+    model = train_predictor(
+        train, "teacher", 0.0, TrainSettings(steps=30, predictor=PredictorConfig(hidden_dim=32)), seed=0
+    )
     got = measure_notations(model, train, test, ["rel", "flip_x", "milli"], seed=0)
     assert set(got) == {"abs", "rel", "flip_x", "milli"} and "flip_x" in model.views
     # a per-notation normaliser undoes a change of units exactly: the same model output
@@ -103,7 +106,14 @@ def test_a_teacher_is_measured_on_notations_it_never_saw():
 def test_repair_trains_on_more_than_two_views():
     pairs = synthetic_pairs(400)
     views = ["abs", "rel", "step_delta", "flip_x"]
-    model = train_predictor(pairs, "repaired", 16.0, TrainSettings(steps=5, hidden_dim=32), 0, views=views)
+    model = train_predictor(
+        pairs,
+        "repaired",
+        16.0,
+        TrainSettings(steps=5, predictor=PredictorConfig(hidden_dim=32)),
+        0,
+        views=views,
+    )
     assert model.views == views and model.view_mean.shape[0] == 4
 
 
@@ -118,7 +128,7 @@ def test_axes_cli_writes_every_notation(tiny_dataset, tmp_path):
         n_test=64,
         seeds=[0],
         transfer=True,
-        train=TrainSettings(steps=10, hidden_dim=32),
+        train=TrainSettings(steps=10, predictor=PredictorConfig(hidden_dim=32)),
         horizon_s=2.0,
         window_points=8,
     )
@@ -136,7 +146,11 @@ def test_orbit_wm_trains_on_three_views_through_the_processor(tiny_dataset):
     from lerobot_orbit.datasets.reading import open_dataset
     from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
 
-    cfg = OrbitWMConfig(device="cpu", hidden_dim=32, orbit=OrbitConfig(views=["abs", "rel", "flip_x"]))
+    cfg = OrbitWMConfig(
+        device="cpu",
+        predictor=PredictorConfig(hidden_dim=32),
+        orbit=OrbitConfig(views=["abs", "rel", "flip_x"]),
+    )
     ds = open_dataset("local/pusht_tiny", tiny_dataset)
     policy = make_policy(cfg, ds_meta=ds.meta)
     assert policy.predictor.views == ["abs", "rel", "flip_x"]

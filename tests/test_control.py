@@ -7,6 +7,7 @@ from conftest import REPO, run_cli
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_orbit.envs.pusht.collect import collect
+from lerobot_orbit.models.predictor import PredictorConfig
 from lerobot_orbit.planning.control import end_on, hold_after, plan_control
 from lerobot_orbit.planning.planner import PlannerConfig, interpolate_window, sample_smooth
 
@@ -83,7 +84,7 @@ def test_control_preset_trains_and_runs_in_lerobot_eval(tiny_dataset, tmp_path):
         "--steps=20",
         "--batch_size=64",
         "--save_freq=20",
-        "--policy.hidden_dim=32",
+        "--policy.predictor.hidden_dim=32",
     )
     ckpt = run / "checkpoints" / "last" / "pretrained_model"
     from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
@@ -125,7 +126,7 @@ def control_policy(root, **overrides):
 
     fields = dict(
         device="cpu",
-        hidden_dim=32,
+        predictor=PredictorConfig(hidden_dim=32),
         latent_space="standardised",
         velocity=True,
         horizon_s=0.5,

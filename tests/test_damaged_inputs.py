@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from conftest import run_cli
 
+from lerobot_orbit.models.predictor import PredictorConfig
+
 
 def files_under(*folders: Path) -> set[Path]:
     return {p for f in folders if f.exists() for p in f.rglob("*") if p.is_file()}
@@ -38,8 +40,12 @@ def fixtures(tiny_dataset, tmp_path_factory):
     ds = open_dataset("local/pusht_tiny", tiny_dataset)
     cache, _ = encode_dataset(ds, KeypointEncoder(), base / "cache")
     small, big = base / "ckpt32", base / "ckpt64"
-    make_policy(OrbitWMConfig(device="cpu", hidden_dim=32), ds_meta=ds.meta).save_pretrained(small)
-    make_policy(OrbitWMConfig(device="cpu", hidden_dim=64), ds_meta=ds.meta).save_pretrained(big)
+    make_policy(
+        OrbitWMConfig(device="cpu", predictor=PredictorConfig(hidden_dim=32)), ds_meta=ds.meta
+    ).save_pretrained(small)
+    make_policy(
+        OrbitWMConfig(device="cpu", predictor=PredictorConfig(hidden_dim=64)), ds_meta=ds.meta
+    ).save_pretrained(big)
     vit = base / "tiny_ijepa"
     IJepaModel(tiny_ijepa()).save_pretrained(vit)
     return {
@@ -98,7 +104,7 @@ CASES = {
     "config_wrong_type": (
         "ckpt",
         "config.json",
-        lambda p: edit_json(p, lambda o: o.update(hidden_dim="big")),
+        lambda p: edit_json(p, lambda o: o["predictor"].update(hidden_dim="big")),
         "lerobot-orbit-audit",
         [],
     ),
@@ -135,7 +141,12 @@ def test_damaged_input_gets_one_error_naming_the_file(fixtures, tmp_path, case):
     out, cache = tmp_path / "out", tmp_path / "cache"
     args = ["--dataset.repo_id=local/damaged", f"--dataset.root={dataset}"]
     if command == "lerobot-orbit-train":
-        args += [f"--output_dir={out}", "--num_workers=0", "--batch_size=4", "--policy.hidden_dim=32"]
+        args += [
+            f"--output_dir={out}",
+            "--num_workers=0",
+            "--batch_size=4",
+            "--policy.predictor.hidden_dim=32",
+        ]
         if what == "cache":
             args.append(f"--policy.latent_cache={work['cache']}")
     else:

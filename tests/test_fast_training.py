@@ -93,7 +93,7 @@ def test_training_on_a_video_dataset_decodes_no_frame(video_dataset, tmp_path):
         "--steps=4",
         "--batch_size=16",
         "--policy.device=cpu",
-        "--policy.hidden_dim=32",
+        "--policy.predictor.hidden_dim=32",
         "--policy.horizon_s=2.0",
         "--save_freq=4",
         "--log_freq=1",
@@ -119,7 +119,7 @@ def test_stock_lerobot_train_takes_orbit_flags(tiny_dataset, tmp_path):
         "--steps=3",
         "--batch_size=16",
         "--policy.device=cpu",
-        "--policy.hidden_dim=32",
+        "--policy.predictor.hidden_dim=32",
         "--save_freq=3",
     )
     assert "End of training" in proc.stdout + proc.stderr

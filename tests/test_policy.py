@@ -8,8 +8,8 @@ from transformers import IJepaConfig
 
 from lerobot_orbit.core.views import VIEWS
 from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns
-from lerobot_orbit.latents.encoders import HFVisionEncoder
-from lerobot_orbit.models.predictor import view_statistics
+from lerobot_orbit.latents.encoders import EncoderConfig, HFVisionEncoder
+from lerobot_orbit.models.predictor import PredictorConfig, view_statistics
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
 from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
@@ -25,7 +25,7 @@ def training_batch(root, cfg, n=32):
 
 @pytest.fixture(scope="module")
 def policy_and_batch(tiny_dataset):
-    cfg = OrbitWMConfig(device="cpu", hidden_dim=64)
+    cfg = OrbitWMConfig(device="cpu", predictor=PredictorConfig(hidden_dim=64))
     ds = open_dataset("local/pusht_tiny", tiny_dataset)
     policy = make_policy(cfg, ds_meta=ds.meta)
     pre, _ = make_pre_post_processors(cfg, dataset_stats=ds.meta.stats)
@@ -86,6 +86,62 @@ def test_save_load_gives_identical_predictions(policy_and_batch, tmp_path):
         )
 
 
+def test_checkpoint_with_the_flat_legacy_config_loads_and_migrates(policy_and_batch, tmp_path):
+    """A config.json from before the encoder / predictor groups: the project's loader reads it as
+    it is, and `migrate` rewrites it (original kept) so stock `from_pretrained` reads it too."""
+    import json
+
+    from lerobot.configs.policies import PreTrainedConfig
+
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import LEGACY_FIELDS
+    from lerobot_orbit.policies.orbit_wm.migrate import migrate_checkpoint
+    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
+
+    policy, pre, batch = policy_and_batch
+    policy.save_pretrained(tmp_path)
+    current = json.loads((tmp_path / "config.json").read_text())
+    flat = {k: v for k, v in current.items() if k not in ("encoder", "predictor")}
+    flat["encoder"] = current["encoder"]["name"]
+    for old, (group, new) in LEGACY_FIELDS.items():
+        flat[old] = current[group][new]
+    (tmp_path / "config.json").write_text(json.dumps(flat))
+    import draccus
+
+    with pytest.raises(draccus.utils.ParsingError):  # stock decoding refuses the flat fields
+        PreTrainedConfig.from_pretrained(tmp_path)
+
+    loaded = load_orbit_checkpoint(tmp_path)
+    assert loaded.config.predictor == policy.config.predictor
+    assert loaded.config.encoder == policy.config.encoder
+    processed = pre(batch)
+    z, _, _ = policy.eval().training_latents(processed)
+    assert_close(
+        loaded.predict(z, processed["action.rel"], "rel"), policy.predict(z, processed["action.rel"], "rel")
+    )
+
+    assert migrate_checkpoint(tmp_path) == ["config.json"]
+    assert json.loads((tmp_path / "config.legacy.json").read_text()) == flat
+    assert PreTrainedConfig.from_pretrained(tmp_path).predictor == policy.config.predictor
+    assert migrate_checkpoint(tmp_path) == []  # already current
+
+
+def test_planner_takes_bounds_and_goal_from_the_environment_adapter():
+    import math
+
+    from lerobot_orbit.envs import EnvAdapter, register_env
+    from lerobot_orbit.planning.planner import PlannerConfig
+
+    cfg = PlannerConfig()
+    assert (cfg.env, cfg.action_low, cfg.action_high) == ("pusht", 0.0, 512.0)
+    assert cfg.goal_pose == [256.0, 256.0, math.pi / 4]
+    assert PlannerConfig(action_high=300.0).action_high == 300.0  # a set field wins
+    register_env(EnvAdapter("unit_box", -1.0, 1.0, (0.5,), goal_frames=lambda goal, state, key: {}))
+    box = PlannerConfig(env="unit_box")
+    assert (box.action_low, box.action_high, box.goal_pose) == (-1.0, 1.0, [0.5])
+    with pytest.raises(ValueError, match="no environment adapter 'nowhere'"):
+        PlannerConfig(env="nowhere")
+
+
 def test_rollout_feeds_predictions_back(policy_and_batch):
     policy, pre, batch = policy_and_batch
     processed = pre(batch)
@@ -101,9 +157,8 @@ def test_vision_encoder_policy_trains_a_step(tiny_dataset):
     """A tiny randomly initialised I-JEPA stands in for the hub weights (none are reachable here)."""
     cfg = OrbitWMConfig(
         device="cpu",
-        encoder="ijepa",
-        hidden_dim=32,
-        image_size=32,
+        encoder=EncoderConfig(name="ijepa", image_size=32),
+        predictor=PredictorConfig(hidden_dim=32),
         orbit=OrbitConfig(mode="pooled", lambda_=0.0),
     )
     ds = open_dataset("local/pusht_tiny", tiny_dataset)
@@ -148,7 +203,7 @@ def test_policy_reads_latents_from_the_cache(tiny_dataset, tmp_path, policy_and_
 
     ds = open_dataset("local/pusht_tiny", tiny_dataset)
     cache, _ = encode_dataset(ds, KeypointEncoder(), tmp_path)
-    cfg = OrbitWMConfig(device="cpu", hidden_dim=64, latent_cache=str(cache.path))
+    cfg = OrbitWMConfig(device="cpu", predictor=PredictorConfig(hidden_dim=64), latent_cache=str(cache.path))
     cached = make_policy(cfg, ds_meta=ds.meta)
     direct, pre, batch = policy_and_batch
     processed = pre(batch)
@@ -167,6 +222,8 @@ def test_policy_reads_latents_from_the_cache(tiny_dataset, tmp_path, policy_and_
     collect("local/other", other, num_episodes=1, seed=5, min_steps=60, max_steps=60, use_videos=False)
     with pytest.raises(ValueError, match="built for a different input"):
         make_policy(
-            OrbitWMConfig(device="cpu", hidden_dim=64, latent_cache=str(cache.path)),
+            OrbitWMConfig(
+                device="cpu", predictor=PredictorConfig(hidden_dim=64), latent_cache=str(cache.path)
+            ),
             ds_meta=open_dataset("local/other", other).meta,
         )

@@ -17,6 +17,7 @@ from lerobot_orbit.audit.experiments import load_protocol_data
 from lerobot_orbit.audit.protocol import build_pairs
 from lerobot_orbit.envs.pusht.collect import FEATURES
 from lerobot_orbit.latents.cache import LatentCache, load_cache
+from lerobot_orbit.models.predictor import PredictorConfig
 from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
 
@@ -72,8 +73,8 @@ def bad_datasets(tmp_path_factory):
             [
                 "lerobot-orbit-train",
                 "--steps=1",
-                "--policy.encoder=ijepa",
-                "--policy.camera_key=observation.imag",
+                "--policy.encoder.name=ijepa",
+                "--policy.encoder.camera_key=observation.imag",
             ],
             "error: camera 'observation.imag' is not an image feature",
         ),
@@ -142,7 +143,7 @@ def test_killed_training_keeps_last_checkpoint_and_resumes(tiny_dataset, tmp_pat
         "--batch_size=8",
         "--num_workers=0",
         "--policy.device=cpu",
-        "--policy.hidden_dim=32",
+        "--policy.predictor.hidden_dim=32",
         f"--output_dir={out}",
         "--log_freq=5",
     ]
@@ -205,7 +206,9 @@ def orbit_checkpoint(tiny_dataset, tmp_path_factory) -> Path:
 
     path = tmp_path_factory.mktemp("ckpt") / "orbit"
     ds = open_dataset("local/pusht_tiny", tiny_dataset)
-    make_policy(OrbitWMConfig(device="cpu", hidden_dim=32), ds_meta=ds.meta).save_pretrained(path)
+    make_policy(
+        OrbitWMConfig(device="cpu", predictor=PredictorConfig(hidden_dim=32)), ds_meta=ds.meta
+    ).save_pretrained(path)
     return path
 
 

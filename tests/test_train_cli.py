@@ -18,7 +18,7 @@ COMMON = [
     "--log_freq=20",
     "--save_freq=120",
     "--policy.device=cpu",
-    "--policy.hidden_dim=256",
+    "--policy.predictor.hidden_dim=256",
     "--seed=0",
 ]
 
@@ -122,7 +122,7 @@ def test_accelerate_launch_trains_with_two_cpu_processes(tiny_dataset, tmp_path)
         "--log_freq=10",
         "--save_freq=30",
         "--policy.device=cpu",
-        "--policy.hidden_dim=128",
+        "--policy.predictor.hidden_dim=128",
         "--seed=0",
     )
     log = proc.stdout + proc.stderr

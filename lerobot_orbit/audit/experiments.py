@@ -31,6 +31,7 @@ from lerobot_orbit.audit.protocol import (
 from lerobot_orbit.core.views import to_view
 from lerobot_orbit.datasets.reading import read_columns
 from lerobot_orbit.latents.cache import LatentCache
+from lerobot_orbit.latents.encoders import EncoderConfig
 
 log = logging.getLogger(__name__)
 HEADLINE_MODELS = ("teacher", "orbit_mean", "lambda_0", "lambda_1", "lambda_4", "lambda_16")
@@ -266,7 +267,9 @@ def run_axes(
     variants = {
         "base": settings,
         f"steps_{long_steps}": replace(settings, steps=long_steps),
-        f"capacity_{big[0]}x{big[1]}": replace(settings, hidden_dim=big[0], depth=big[1]),
+        f"capacity_{big[0]}x{big[1]}": replace(
+            settings, predictor=replace(settings.predictor, hidden_dim=big[0], depth=big[1])
+        ),
     }
     out: dict[str, list] = {k: [] for k in variants}
     for seed in seeds:
@@ -287,7 +290,7 @@ def export_policy(
     mode: str,
     lambda_: float,
     settings: TrainSettings,
-    encoder: dict,
+    encoder: EncoderConfig,
     exclude_dims: Sequence[int] = (),
 ) -> None:
     """Save a protocol predictor as an `orbit_wm` checkpoint (usable by plan-eval and lerobot-eval).
@@ -297,24 +300,18 @@ def export_policy(
     import shutil
     from pathlib import Path
 
-    from lerobot.utils.feature_utils import dataset_to_policy_features
+    from lerobot.policies.factory import make_policy
 
     from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
-    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
-    feats = dataset_to_policy_features(ds_meta.features)
     config = OrbitWMConfig(
         device="cpu",
         fps=ds_meta.fps,
-        hidden_dim=settings.hidden_dim,
-        depth=settings.depth,
-        activation=settings.activation,
+        predictor=replace(settings.predictor),
         orbit=OrbitConfig(mode=mode, lambda_=lambda_, exclude_dims=list(exclude_dims)),
-        **encoder,
+        encoder=replace(encoder),
     )
-    config.output_features = {k: f for k, f in feats.items() if k == "action"}
-    config.input_features = {k: f for k, f in feats.items() if k != "action"}
-    policy = OrbitWMPolicy(config)
+    policy = make_policy(config, ds_meta=ds_meta)  # LeRobot's feature split; statistics replaced below
     policy.predictor.load_state_dict(predictor.state_dict())
     policy.remember_windows(to_view(train.windows, train.state, "rel"))
     path = Path(path)

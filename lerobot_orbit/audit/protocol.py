@@ -10,7 +10,7 @@ controls the split, the initialisation and the batching. Models:
 
 import logging
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -24,9 +24,9 @@ from lerobot_orbit.audit.metrics import (
     retrieval_ranks,
     rollout_agreement,
 )
-from lerobot_orbit.core.loss import orbit_objective
+from lerobot_orbit.core.loss import TEMPERATURE, orbit_objective
 from lerobot_orbit.core.views import VIEWS, to_view
-from lerobot_orbit.models.predictor import OrbitPredictor, view_statistics
+from lerobot_orbit.models.predictor import LR, OrbitPredictor, PredictorConfig, view_statistics
 
 log = logging.getLogger(__name__)
 
@@ -139,13 +139,15 @@ def make_chains(
 
 @dataclass
 class TrainSettings:
+    """How the protocol trains a predictor on latents (`--train.*` of lerobot-orbit-ablate / -axes)."""
+
     steps: int = 800
     batch_size: int = 256
-    lr: float = 1e-3
-    hidden_dim: int = 1024
-    depth: int = 2
-    temperature: float = 0.1
-    activation: str = "gelu"
+    lr: float = LR
+    # InfoNCE temperature; the policy's is --policy.orbit.temperature (same default).
+    temperature: float = TEMPERATURE
+    # The MLP, the same dataclass as the policy's --policy.predictor.
+    predictor: PredictorConfig = field(default_factory=PredictorConfig)
 
 
 def new_predictor(train: Pairs, settings: TrainSettings, seed: int, views=VIEWS) -> OrbitPredictor:
@@ -156,9 +158,10 @@ def new_predictor(train: Pairs, settings: TrainSettings, seed: int, views=VIEWS)
         train.windows.shape[-1],
         train.windows.shape[1],
         views,
-        settings.hidden_dim,
-        settings.depth,
-        settings.activation,
+        settings.predictor.hidden_dim,
+        settings.predictor.depth,
+        settings.predictor.activation,
+        dropout=settings.predictor.dropout,
     )
     model.set_statistics(train.z.mean(0), *view_statistics(train.windows, train.state, views))
     return model

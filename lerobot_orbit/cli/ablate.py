@@ -37,12 +37,12 @@ from lerobot_orbit.cli.common import (
     setup_logging,
     wandb_cell,
 )
-from lerobot_orbit.cli.encode import DatasetArgs, EncoderArgs, build_encoder
+from lerobot_orbit.cli.encode import DatasetArgs
 from lerobot_orbit.core.views import window_indices
 from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
 from lerobot_orbit.latents.encode import encode_dataset
-from lerobot_orbit.latents.encoders import reads_frames
+from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder
 from lerobot_orbit.report import tables as report
 
 log = logging.getLogger(__name__)
@@ -60,7 +60,7 @@ ENCODER_NOTES = {
 @dataclass
 class AblateConfig:
     dataset: DatasetArgs = field(default_factory=DatasetArgs)
-    encoder: EncoderArgs = field(default_factory=EncoderArgs)
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
     cache_dir: Path = Path("outputs/cache")
     output_dir: Path = Path("outputs/ablate")
     # Headline models: teacher, orbit_mean, lambda_<x> (lambda_0 is pooled training).
@@ -68,7 +68,7 @@ class AblateConfig:
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     n_train: int = 1200
     n_test: int = 384
-    # The protocol's training settings (`--train.steps=800 --train.hidden_dim=1024 ...`), the
+    # The protocol's training settings (`--train.steps=800 --train.predictor.hidden_dim=1024`), the
     # same dataclass lerobot-orbit-axes and the protocol code use.
     train: TrainSettings = field(default_factory=TrainSettings)
     # Delta in seconds and points per window; fps comes from the dataset.
@@ -99,10 +99,6 @@ class AblateConfig:
             raise ValueError("--seeds must name at least one seed.")
         if self.n_test < 32:
             raise ValueError(f"--n_test must be >= 32 (32-candidate action selection), got {self.n_test}.")
-
-
-def settings_of(cfg: AblateConfig) -> TrainSettings:
-    return cfg.train
 
 
 def montage_rows(
@@ -144,19 +140,6 @@ def montage_rows(
     return out, counts
 
 
-def encoder_fields(args: EncoderArgs) -> dict:
-    """The OrbitWMConfig fields that name the same encoder as `--encoder.*` (dtype included)."""
-    return {
-        "encoder": args.name,
-        "encoder_name_or_path": args.name_or_path,
-        "camera_key": args.camera_key,
-        "image_size": args.image_size,
-        "pooling": args.pooling,
-        "encoder_layer": args.layer,
-        "encoder_dtype": args.dtype or "float32",
-    }
-
-
 def export_checkpoints(
     cfg: AblateConfig, dataset, data: ProtocolData, run_: dict, settings
 ) -> dict[str, str]:
@@ -164,14 +147,15 @@ def export_checkpoints(
     seed = cfg.seeds[0]
     tr, _ = sample_split(data.pairs, seed, cfg.n_train, cfg.n_test)
     train = data.pairs.take(tr)
-    enc = encoder_fields(cfg.encoder)
     out = {}
     for name, predictor in run_["trained"][seed].items():
         if name == "orbit_mean":
             continue  # its training needs the teacher; it is an offline control, not a planner
         mode, lam = parse_model(name)
         path = Path(cfg.output_dir) / "checkpoints" / name
-        export_policy(predictor, dataset.meta, train, path, mode, lam, settings, enc, cfg.exclude_dims)
+        export_policy(
+            predictor, dataset.meta, train, path, mode, lam, settings, cfg.encoder, cfg.exclude_dims
+        )
         out[name] = str(path)
     return out
 
@@ -198,14 +182,14 @@ def run(cfg: AblateConfig) -> dict:
     cfg.validate()
     seed_everything(cfg.seeds[0])
     torch.set_grad_enabled(True)
-    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=reads_frames(cfg.encoder.name))
-    encoder = build_encoder(cfg.encoder, "cpu")
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=cfg.encoder.reads_frames)
+    encoder = make_encoder(cfg.encoder)
     with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
         cache, _ = encode_dataset(dataset, encoder, cfg.cache_dir, progress=bar.update)
     horizon = int(round(cfg.horizon_s * dataset.fps))
     offsets = window_indices(horizon, cfg.window_points)
     data = load_protocol_data(dataset, cache, horizon, offsets, cfg.hops, cfg.exclude_dims)
-    settings = settings_of(cfg)
+    settings = cfg.train
     start = time.perf_counter()
     total = len(cfg.models) * len(cfg.seeds)
     with tqdm(total=total, desc="headline grid", unit="model") as bar:

@@ -33,7 +33,6 @@ from lerobot_orbit.cli.encode import DatasetArgs
 from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
 from lerobot_orbit.latents.encode import encode_dataset
-from lerobot_orbit.latents.encoders import reads_frames
 from lerobot_orbit.report import tables as report
 
 log = logging.getLogger(__name__)
@@ -123,7 +122,7 @@ def run(cfg: AuditConfig) -> dict:
     if checkpoint_type(cfg.policy_path) == "tdmpc":
         return run_tdmpc(cfg)
     policy = load_orbit_policy(cfg.policy_path)
-    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=reads_frames(policy.config.encoder))
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=policy.config.encoder.reads_frames)
     if dataset.fps != policy.config.fps:
         raise ValueError(
             f"dataset fps {dataset.fps} != policy fps {policy.config.fps}: audit on data at the "
@@ -172,7 +171,7 @@ def run(cfg: AuditConfig) -> dict:
             "dataset": cfg.dataset.root or cfg.dataset.repo_id,
             "frames": dataset.num_frames,
             "episodes": dataset.num_episodes,
-            "encoder": policy.config.encoder,
+            "encoder": policy.config.encoder.name,
             "encoder_note": f"checkpoint {cfg.policy_path}",
             "n_train": "n/a (trained checkpoint)",
             "n_test": len(test),

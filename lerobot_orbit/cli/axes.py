@@ -30,12 +30,12 @@ from lerobot_orbit.audit.axes import (
 from lerobot_orbit.audit.experiments import load_protocol_data
 from lerobot_orbit.audit.protocol import TrainSettings, sample_split
 from lerobot_orbit.cli.common import parse, run_metadata, run_or_exit, seed_everything, setup_logging
-from lerobot_orbit.cli.encode import DatasetArgs, EncoderArgs, build_encoder
+from lerobot_orbit.cli.encode import DatasetArgs
 from lerobot_orbit.core.views import window_indices
 from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
 from lerobot_orbit.latents.encode import encode_dataset
-from lerobot_orbit.latents.encoders import reads_frames
+from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder, reads_frames
 from lerobot_orbit.report.tables import table
 
 log = logging.getLogger(__name__)
@@ -47,7 +47,7 @@ class AxesConfig:
     # A checkpoint to measure on every certified notation (optional).
     policy_path: Path | None = None
     # Without a checkpoint: the encoder and window of the protocol data.
-    encoder: EncoderArgs = field(default_factory=EncoderArgs)
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
     horizon_s: float = 4.0
     window_points: int = 16
     cache_dir: Path = Path("outputs/cache")
@@ -116,8 +116,8 @@ def run(cfg: AxesConfig) -> dict:
         from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
 
         policy = load_orbit_checkpoint(cfg.policy_path)
-    encoder = policy.encoder if policy is not None else build_encoder(cfg.encoder, "cpu")
-    encoder_name = policy.config.encoder if policy is not None else cfg.encoder.name
+    encoder = policy.encoder if policy is not None else make_encoder(cfg.encoder)
+    encoder_name = policy.config.encoder.name if policy is not None else cfg.encoder.name
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=reads_frames(encoder_name))
     with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
         cache, _ = encode_dataset(dataset, encoder, cfg.cache_dir, progress=bar.update)

@@ -18,7 +18,7 @@ from tqdm import tqdm
 from lerobot_orbit.cli.common import parse, run_or_exit, setup_logging
 from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.encode import encode_dataset
-from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder, reads_frames
+from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder
 
 
 @dataclass
@@ -29,24 +29,9 @@ class DatasetArgs:
 
 
 @dataclass
-class EncoderArgs:
-    # keypoints (PushT simulator state, CPU default) | aloha_state (ALOHA joints + cube) |
-    # ijepa | dinov2.
-    name: str = "keypoints"
-    # Hub id or local folder of the weights (ijepa: facebook/ijepa_vith14_1k).
-    name_or_path: str | None = None
-    camera_key: str = "observation.image"
-    image_size: int = 224
-    pooling: str = "mean_std"
-    layer: int = -4
-    # float16 on GPU as in the paper; float32 on CPU.
-    dtype: str | None = None
-
-
-@dataclass
 class EncodeConfig:
     dataset: DatasetArgs = field(default_factory=DatasetArgs)
-    encoder: EncoderArgs = field(default_factory=EncoderArgs)
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
     cache_dir: Path = Path("outputs/cache")
     batch_size: int = 64
     device: str = "cpu"
@@ -55,24 +40,9 @@ class EncodeConfig:
     cache_dtype: str = "float32"
 
 
-def build_encoder(args: EncoderArgs, device: str) -> FrozenEncoder:
-    if not reads_frames(args.name):
-        return make_encoder(args.name)
-    dtype = args.dtype or ("float16" if device.startswith("cuda") else "float32")
-    return make_encoder(
-        args.name,
-        camera_key=args.camera_key,
-        name_or_path=args.name_or_path,
-        image_size=args.image_size,
-        pooling=args.pooling,
-        layer=args.layer,
-        dtype=dtype,
-    ).to(device)
-
-
 def run(cfg: EncodeConfig) -> dict:
-    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=reads_frames(cfg.encoder.name))
-    encoder = build_encoder(cfg.encoder, cfg.device)
+    dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=cfg.encoder.reads_frames)
+    encoder = make_encoder(cfg.encoder, cfg.device)
     start = time.perf_counter()
     with tqdm(total=dataset.num_frames, desc=f"encode ({cfg.encoder.name})", unit="frame") as bar:
         cache, hit = encode_dataset(

@@ -30,7 +30,11 @@ MODES: tuple[str, ...] = ("teacher", "pooled", "repaired", "orbit_mean")
 TASKS: tuple[str, ...] = ("infonce", "mse")
 
 
-def info_nce(pred: Tensor, target: Tensor, temperature: float = 0.1) -> Tensor:
+# InfoNCE temperature, the paper's; the default of --orbit.temperature and --train.temperature.
+TEMPERATURE = 0.1
+
+
+def info_nce(pred: Tensor, target: Tensor, temperature: float = TEMPERATURE) -> Tensor:
     """InfoNCE of predictions (B, D) against targets (B, D), in-batch negatives, cosine logits."""
     logits = F.normalize(pred, dim=-1) @ F.normalize(target, dim=-1).T / temperature
     return F.cross_entropy(logits, torch.arange(pred.shape[0], device=pred.device))
@@ -39,7 +43,9 @@ def info_nce(pred: Tensor, target: Tensor, temperature: float = 0.1) -> Tensor:
 TaskLoss = str | Callable[[Tensor, Tensor], Tensor]
 
 
-def task_loss(pred: Tensor, target: Tensor, task: TaskLoss = "infonce", temperature: float = 0.1) -> Tensor:
+def task_loss(
+    pred: Tensor, target: Tensor, task: TaskLoss = "infonce", temperature: float = TEMPERATURE
+) -> Tensor:
     """Per-view task loss `l`: InfoNCE for direction targets, mean squared error for regression,
     or a model's own `task(pred, target)`."""
     if callable(task):
@@ -78,7 +84,7 @@ def orbit_consistency_loss(
     target: Tensor,
     lambda_: float,
     task: TaskLoss = "infonce",
-    temperature: float = 0.1,
+    temperature: float = TEMPERATURE,
     disagreement: str | None = None,
 ) -> tuple[Tensor, dict[str, float]]:
     """Eq. (repair) over per-view predictions (K, B, D) and one target (B, D).
@@ -114,7 +120,7 @@ def orbit_objective(
     mode: str,
     lambda_: float,
     task: TaskLoss = "infonce",
-    temperature: float = 0.1,
+    temperature: float = TEMPERATURE,
     teacher_predict: Callable[[str], Tensor] | None = None,
     disagreement: str | None = None,
 ) -> tuple[Tensor, dict[str, float]]:
@@ -201,7 +207,7 @@ class OrbitLoss(nn.Module):
         mode: str = "repaired",
         lambda_: float = 16.0,
         task: str = "infonce",
-        temperature: float = 0.1,
+        temperature: float = TEMPERATURE,
         teacher: nn.Module | None = None,
         disagreement: str | None = None,
     ) -> None:

@@ -1,1 +1,65 @@
-"""envs"""
+"""Environment adapters: what a planner needs to know about an environment, and nothing else.
+
+The generic policy and planner know no environment. An adapter supplies, by name
+(`--policy.planner.env=pusht`):
+- the action bounds candidates are clipped to;
+- the default fixed goal (for PushT the block's pose x, y, theta) and how to turn a goal into
+  goal observation frames the frozen encoder reads.
+Which latent dimensions the goal is scored on is the encoder's to say (`BLOCK_DIMS`).
+
+`register_env(EnvAdapter(...))` adds one; importing the simulator is deferred to the first goal.
+"""
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+from torch import Tensor
+
+# goal_frames(goal, state (B, S), camera_key) -> the goal's observation frames {key: (B, ...)}
+GoalFrames = Callable[[Sequence[float], Tensor, str], dict[str, Tensor]]
+
+
+@dataclass(frozen=True)
+class EnvAdapter:
+    name: str
+    action_low: float
+    action_high: float
+    default_goal: tuple[float, ...]
+    goal_frames: GoalFrames
+    doc: str = ""
+
+
+ENV_ADAPTERS: dict[str, EnvAdapter] = {}
+
+
+def register_env(adapter: EnvAdapter) -> EnvAdapter:
+    ENV_ADAPTERS[adapter.name] = adapter
+    return adapter
+
+
+def env_adapter(name: str) -> EnvAdapter:
+    if name not in ENV_ADAPTERS:
+        raise ValueError(
+            f"no environment adapter {name!r}; known: {sorted(ENV_ADAPTERS)} "
+            "(add one with lerobot_orbit.envs.register_env)."
+        )
+    return ENV_ADAPTERS[name]
+
+
+def _pusht_goal_frames(goal: Sequence[float], state: Tensor, camera_key: str) -> dict[str, Tensor]:
+    from lerobot_orbit.envs.pusht.sim import goal_frames
+
+    return goal_frames(goal, state, camera_key)
+
+
+register_env(
+    EnvAdapter(
+        name="pusht",
+        action_low=0.0,
+        action_high=512.0,
+        default_goal=(256.0, 256.0, math.pi / 4),
+        goal_frames=_pusht_goal_frames,
+        doc="gym-pusht: 512 x 512 px workspace; goal = the block's pose (x, y, theta), agent in a corner",
+    )
+)

@@ -16,6 +16,7 @@ Each encoder exposes `input_keys` (the batch keys it reads), `latent_dim`, `fing
 """
 
 import hashlib
+from dataclasses import dataclass
 from typing import Any
 
 import torch
@@ -31,6 +32,10 @@ STATE_ENCODERS: tuple[str, ...] = ("keypoints", "aloha_state")
 
 def reads_frames(name: str) -> bool:
     """Whether the encoder `name` decodes camera frames (its dataset's videos must be readable)."""
+    if not isinstance(name, str):
+        raise TypeError(
+            f"reads_frames takes an encoder name, got {type(name).__name__}; use cfg.reads_frames."
+        )
     return name not in STATE_ENCODERS
 
 
@@ -244,11 +249,60 @@ def load_backbone(kind: str, name_or_path: str, config: Any = None) -> nn.Module
         ) from e
 
 
-def make_encoder(name: str = "keypoints", **kwargs: Any) -> FrozenEncoder:
-    """Build a frozen encoder from the registry by name (see module docstring)."""
-    if name in STATE_ENCODERS:
-        allowed = {k: v for k, v in kwargs.items() if k in ("env_key", "state_key")}
-        return KeypointEncoder(**allowed) if name == "keypoints" else AlohaStateEncoder(**allowed)
-    if name in ("ijepa", "dinov2"):
-        return HFVisionEncoder(name, **kwargs)
-    raise ValueError(f"Unknown encoder {name!r}; expected one of {list(ENCODERS)}.")
+@dataclass
+class EncoderConfig:
+    """Which frozen encoder `E`, and how it reads frames.
+
+    The one encoder config of the project: the policy's `--policy.encoder.*` and the CLIs'
+    `--encoder.*` (lerobot-orbit-encode, -ablate, -axes) are this dataclass.
+    """
+
+    # keypoints (PushT simulator state, CPU default) | aloha_state (ALOHA joints + cube) |
+    # ijepa | dinov2.
+    name: str = "keypoints"
+    # Hub id or local folder of the weights (ijepa: facebook/ijepa_vith14_1k).
+    name_or_path: str | None = None
+    # The camera a vision encoder reads.
+    camera_key: str = "observation.image"
+    # Frames are resized to this square (224 in the paper).
+    image_size: int = 224
+    # mean_std (the paper's concat(mean, std) of patch tokens) | mean | cls.
+    pooling: str = "mean_std"
+    # Hidden layer the tokens are pooled from; -4 is the 4th-from-last block.
+    layer: int = -4
+    # float16 on GPU as in the paper, float32 on CPU; None picks by device.
+    dtype: str | None = None
+
+    def validate(self, flag: str = "--encoder") -> None:
+        if self.name not in ENCODERS:
+            raise ValueError(f"Unknown encoder {self.name!r} ({flag}.name); expected one of {list(ENCODERS)}.")
+        if self.pooling not in POOLINGS:
+            raise ValueError(f"Unknown {flag}.pooling={self.pooling!r}; expected one of {list(POOLINGS)}.")
+        if self.dtype not in (None, "float32", "float16", "bfloat16"):
+            raise ValueError(f"Unknown {flag}.dtype={self.dtype!r}; expected float32, float16 or bfloat16.")
+
+    @property
+    def reads_frames(self) -> bool:
+        return reads_frames(self.name)
+
+    def dtype_for(self, device: str) -> str:
+        return self.dtype or ("float16" if str(device).startswith("cuda") else "float32")
+
+
+def make_encoder(cfg: EncoderConfig | None = None, device: str = "cpu") -> FrozenEncoder:
+    """The frozen encoder `cfg` names (see the module docstring), on `device`."""
+    cfg = cfg or EncoderConfig()
+    cfg.validate()
+    if cfg.name == "keypoints":
+        return KeypointEncoder()
+    if cfg.name == "aloha_state":
+        return AlohaStateEncoder()
+    return HFVisionEncoder(
+        cfg.name,
+        camera_key=cfg.camera_key,
+        name_or_path=cfg.name_or_path,
+        image_size=cfg.image_size,
+        pooling=cfg.pooling,
+        layer=cfg.layer,
+        dtype=cfg.dtype_for(device),
+    ).to(device)

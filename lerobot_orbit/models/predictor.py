@@ -7,6 +7,7 @@ statistics, as a LeRobot normaliser would standardise whichever notation a datas
 """
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
@@ -39,6 +40,32 @@ def mlp(
 
 
 LATENT_SPACES = ("sphere", "standardised")
+# Adam learning rate of the predictor: the default of --policy.optimizer_lr and --train.lr.
+LR = 1e-3
+
+
+@dataclass
+class PredictorConfig:
+    """The predictor MLP's shape: the policy's `--policy.predictor.*` and the protocol's
+    `--train.predictor.*` are this dataclass."""
+
+    hidden_dim: int = 1024
+    # Linear layers of the MLP: 2 is in -> hidden -> out (the paper's "depth 2").
+    depth: int = 2
+    # relu | gelu | silu.
+    activation: str = "gelu"
+    # Dropout after each hidden layer in training (off in eval mode, so off when planning).
+    dropout: float = 0.0
+
+    def validate(self, flag: str = "--predictor") -> None:
+        if self.hidden_dim < 1 or self.depth < 1:
+            raise ValueError(f"{flag}.hidden_dim and {flag}.depth must be >= 1, got {self}.")
+        if self.activation not in ACTIVATIONS:
+            raise ValueError(
+                f"Unknown {flag}.activation={self.activation!r}; expected one of {list(ACTIVATIONS)}."
+            )
+        if not 0.0 <= self.dropout < 1.0:
+            raise ValueError(f"{flag}.dropout must be in [0, 1), got {self.dropout}.")
 
 
 class OrbitPredictor(nn.Module):

@@ -9,15 +9,15 @@ Windows are absolute targets internally; `notation` decides how they are written
 scores them, and the state used for that writing is the state at planning time.
 """
 
-import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
 from lerobot_orbit.core.views import check_view_names, from_view, to_view
+from lerobot_orbit.envs import env_adapter
 
 # predict(z (N, D), windows (N, T, A), view) -> (N, D)
 PredictFn = Callable[[Tensor, Tensor, str], Tensor]
@@ -45,14 +45,16 @@ class PlannerConfig:
     n_action_steps: int = 8
     # Knots of the smooth random sampler.
     smooth_knots: int = 4
-    # Action bounds (PushT: [0, 512] on both axes).
-    action_low: float = 0.0
-    action_high: float = 512.0
-    # Goal pose of the PushT block (x, y, theta) for the fixed-goal protocol.
-    goal_pose: list[float] = field(default_factory=lambda: [256.0, 256.0, math.pi / 4])
-    # Latent dimensions the goal is scored on (None = all). For the keypoint encoder the
-    # fixed-goal protocol scores the block's 16 keypoint coordinates only: the goal pose says
-    # nothing about where the agent should be.
+    # The environment adapter (lerobot_orbit.envs) that supplies the action bounds and the
+    # fixed goal; the fields below left unset take its values.
+    env: str = "pusht"
+    # Action bounds (pusht: [0, 512] on both axes).
+    action_low: float | None = None
+    action_high: float | None = None
+    # The fixed goal (pusht: the block's pose x, y, theta = 256, 256, pi/4).
+    goal_pose: list[float] | None = None
+    # Latent dimensions the goal is scored on (None = all, or the encoder's BLOCK_DIMS for a
+    # fixed goal: a goal pose says nothing about where the agent should be).
     goal_dims: list[int] | None = None
     seed: int = 0
 
@@ -83,6 +85,10 @@ class PlannerConfig:
     retrieve: int = 0
 
     def __post_init__(self) -> None:
+        env = env_adapter(self.env)
+        self.action_low = env.action_low if self.action_low is None else self.action_low
+        self.action_high = env.action_high if self.action_high is None else self.action_high
+        self.goal_pose = list(env.default_goal) if self.goal_pose is None else self.goal_pose
         check_view_names([self.notation], flag="--policy.planner.notation")
         if self.mode not in MODES:
             raise ValueError(f"Unknown planner mode {self.mode!r}; expected one of {list(MODES)}.")

@@ -21,7 +21,6 @@ import torch
 
 from lerobot_orbit.audit.metrics import bootstrap_ci
 from lerobot_orbit.envs.pusht.sim import agent_xy, block_pose, keypoints, reset_request
-from lerobot_orbit.latents.encoders import reads_frames
 
 SUCCESS_XY_PX = 20.0
 SUCCESS_ANGLE = math.pi / 9
@@ -43,7 +42,7 @@ class PlannerAgent:
 
     def __init__(self, policy, notation: str):
         self.policy, self.notation = policy, notation
-        self.camera_key = policy.config.camera_key if reads_frames(policy.config.encoder) else None
+        self.camera_key = policy.config.encoder.camera_key if policy.config.encoder.reads_frames else None
         self.decision_ms: list[float] = []
 
     def reset(self, goal_frames: dict[str, torch.Tensor] | None, goal_steps: int = 0) -> None:

@@ -115,7 +115,9 @@ class ScriptedPusher:
         return np.clip(action, 10, WORKSPACE - 10).astype(np.float32)
 
 
-def goal_frames(goal_pose, state: torch.Tensor, config) -> dict[str, torch.Tensor]:
+def goal_frames(
+    goal_pose, state: torch.Tensor, camera_key: str = "observation.image"
+) -> dict[str, torch.Tensor]:
     """Goal observation frames for a batch: the block at `goal_pose`, the agent in a corner.
 
     Built by setting the simulator to that state and reading what the encoder reads: keypoints
@@ -125,14 +127,14 @@ def goal_frames(goal_pose, state: torch.Tensor, config) -> dict[str, torch.Tenso
     out: dict[str, list] = {
         "observation.environment_state": [],
         "observation.state": [],
-        config.camera_key: [],
+        camera_key: [],
     }
     request = reset_request([*GOAL_AGENT_XY, *goal_pose])  # agent in a corner, clear of the block
     for _ in range(state.reshape(-1, state.shape[-1]).shape[0]):
         obs, _ = env.reset(seed=0, options={"reset_to_state": request})
         out["observation.environment_state"].append(torch.from_numpy(keypoints(env)))
         out["observation.state"].append(torch.from_numpy(agent_xy(env)))
-        out[config.camera_key].append(torch.from_numpy(obs["pixels"]).permute(2, 0, 1).float() / 255.0)
+        out[camera_key].append(torch.from_numpy(obs["pixels"]).permute(2, 0, 1).float() / 255.0)
     env.close()
     return {k: torch.stack(v) for k, v in out.items()}
 

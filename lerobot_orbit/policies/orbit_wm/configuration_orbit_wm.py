@@ -7,11 +7,13 @@ from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
 
 from lerobot_orbit.core.errors import OrbitInputError
-from lerobot_orbit.core.loss import TASKS, check_mode
+from lerobot_orbit.core.loss import TASKS, TEMPERATURE, check_mode
 from lerobot_orbit.core.views import check_view_names, window_indices
-from lerobot_orbit.latents.encoders import ENCODERS, POOLINGS, reads_frames
-from lerobot_orbit.models.predictor import LATENT_SPACES
+from lerobot_orbit.latents.encoders import EncoderConfig
+from lerobot_orbit.models.predictor import LATENT_SPACES, LR, PredictorConfig
 from lerobot_orbit.planning.planner import PlannerConfig
+
+REL_ANCHORS: tuple[str, ...] = ("start", "step")
 
 
 @dataclass
@@ -36,9 +38,13 @@ class OrbitConfig:
     exclude_dims: list[int] = field(default_factory=list)
     # State index for each action dimension when the widths or orders differ.
     action_to_state: list[int] | None = None
+    # Which state `rel` is written against. start: every action of a horizon against the state
+    # at its start (the paper's; the only one orbit_wm reads). step: each action against the
+    # state at its own step (TD-MPC only: its latent rollout reads one action per step).
+    rel_anchor: str = "start"
     # Task loss: infonce (latent targets) or mse.
     task: str = "infonce"
-    temperature: float = 0.1
+    temperature: float = TEMPERATURE
     # Trained teacher checkpoint, needed by mode `orbit_mean`.
     teacher_path: str | None = None
 
@@ -50,6 +56,10 @@ class OrbitConfig:
             raise ValueError(f"Unknown --orbit.task={self.task!r}; expected one of {list(TASKS)}.")
         if self.mode == "orbit_mean" and not self.teacher_path:
             raise ValueError("--orbit.mode=orbit_mean needs --orbit.teacher_path=<teacher checkpoint>.")
+        if self.rel_anchor not in REL_ANCHORS:
+            raise ValueError(
+                f"Unknown --orbit.rel_anchor={self.rel_anchor!r}; expected one of {list(REL_ANCHORS)}."
+            )
         if self.temperature <= 0:
             raise ValueError(f"--orbit.temperature must be > 0, got {self.temperature=}.")
 
@@ -66,14 +76,8 @@ class OrbitWMConfig(PreTrainedConfig):
     # Orbit.
     orbit: OrbitConfig = field(default_factory=OrbitConfig)
 
-    # Encoder.
-    encoder: str = "keypoints"
-    encoder_name_or_path: str | None = None
-    camera_key: str = "observation.image"
-    image_size: int = 224
-    pooling: str = "mean_std"
-    encoder_layer: int = -4
-    encoder_dtype: str = "float32"
+    # Frozen encoder (`--policy.encoder.name=ijepa --policy.encoder.camera_key=...`).
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
     # Folder of a latent cache built by lerobot-orbit-encode; latents are then read, not computed.
     latent_cache: str | None = None
 
@@ -82,13 +86,8 @@ class OrbitWMConfig(PreTrainedConfig):
     horizon_s: float = 4.0
     window_points: int = 16
 
-    # Predictor.
-    hidden_dim: int = 1024
-    # Linear layers of the MLP: 2 is in -> hidden -> out (the paper's "depth 2").
-    depth: int = 2
-    activation: str = "gelu"
-    # Dropout after each hidden layer in training (off when planning, in eval mode).
-    dropout: float = 0.0
+    # Predictor MLP (`--policy.predictor.hidden_dim=512 --policy.predictor.depth=3`).
+    predictor: PredictorConfig = field(default_factory=PredictorConfig)
     # Predictors trained side by side from their own initialisation (a deep ensemble); the
     # control planner penalises their disagreement (planner.ensemble_std). 1 = one predictor.
     ensemble: int = 1
@@ -108,7 +107,7 @@ class OrbitWMConfig(PreTrainedConfig):
     planner: PlannerConfig = field(default_factory=PlannerConfig)
 
     # Optimizer.
-    optimizer_lr: float = 1e-3
+    optimizer_lr: float = LR
     optimizer_weight_decay: float = 0.0
     grad_clip_norm: float = 10.0
 
@@ -127,10 +126,13 @@ class OrbitWMConfig(PreTrainedConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         self.orbit.validate()
-        if self.encoder not in ENCODERS:
-            raise ValueError(f"Unknown --policy.encoder={self.encoder!r}; expected one of {list(ENCODERS)}.")
-        if self.pooling not in POOLINGS:
-            raise ValueError(f"Unknown --policy.pooling={self.pooling!r}; expected one of {list(POOLINGS)}.")
+        if self.orbit.rel_anchor != "start":
+            raise ValueError(
+                "orbit_wm reads one window per horizon, written against the state at its start: "
+                f"--orbit.rel_anchor={self.orbit.rel_anchor!r} is for TD-MPC (--policy.type=tdmpc)."
+            )
+        self.encoder.validate("--policy.encoder")
+        self.predictor.validate("--policy.predictor")
         if self.latent_space not in LATENT_SPACES:
             raise ValueError(
                 f"Unknown --policy.latent_space={self.latent_space!r}; expected one of {list(LATENT_SPACES)}."
@@ -139,8 +141,6 @@ class OrbitWMConfig(PreTrainedConfig):
             raise ValueError(f"--policy.hops must be >= 1, got {self.hops=}.")
         if self.ensemble < 1:
             raise ValueError(f"--policy.ensemble must be >= 1, got {self.ensemble=}.")
-        if not 0.0 <= self.dropout < 1.0:
-            raise ValueError(f"--policy.dropout must be in [0, 1), got {self.dropout=}.")
         if self.velocity and self.latent_space != "standardised":
             raise ValueError("--policy.velocity=true needs --policy.latent_space=standardised.")
         if self.fps <= 0 or self.horizon_s <= 0:
@@ -159,7 +159,7 @@ class OrbitWMConfig(PreTrainedConfig):
     @property
     def reads_frames(self) -> bool:
         """Whether training decodes camera frames: not for the state encoder or a built latent cache."""
-        if not reads_frames(self.encoder):
+        if not self.encoder.reads_frames:
             return False
         return not (self.latent_cache and (Path(self.latent_cache) / "meta.json").is_file())
 
@@ -201,13 +201,43 @@ class OrbitWMConfig(PreTrainedConfig):
                 "orbit_wm needs 'observation.state' to write actions relative to the state; the dataset "
                 f"features are {sorted(self.input_features)}."
             )
-        if not reads_frames(self.encoder) and self.env_state_feature is None:
+        if not self.encoder.reads_frames and self.env_state_feature is None:
             raise OrbitInputError(
-                f"encoder {self.encoder!r} needs 'observation.environment_state'; pick a vision encoder "
-                "(--policy.encoder=ijepa) for datasets without it."
+                f"encoder {self.encoder.name!r} needs 'observation.environment_state'; pick a vision encoder "
+                "(--policy.encoder.name=ijepa) for datasets without it."
             )
-        if reads_frames(self.encoder) and self.camera_key not in self.image_features:
+        if self.encoder.reads_frames and self.encoder.camera_key not in self.image_features:
             raise OrbitInputError(
-                f"camera {self.camera_key!r} is not an image feature of the dataset "
-                f"({sorted(self.image_features)}); pass --policy.camera_key."
+                f"camera {self.encoder.camera_key!r} is not an image feature of the dataset "
+                f"({sorted(self.image_features)}); pass --policy.encoder.camera_key."
             )
+
+
+# Flat fields of config.json files written before the encoder and predictor groups existed, and
+# where each lives now. `load_orbit_checkpoint` reads such files as they are; for stock LeRobot
+# CLIs (`--policy.path=`) rewrite them once: `python -m lerobot_orbit.policies.orbit_wm.migrate PATH`.
+LEGACY_FIELDS: dict[str, tuple[str, str]] = {
+    "encoder_name_or_path": ("encoder", "name_or_path"),
+    "camera_key": ("encoder", "camera_key"),
+    "image_size": ("encoder", "image_size"),
+    "pooling": ("encoder", "pooling"),
+    "encoder_layer": ("encoder", "layer"),
+    "encoder_dtype": ("encoder", "dtype"),
+    "hidden_dim": ("predictor", "hidden_dim"),
+    "depth": ("predictor", "depth"),
+    "activation": ("predictor", "activation"),
+    "dropout": ("predictor", "dropout"),
+}
+
+
+def migrate_legacy(raw: dict) -> dict:
+    """An orbit_wm config dict with any flat legacy field moved into its group (a copy)."""
+    if not isinstance(raw, dict):
+        return raw
+    out = dict(raw)
+    if isinstance(out.get("encoder"), str):
+        out["encoder"] = {"name": out["encoder"]}
+    for old, (group, new) in LEGACY_FIELDS.items():
+        if old in out:
+            out[group] = {**(out.get(group) or {}), new: out.pop(old)}
+    return out

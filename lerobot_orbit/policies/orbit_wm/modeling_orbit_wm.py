@@ -17,7 +17,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor, nn
@@ -25,28 +24,15 @@ from torch import Tensor, nn
 from lerobot_orbit.core.loss import orbit_objective
 from lerobot_orbit.core.processor import first_frame_state
 from lerobot_orbit.core.views import VIEWS, anchor_state, from_view, to_view, view_key
+from lerobot_orbit.envs import env_adapter
 from lerobot_orbit.latents.cache import load_cache
-from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder, reads_frames
+from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
 from lerobot_orbit.models.predictor import OrbitPredictor
 from lerobot_orbit.planning.control import plan_control, shift_plan
 from lerobot_orbit.planning.planner import plan, window_to_steps
-from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
+from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig, migrate_legacy
 
 log = logging.getLogger(__name__)
-
-
-def build_encoder(config: OrbitWMConfig) -> FrozenEncoder:
-    if not reads_frames(config.encoder):
-        return make_encoder(config.encoder, env_key=OBS_ENV_STATE, state_key=OBS_STATE)
-    return make_encoder(
-        config.encoder,
-        camera_key=config.camera_key,
-        name_or_path=config.encoder_name_or_path,
-        image_size=config.image_size,
-        pooling=config.pooling,
-        layer=config.encoder_layer,
-        dtype=config.encoder_dtype,
-    )
 
 
 def model_views(config: OrbitWMConfig) -> list[str]:
@@ -75,6 +61,21 @@ REEXPORT = (
 )
 
 
+def decode_config(raw: dict) -> OrbitWMConfig:
+    """An orbit_wm `config.json` dict as an `OrbitWMConfig`, as LeRobot decodes it (draccus), with
+    flat fields of older checkpoints moved into their groups first (`migrate_legacy`)."""
+    import tempfile
+
+    import draccus
+
+    body = {k: v for k, v in migrate_legacy(raw).items() if k != "type"}
+    with tempfile.TemporaryDirectory() as tmp:
+        file = Path(tmp) / "config.json"
+        file.write_text(json.dumps(body))
+        with draccus.config_type("json"):
+            return draccus.parse(OrbitWMConfig, str(file), args=[])
+
+
 def load_orbit_checkpoint(path: str | Path, flag: str = "--policy_path") -> "OrbitWMPolicy":
     """Load an orbit_wm checkpoint folder in eval mode, or fail with one message naming the file.
 
@@ -101,7 +102,7 @@ def load_orbit_checkpoint(path: str | Path, flag: str = "--policy_path") -> "Orb
             "(train one with lerobot-orbit-train)."
         )
     try:
-        config = PreTrainedConfig.from_pretrained(str(path))
+        config = decode_config(raw)
     except (draccus.utils.DecodingError, draccus.utils.ParsingError, TypeError, ValueError, KeyError) as e:
         raise DamagedInputError(
             config_file, f"does not decode as an orbit_wm config ({first_line(e)})", REEXPORT
@@ -137,7 +138,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         # The frozen encoder is kept outside the module tree so checkpoints hold only the predictor.
-        self._encoder = [encoder or build_encoder(config)]
+        self._encoder = [encoder or make_encoder(config.encoder, config.device or "cpu")]
         self.cache = self.open_cache(config.latent_cache)
         if self.cache is not None and dataset_meta is not None:
             self.check_cache(dataset_meta)
@@ -149,14 +150,14 @@ class OrbitWMPolicy(PreTrainedPolicy):
                 self.action_dim,
                 config.window_points,
                 model_views(config),
-                config.hidden_dim,
-                config.depth,
-                config.activation,
+                config.predictor.hidden_dim,
+                config.predictor.depth,
+                config.predictor.activation,
                 space=config.latent_space,
                 extra_dim=self.encoder.latent_dim if config.velocity else 0,
                 predict_extra=config.velocity,
                 view_token=config.view_token,
-                dropout=config.dropout,
+                dropout=config.predictor.dropout,
             )
 
         self.predictor = new_predictor()
@@ -335,7 +336,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
         """Mean and std (D,) of the raw latents over the training data."""
         if self.cache is not None:
             return self.cache.mean, self.cache.std
-        if not reads_frames(self.config.encoder):  # affine encoder: mean and std map through exactly
+        if not self.config.encoder.reads_frames:  # affine encoder: mean and std map through exactly
             frames = {k: torch.as_tensor(stats[k]["mean"]).float()[None] for k in self.encoder.input_keys}
             std = torch.cat([torch.as_tensor(stats[k]["std"]).float() for k in self.encoder.input_keys])
             return self.encoder(frames)[0], std / self.encoder.SCALE
@@ -490,18 +491,18 @@ class OrbitWMPolicy(PreTrainedPolicy):
         self.goal_latent = torch.zeros(0) if goal_frames is None else self.encode(goal_frames)[0]
 
     def goal_for(self, batch: dict[str, Tensor]) -> Tensor:
-        """The goal latent: the one given to `set_goal`, else PushT's fixed goal pose (built once
-        per episode in the simulator, with the agent where it is at the first decision)."""
+        """The goal latent: the one given to `set_goal`, else the environment adapter's fixed goal
+        (`planner.env`, `planner.goal_pose`; PushT: the block's pose), built once per episode in
+        the simulator with the agent where it is at the first decision."""
         n = batch[OBS_STATE].shape[0]
         if self.goal_latent.numel():
             return self.goal_latent.expand(n, -1)
         if self._fixed_goal is None or self._fixed_goal.shape[0] != n:
-            from lerobot_orbit.envs.pusht.sim import (
-                goal_frames,  # the simulator is needed only for this default
-            )
-
-            frames = goal_frames(
-                self.config.planner.goal_pose, first_frame_state(batch[OBS_STATE]).cpu(), self.config
+            planner = self.config.planner
+            frames = env_adapter(planner.env).goal_frames(
+                planner.goal_pose,
+                first_frame_state(batch[OBS_STATE]).cpu(),
+                self.config.encoder.camera_key,
             )
             self._fixed_goal = self.encode(
                 {k: v.to(self.predictor.latent_mean.device) for k, v in frames.items()}

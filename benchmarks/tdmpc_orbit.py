@@ -1,12 +1,12 @@
-"""LeRobot's TD-MPC, stock vs trained through the orbit adapter (lambda 0 and 16), 3 seeds.
+"""LeRobot's TD-MPC, stock vs trained through the orbit adapter (lambda 0, 1 and 16), 3 seeds.
 
     python benchmarks/tdmpc_orbit.py --out outputs/bench_tdmpc            # ~60 min on 2 CPU cores
 
 Steps (each skipped when its output exists, so an interrupted run resumes):
 1. a state-only PushT dataset from the project's collector (3,000 episodes, seed 1, wander 0.3);
-2. per seed, three TD-MPCs with `configs/train_tdmpc_pusht.yaml` through `lerobot-orbit-train`:
-   `stock` (no orbit flag: TD-MPC's own loss), `pooled` (abs + rel, lambda 0), `repaired`
-   (abs + rel, lambda 16);
+2. per seed, four TD-MPCs with `configs/train_tdmpc_pusht.yaml` through `lerobot-orbit-train`:
+   `stock` (no orbit flag: TD-MPC's own loss), `pooled` (abs + rel, lambda 0), `lambda_1` and
+   `repaired` (abs + rel, lambda 1 and 16);
 3. the TD-MPC audit of each on held-out episodes (per-hop agreement mean/worst, retrieval of the
    true next latent per view, TD-MPC's consistency loss per view), make/break against `stock`;
 4. closed loop in gym-pusht (LeRobot's fixed-goal task: coverage reward, success = coverage >
@@ -32,6 +32,7 @@ BIN = Path(sys.executable).parent
 VARIANTS = {
     "stock": [],
     "pooled": ["--orbit.mode=pooled", "--orbit.lambda=0"],
+    "lambda_1": ["--orbit.lambda=1"],
     "repaired": ["--orbit.lambda=16"],
 }
 

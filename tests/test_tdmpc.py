@@ -16,7 +16,7 @@ from lerobot.policies.tdmpc.modeling_tdmpc import TDMPCPolicy
 from lerobot.utils.feature_utils import dataset_to_policy_features
 
 from lerobot_orbit.datasets.windows import ColumnWindowDataset
-from lerobot_orbit.models.tdmpc import SIDECAR, attach, window_view_statistics
+from lerobot_orbit.models.tdmpc import SIDECAR, VIEW_BAND, attach, window_view_statistics
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig
 
 TINY = {"latent_dim": 16, "mlp_dim": 64, "state_encoder_hidden_dim": 64, "q_ensemble_size": 2}
@@ -89,6 +89,9 @@ def test_abs_view_is_what_stock_reads_and_rel_executes_back(state_dataset):
     assert torch.equal(world.view_actions(batch, "abs"), batch["action"])
     rel = world.view_actions(batch, "rel")
     assert not torch.allclose(rel, batch["action"], atol=1e-2)  # another writing of the same actions
+    # rel has the moments of abs, in its own input band VIEW_BAND above abs's range
+    assert abs(float(rel.mean() - batch["action"].mean()) - VIEW_BAND) < 0.5
+    assert float(rel.min()) > float(batch["action"].max())
     raw_abs = world.action_scale.raw(batch["action"][:, 0])
     executed = world.execute(rel[:, 0], world.raw_state(batch), "rel")
     torch.testing.assert_close(executed, raw_abs, atol=1e-3, rtol=0)
@@ -96,6 +99,20 @@ def test_abs_view_is_what_stock_reads_and_rel_executes_back(state_dataset):
     _, info = TDMPCPolicy.forward(policy, dict(batch))
     own = world.task_loss(world.predict(batch, "abs"), world.target(batch), batch)
     assert abs(float(own.detach()) - info["consistency_loss"]) < 1e-6
+
+
+def test_rel_anchor_step_writes_each_action_against_its_own_state(state_dataset):
+    _, batches, world = make(state_dataset, OrbitConfig(lambda_=16.0, rel_anchor="step"))
+    batch = batches[0]
+    h = batch["action"].shape[1]
+    raw_abs = world.action_scale.raw(batch["action"])
+    state = world.step_states(batch, h)
+    moved = world.from_model_input(world.view_actions(batch, "rel"), "rel")  # raw rel actions
+    torch.testing.assert_close(moved, raw_abs - state[..., :2], atol=1e-3, rtol=0)
+    with pytest.raises(ValueError, match="rel_anchor='step' is for TD-MPC"):
+        from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
+
+        OrbitWMConfig(device="cpu", orbit=OrbitConfig(rel_anchor="step"))
 
 
 def test_lambda_16_brings_the_rollouts_together(state_dataset):
@@ -132,6 +149,7 @@ def test_cli_checkpoint_is_a_plain_tdmpc(state_dataset, tmp_path, monkeypatch):
     assert json.loads((ckpt / "config.json").read_text())["type"] == "tdmpc"
     sidecar = json.loads((ckpt / SIDECAR).read_text())
     assert sidecar["orbit"]["lambda_"] == 16.0 and set(sidecar["view_mean"]) >= {"abs", "rel"}
+    assert sidecar["view_band"] == VIEW_BAND
     loaded = TDMPCPolicy.from_pretrained(str(ckpt)).eval()
     assert set(loaded.state_dict()) == set(TDMPCPolicy(loaded.config).state_dict())
     pre, _ = make_pre_post_processors(loaded.config, pretrained_path=str(ckpt))

@@ -8,7 +8,8 @@ valid), per hop h = 1..H:
   near 1 whatever the actions did;
 - `retrieval`: rank of the true next latent (the target encoder's latent of the observation
   reached, among the pool's) by distance to each view's rollout, and its R@1;
-- `consistency`: TD-MPC's own consistency loss per view.
+- `consistency`: TD-MPC's own consistency loss per view, and its undiscounted squared error per
+  hop.
 The make/break verdict against a reference (the stock-trained TD-MPC) uses, per window, the
 negative rank averaged over the views as the metric and 1 - cos between the views (averaged over
 hops) as the dispersion, as for orbit_wm.
@@ -24,11 +25,14 @@ from lerobot_orbit.audit.protocol import split_episodes
 from lerobot_orbit.core.errors import OrbitInputError
 
 
-def load_tdmpc(path: Path, dataset, flag: str = "--policy_path"):
+def load_tdmpc(path: Path, dataset, flag: str = "--policy_path", rel_anchor: str | None = None):
     """(stock TDMPCPolicy in eval mode, its preprocessor, its TDMPCWorldModel) from a checkpoint.
 
     The view statistics come from `orbit_tdmpc.json` when the checkpoint was trained through the
-    adapter, else from the dataset's windows (a stock checkpoint), with views abs and rel.
+    adapter, else from the dataset's windows (a stock checkpoint), with views abs and rel written
+    against `rel_anchor` (default: the start of the horizon) and fed on abs's input range (no
+    band). An adapter-trained checkpoint keeps its own anchor and band; asking it for another
+    anchor is an error.
     """
     from lerobot.policies.factory import make_pre_post_processors
     from lerobot.policies.tdmpc.modeling_tdmpc import TDMPCPolicy
@@ -45,11 +49,17 @@ def load_tdmpc(path: Path, dataset, flag: str = "--policy_path"):
     saved = read_sidecar(path)
     if saved is not None:
         orbit = OrbitConfig(**saved["orbit"])
-        means, stds = saved["view_mean"], saved["view_std"]
+        means, stds, band = saved["view_mean"], saved["view_std"], saved.get("view_band", 0.0)
+        if rel_anchor is not None and orbit.rel_anchor != rel_anchor:
+            raise OrbitInputError(
+                f"{flag}={path} was trained with rel written against --orbit.rel_anchor={orbit.rel_anchor}, "
+                f"the audited model with {rel_anchor}: compare checkpoints of the same rel notation."
+            )
     else:
-        orbit = OrbitConfig(mode="teacher", views=["abs", "rel"])
+        orbit = OrbitConfig(mode="teacher", views=["abs", "rel"], rel_anchor=rel_anchor or "start")
         means, stds = window_view_statistics(dataset.root, dataset.repo_id, policy.config.horizon, orbit)
-    world = TDMPCWorldModel(policy, orbit, dataset.meta.stats, means, stds)
+        band = 0.0  # a stock model is fed rel on the range it was trained on
+    world = TDMPCWorldModel(policy, orbit, dataset.meta.stats, means, stds, band)
     return policy, pre, post, world
 
 
@@ -101,6 +111,7 @@ def rollout_metrics(world, batch: dict, views: list[str]) -> tuple[dict, dict]:
         out[f"rank_{v}"] = ranks[v_i].mean(0).tolist()
         out[f"r1_{v}"] = (ranks[v_i] == 1).float().mean(0).tolist()
         out[f"consistency_{v}"] = float(world.task_loss(rollouts[v_i], target, batch))
+        out[f"consistency_{v}_per_hop"] = (rollouts[v_i] - target).pow(2).mean(-1).mean(0).tolist()
     # make_break_table takes the rank (lower is better) and the dispersion, per window.
     samples = {"rank": ranks.mean((0, 2)).numpy(), "dispersion": (1 - cos).mean((0, 2)).numpy()}
     return out, samples
@@ -119,9 +130,12 @@ def audit_tdmpc(
     batch = pre(window_pool(dataset, policy, n, seed, episodes))
     views = ["abs", "rel"]
     metrics, samples = rollout_metrics(world, batch, views)
-    results = {"model": metrics, "orbit": {"mode": world.orbit.mode, "lambda": world.orbit.lambda_}}
+    orbit = {"mode": world.orbit.mode, "lambda": world.orbit.lambda_, "rel_anchor": world.orbit.rel_anchor}
+    results = {"model": metrics, "orbit": orbit}
     if reference_path is not None:
-        ref_policy, ref_pre, _, ref_world = load_tdmpc(reference_path, dataset, "--reference_path")
+        ref_policy, ref_pre, _, ref_world = load_tdmpc(
+            reference_path, dataset, "--reference_path", rel_anchor=world.orbit.rel_anchor
+        )
         ref_batch = ref_pre(window_pool(dataset, ref_policy, n, seed, episodes))
         ref_metrics, ref_samples = rollout_metrics(ref_world, ref_batch, views)
         results["reference"] = ref_metrics

@@ -199,18 +199,19 @@ def install_tdmpc_orbit() -> None:
     def make_policy(cfg, ds_meta=None, **kwargs):
         from lerobot.policies.tdmpc.configuration_tdmpc import TDMPCConfig
 
-        from lerobot_orbit.models.tdmpc import attach, read_sidecar, window_view_statistics
+        from lerobot_orbit.models.tdmpc import VIEW_BAND, attach, read_sidecar, window_view_statistics
 
         policy = original(cfg=cfg, ds_meta=ds_meta, **kwargs)
         if not TDMPC_ORBIT or not isinstance(cfg, TDMPCConfig):
             return policy
         orbit = TDMPC_ORBIT[0]
         saved = read_sidecar(cfg.pretrained_path) if cfg.pretrained_path else None
-        if saved is not None:  # resuming: the statistics the run started with
-            means, stds = saved["view_mean"], saved["view_std"]
+        band = VIEW_BAND
+        if saved is not None:  # resuming: the statistics and input bands the run started with
+            means, stds, band = saved["view_mean"], saved["view_std"], saved.get("view_band", 0.0)
         else:
             means, stds = window_view_statistics(ds_meta.root, ds_meta.repo_id, cfg.horizon, orbit)
-        attach(policy, orbit, ds_meta.stats, means, stds)
+        attach(policy, orbit, ds_meta.stats, means, stds, band)
         logging.getLogger(__name__).info(
             "TD-MPC trains with Eq. (repair): views %s, mode %s, lambda %s",
             orbit.views,

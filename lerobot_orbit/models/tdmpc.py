@@ -20,7 +20,13 @@ the view statistics are written beside it in `orbit_tdmpc.json`.
 
 Each non-`abs` view is moved to the `abs` window's per-dimension mean and spread (measured on
 the dataset's horizon windows by `view_statistics`, the function orbit_wm and the protocol use),
-then normalised by TD-MPC's own action normaliser; `abs` is exactly what stock TD-MPC reads.
+normalised by TD-MPC's own action normaliser, then shifted into a band of its own: view k of
+`--orbit.views` (abs is k = 0) is offset by `view_band * k` (VIEW_BAND = 3, so rel lies around
+[2, 4] beside abs's [-1, 1]). The dynamics then sees which notation it reads without a wider
+input, so the checkpoint keeps stock TD-MPC's shapes. `abs` is exactly what stock TD-MPC reads.
+Why the band: with the views moved onto the same range, one input `a` meant two different
+actions (an absolute target, or a delta from the state) and pooled training paid for it on
+`abs` (README, TD-MPC section).
 """
 
 import json
@@ -42,6 +48,8 @@ from lerobot_orbit.core.views import from_view, to_view
 from lerobot_orbit.models.predictor import view_statistics
 
 SIDECAR = "orbit_tdmpc.json"
+# Offset between the views' input bands in TD-MPC's normalised action space (abs: [-1, 1]).
+VIEW_BAND = 3.0
 
 
 class FeatureScale:
@@ -80,10 +88,20 @@ class TDMPCWorldModel:
         orbit: the `OrbitConfig` (views, exclude_dims, action_to_state, ...).
         dataset_stats: the dataset's per-feature statistics (what TD-MPC's normaliser uses).
         view_mean, view_std: per-view raw window statistics {view: (A,)}.
+        view_band: offset between the views' input bands (0: every view on abs's range, as
+            checkpoints trained before the band read rel).
     """
 
-    def __init__(self, policy, orbit, dataset_stats: dict, view_mean: dict, view_std: dict):
-        self.policy, self.orbit = policy, orbit
+    def __init__(
+        self,
+        policy,
+        orbit,
+        dataset_stats: dict,
+        view_mean: dict,
+        view_std: dict,
+        view_band: float = VIEW_BAND,
+    ):
+        self.policy, self.orbit, self.view_band = policy, orbit, float(view_band)
         norm = policy.config.normalization_mapping
         self.action_scale = FeatureScale(NormalizationMode(norm["ACTION"]), dataset_stats[ACTION])
         self.state_scale = FeatureScale(NormalizationMode(norm["STATE"]), dataset_stats[OBS_STATE])
@@ -94,6 +112,13 @@ class TDMPCWorldModel:
             raise OrbitInputError(f"no view statistics for {missing}; they cover {list(self.view_mean)}.")
 
     # Actions -----------------------------------------------------------------------------------
+    def band(self, view: str) -> float:
+        """The input offset of `view`: view_band x its index in `--orbit.views` (abs: 0)."""
+        if view == "abs":
+            return 0.0
+        others = [v for v in self.orbit.views if v != "abs"]
+        return self.view_band * (others.index(view) + 1 if view in others else len(others) + 1)
+
     def view_kwargs(self) -> dict:
         return {"exclude_dims": self.orbit.exclude_dims, "action_to_state": self.orbit.action_to_state}
 
@@ -102,19 +127,23 @@ class TDMPCWorldModel:
         state = batch[OBS_STATE]
         return self.state_scale.raw(state[:, 0] if state.ndim == 3 else state)
 
+    def step_states(self, batch: dict, steps: int) -> Tensor:
+        """The state at each of the horizon's first `steps` steps (B, steps, S), in the dataset's units."""
+        return self.state_scale.raw(batch[OBS_STATE][:, :steps])
+
     def to_model_input(self, raw_v: Tensor, view: str) -> Tensor:
         """Raw actions written in `view` -> what TD-MPC's dynamics reads for that view."""
         if view == "abs":
             return self.action_scale.normalise(raw_v)
         mean_a, std_a = self.view_mean["abs"].to(raw_v), self.view_std["abs"].to(raw_v)
         moved = (raw_v - self.view_mean[view].to(raw_v)) / self.view_std[view].to(raw_v) * std_a + mean_a
-        return self.action_scale.normalise(moved)
+        return self.action_scale.normalise(moved) + self.band(view)
 
     def from_model_input(self, x: Tensor, view: str) -> Tensor:
         """Inverse of `to_model_input`: raw actions in `view` from the model's input space."""
-        moved = self.action_scale.raw(x)
         if view == "abs":
-            return moved
+            return self.action_scale.raw(x)
+        moved = self.action_scale.raw(x - self.band(view))
         mean_a, std_a = self.view_mean["abs"].to(x), self.view_std["abs"].to(x)
         return (moved - mean_a) / std_a * self.view_std[view].to(x) + self.view_mean[view].to(x)
 
@@ -124,7 +153,12 @@ class TDMPCWorldModel:
         if view == "abs":
             return action  # exactly what stock TD-MPC reads
         raw_abs = self.action_scale.raw(action)
-        raw_v = to_view(raw_abs, self.raw_state(batch), view, **self.view_kwargs())
+        if self.orbit.rel_anchor == "step":  # each step's action against that step's own state
+            b, h, a = raw_abs.shape
+            state = self.step_states(batch, h).reshape(b * h, -1)
+            raw_v = to_view(raw_abs.reshape(b * h, a), state, view, **self.view_kwargs()).reshape(b, h, a)
+        else:
+            raw_v = to_view(raw_abs, self.raw_state(batch), view, **self.view_kwargs())
         return self.to_model_input(raw_v, view)
 
     def execute(self, x: Tensor, state_raw: Tensor, view: str) -> Tensor:
@@ -202,7 +236,11 @@ def orbit_forward(world_model: TDMPCWorldModel, loss_fn: OrbitLoss, batch: dict,
 
 
 def window_view_statistics(dataset_root: Path, repo_id: str, horizon: int, orbit) -> tuple[dict, dict]:
-    """Raw per-view statistics of the dataset's horizon windows, each anchored at its first state."""
+    """Raw per-view statistics of the dataset's horizon windows.
+
+    Each window is written against its first state (`--orbit.rel_anchor=start`), or each of its
+    actions against the state of its own step (`step`).
+    """
     from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns
 
     ds = open_dataset(repo_id, dataset_root)
@@ -213,6 +251,10 @@ def window_view_statistics(dataset_root: Path, repo_id: str, horizon: int, orbit
     actions = torch.from_numpy(cols[ACTION]).float()
     windows = actions[torch.from_numpy(anchors)[:, None] + torch.arange(horizon)[None]]
     state = torch.from_numpy(cols[OBS_STATE][anchors]).float()
+    if orbit.rel_anchor == "step":
+        frames = torch.from_numpy(anchors)[:, None] + torch.arange(horizon)[None]
+        windows = windows.reshape(-1, 1, windows.shape[-1])
+        state = torch.from_numpy(cols[OBS_STATE]).float()[frames.reshape(-1)]
     kwargs = {"exclude_dims": orbit.exclude_dims, "action_to_state": orbit.action_to_state}
     if orbit.stored != "abs":
         windows = from_view(windows, state, orbit.stored, **kwargs)
@@ -221,9 +263,11 @@ def window_view_statistics(dataset_root: Path, repo_id: str, horizon: int, orbit
     return {v: m.tolist() for v, m in means.items()}, {v: s.tolist() for v, s in stds.items()}
 
 
-def write_sidecar(directory: Path, orbit, view_mean: dict, view_std: dict) -> None:
+def write_sidecar(
+    directory: Path, orbit, view_mean: dict, view_std: dict, view_band: float = VIEW_BAND
+) -> None:
     """`orbit_tdmpc.json` beside a TD-MPC checkpoint, written atomically."""
-    payload = {"orbit": asdict(orbit), "view_mean": view_mean, "view_std": view_std}
+    payload = {"orbit": asdict(orbit), "view_mean": view_mean, "view_std": view_std, "view_band": view_band}
     directory.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
     with os.fdopen(fd, "w") as f:
@@ -243,14 +287,16 @@ def read_sidecar(directory: Path) -> dict | None:
         ) from e
 
 
-def attach(policy, orbit, dataset_stats: dict, view_mean: dict, view_std: dict) -> TDMPCWorldModel:
+def attach(
+    policy, orbit, dataset_stats: dict, view_mean: dict, view_std: dict, view_band: float = VIEW_BAND
+) -> TDMPCWorldModel:
     """Make `policy.forward` the orbit loss and let its checkpoints carry `orbit_tdmpc.json`.
 
     Both are instance attributes that are not modules, so `state_dict()`, `config.json` and the
     saved weights stay those of a stock TD-MPC.
     """
     orbit.validate()
-    world_model = TDMPCWorldModel(policy, orbit, dataset_stats, view_mean, view_std)
+    world_model = TDMPCWorldModel(policy, orbit, dataset_stats, view_mean, view_std, view_band)
     loss_fn = OrbitLoss(
         world_model,
         views=orbit.views,
@@ -264,7 +310,7 @@ def attach(policy, orbit, dataset_stats: dict, view_mean: dict, view_std: dict) 
 
     def save_with_sidecar(save_directory: Path, **kwargs) -> None:
         save(save_directory, **kwargs)
-        write_sidecar(Path(save_directory), orbit, view_mean, view_std)
+        write_sidecar(Path(save_directory), orbit, view_mean, view_std, view_band)
 
     policy._save_pretrained = save_with_sidecar
     return world_model

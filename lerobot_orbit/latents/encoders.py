@@ -275,7 +275,9 @@ class EncoderConfig:
 
     def validate(self, flag: str = "--encoder") -> None:
         if self.name not in ENCODERS:
-            raise ValueError(f"Unknown encoder {self.name!r} ({flag}.name); expected one of {list(ENCODERS)}.")
+            raise ValueError(
+                f"Unknown encoder {self.name!r} ({flag}.name); expected one of {list(ENCODERS)}."
+            )
         if self.pooling not in POOLINGS:
             raise ValueError(f"Unknown {flag}.pooling={self.pooling!r}; expected one of {list(POOLINGS)}.")
         if self.dtype not in (None, "float32", "float16", "bfloat16"):

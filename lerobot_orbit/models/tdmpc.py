@@ -248,13 +248,12 @@ def window_view_statistics(dataset_root: Path, repo_id: str, horizon: int, orbit
     last = episode_last_index(cols["episode_index"].reshape(-1))
     anchors = np.flatnonzero(np.arange(len(last)) + horizon - 1 <= last)
     anchors = np.random.default_rng(0).permutation(anchors)[:50_000]
-    actions = torch.from_numpy(cols[ACTION]).float()
-    windows = actions[torch.from_numpy(anchors)[:, None] + torch.arange(horizon)[None]]
-    state = torch.from_numpy(cols[OBS_STATE][anchors]).float()
-    if orbit.rel_anchor == "step":
-        frames = torch.from_numpy(anchors)[:, None] + torch.arange(horizon)[None]
-        windows = windows.reshape(-1, 1, windows.shape[-1])
-        state = torch.from_numpy(cols[OBS_STATE]).float()[frames.reshape(-1)]
+    frames = torch.from_numpy(anchors)[:, None] + torch.arange(horizon)[None]  # (N, H)
+    windows = torch.from_numpy(cols[ACTION]).float()[frames]
+    states = torch.from_numpy(cols[OBS_STATE]).float()
+    state = states[frames[:, 0]]
+    if orbit.rel_anchor == "step":  # every step a one-action window with its own state
+        windows, state = windows.reshape(-1, 1, windows.shape[-1]), states[frames.reshape(-1)]
     kwargs = {"exclude_dims": orbit.exclude_dims, "action_to_state": orbit.action_to_state}
     if orbit.stored != "abs":
         windows = from_view(windows, state, orbit.stored, **kwargs)

@@ -11,7 +11,8 @@ Steps (each skipped when its output exists, so an interrupted run resumes):
    true next latent per view, TD-MPC's consistency loss per view), make/break against `stock`;
 4. closed loop in gym-pusht (LeRobot's fixed-goal task: coverage reward, success = coverage >
    0.95 within 300 steps): TD-MPC's MPPI with the actions written in abs and in rel, stock vs
-   repaired, and `hold`, on the same episode seeds.
+   repaired, and `hold`, on the same episode seeds (each agent's result kept under
+   runs/closed_loop/, reused when the planner and episode count match).
 Writes results.json and report.md under --out and prints the tables.
 """
 
@@ -100,28 +101,40 @@ def closed_loop(ckpt: Path | None, dataset, view: str, episodes: int, planner: d
     return summarise(rows, agent.decision_ms, seed=0)
 
 
+def cached_closed_loop(
+    runs: Path, name: str, ckpt: Path | None, dataset, view: str, episodes: int, planner: dict, bar
+) -> dict:
+    """`closed_loop`, kept as runs/closed_loop/<name>.json (written atomically) for a resumed run."""
+    path = runs / "closed_loop" / f"{name}.json"
+    settings = {"episodes": episodes, "planner": planner, "view": view, "checkpoint": str(ckpt)}
+    if path.is_file():
+        saved = json.loads(path.read_text())
+        if saved.get("settings") == settings:
+            bar.update(episodes)
+            return saved["result"]
+    result = closed_loop(ckpt, dataset, view, episodes, planner, bar)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"settings": settings, "result": result}, indent=2))
+    os.replace(tmp, path)
+    return result
+
+
 def mean_std(values: list) -> dict:
     a = np.asarray(values, dtype=np.float64)
     return {"mean": a.mean(0).tolist(), "std": a.std(0).tolist()}
 
 
 def report(res: dict) -> str:
+    from lerobot_orbit.report.tables import tdmpc_audit_table
+
     lines = ["## TD-MPC audit (held-out PushT windows, mean over seeds; hop 1 / hop 5)", ""]
-    lines.append(
-        "| model | agree mean | agree worst | rank abs | rank rel | consistency abs | consistency rel |"
-    )
-    lines.append("|---|---|---|---|---|---|---|")
-    for name, m in res["audit"].items():
-
-        def hop(k, m=m):
-            v = m[k]["mean"]
-            return f"{v[0]:.3f} / {v[-1]:.3f}"
-
-        lines.append(
-            f"| {name} | {hop('agreement_mean')} | {hop('agreement_worst')} | {hop('rank_abs')} | "
-            f"{hop('rank_rel')} | {m['consistency_abs']['mean']:.5f} | {m['consistency_rel']['mean']:.5f} |"
-        )
+    lines.append(tdmpc_audit_table(res["audit"]))
     lines += [
+        "",
+        "Action effect: how far the abs rollout moves (mean squared distance) when each window's "
+        "commanded displacements are swapped for another window's, from the same start. Agreement "
+        "bought by ignoring the actions shows as an action effect far below stock's.",
         "",
         "make/break against stock (per seed): "
         + ", ".join(f"{name}: {'/'.join(v)}" for name, v in res["make_break"].items()),
@@ -172,12 +185,15 @@ def main() -> None:
     planner = {"samples": args.samples, "iterations": args.iterations, "elites": 8}
     total = args.eval_episodes * (1 + 4 * len(args.seeds))
     with tqdm(total=total, desc="closed loop", unit="ep") as bar:
-        hold = closed_loop(None, dataset, "abs", args.eval_episodes, planner, bar)
+        n = args.eval_episodes
+        hold = cached_closed_loop(runs, "hold", None, dataset, "abs", n, planner, bar)
         loops = {"hold": [hold] * len(args.seeds)}
         for v in ("stock", "repaired"):
             for view in ("abs", "rel"):
                 loops[f"{v} ({view})"] = [
-                    closed_loop(ckpts[(v, s)], dataset, view, args.eval_episodes, planner, bar)
+                    cached_closed_loop(
+                        runs, f"{v}_{view}_s{s}", ckpts[(v, s)], dataset, view, n, planner, bar
+                    )
                     for s in args.seeds
                 ]
     metrics = ("success", "avg_max_coverage", "decision_ms")

@@ -201,6 +201,24 @@ def test_audit_reports_per_hop_agreement(state_dataset, tmp_path, monkeypatch):
     assert (tmp_path / "audit" / "report.md").read_text().startswith("# TD-MPC audit")
 
 
+def test_audit_action_effect_exposes_a_model_that_ignores_its_actions(state_dataset):
+    """Agreement alone is fooled by a dynamics that ignores its action input; the action effect
+    (the rollout's move when the window's displacements are swapped for another's) is not."""
+    from lerobot_orbit.audit.tdmpc import rollout_metrics
+
+    policy, batches, world = make(state_dataset, OrbitConfig(lambda_=16.0))
+    policy.eval()
+    live, _ = rollout_metrics(world, batches[0], ["abs", "rel"])
+    assert min(live["action_effect"]) > 0 and max(live["agreement_worst"]) < 0.999
+    assert all(f > 0 for f in live["disagreement_fraction"])
+    with torch.no_grad():  # the action columns of the dynamics' first layer
+        policy.model._dynamics[0].weight[:, -batches[0]["action"].shape[-1] :] = 0
+    dead, _ = rollout_metrics(world, batches[0], ["abs", "rel"])
+    assert min(dead["agreement_worst"]) > 0.999999  # "perfect" agreement, for nothing
+    assert max(dead["action_effect"]) == 0.0
+    assert all(np.isnan(f) for f in dead["disagreement_fraction"])
+
+
 def test_mppi_acts_in_gym_pusht_in_both_notations(state_dataset):
     """TD-MPC's planner through the agent: abs goes through the postprocessor, rel executes
     each planned action against the state its plan started from (held over the action repeat)."""

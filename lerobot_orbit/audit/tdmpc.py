@@ -9,7 +9,12 @@ valid), per hop h = 1..H:
 - `retrieval`: rank of the true next latent (the target encoder's latent of the observation
   reached, among the pool's) by distance to each view's rollout, and its R@1;
 - `consistency`: TD-MPC's own consistency loss per view, and its undiscounted squared error per
-  hop.
+  hop;
+- `action_effect`: how far the abs rollout moves when the window's commanded displacements are
+  swapped for the next window's, from the same start (mean squared distance per hop). A model
+  that ignores its actions agrees across views for nothing; this is what shows it.
+  `disagreement_fraction` is the squared distance between the views' rollouts as a fraction of
+  the action effect, per hop.
 The make/break verdict against a reference (the stock-trained TD-MPC) uses, per window, the
 negative rank averaged over the views as the metric and 1 - cos between the views (averaged over
 hops) as the dispersion, as for orbit_wm.
@@ -113,6 +118,10 @@ def rollout_metrics(world, batch: dict, views: list[str]) -> tuple[dict, dict]:
         out[f"consistency_{v}"] = float(world.task_loss(rollouts[v_i], target, batch))
         out[f"consistency_{v}_per_hop"] = (rollouts[v_i] - target).pow(2).mean(-1).mean(0).tolist()
     # make_break_table takes the rank (lower is better) and the dispersion, per window.
+    effect = (rollouts[views.index("abs")] - world.counterfactual(batch)).pow(2).mean(-1).mean(0)  # (H,)
+    out["action_effect"] = effect.tolist()
+    apart = (rollouts[i] - rollouts[j]).pow(2).mean(-1).mean((0, 1))  # (H,)
+    out["disagreement_fraction"] = (apart / effect).tolist()  # nan where the actions do nothing
     samples = {"rank": ranks.mean((0, 2)).numpy(), "dispersion": (1 - cos).mean((0, 2)).numpy()}
     return out, samples
 

@@ -181,9 +181,11 @@ class TDMPCWorldModel:
             step[("predict", action_view)] = out
         return out
 
-    def rollout(self, batch: dict, action_view: str) -> Tensor:
+    def rollout(self, batch: dict, action_view: str, actions: Tensor | None = None) -> Tensor:
+        """The latent rollout (B, H, D) from the window's first observation under its actions in
+        `action_view` (or under `actions`, already in the model's input space)."""
         model = self.policy.model
-        actions = self.view_actions(batch, action_view)
+        actions = self.view_actions(batch, action_view) if actions is None else actions
         current = {k: v[:, 0] for k, v in self.observations(batch, slice(0, 1)).items()}
         z = model.encode(current)
         rollout = []
@@ -201,6 +203,20 @@ class TDMPCWorldModel:
         if step is not None:
             step["target"] = out
         return out
+
+    def swapped_actions(self, batch: dict) -> Tensor:
+        """Each window's start with the next window's commanded displacements (B, H, A), written
+        in abs in the model's input space: other actions, as plausible from here as the real ones."""
+        raw = self.action_scale.raw(batch[ACTION])
+        state = self.raw_state(batch)
+        rel = to_view(raw, state, "rel", **self.view_kwargs()).roll(1, dims=0)
+        swapped = from_view(rel, state, "rel", **self.view_kwargs())
+        return self.action_scale.normalise(swapped).clamp(-1.0, 1.0)
+
+    def counterfactual(self, batch: dict) -> Tensor:
+        """The abs rollout (B, H, D) from each window's start under `swapped_actions` (the audit's
+        action effect: how much the rollout depends on the actions at all)."""
+        return self.rollout(batch, "abs", self.swapped_actions(batch))
 
     def task_loss(self, pred: Tensor, target: Tensor, batch: dict) -> Tensor:
         """TD-MPC's consistency loss on one view's rollout (B, H, D)."""

@@ -140,6 +140,12 @@ def tdmpc_audit_table(models: dict) -> str:
     def scalar(entry) -> str:
         return f"{entry['mean'] if isinstance(entry, dict) else entry:.5f}"
 
+    def small(entry) -> str:  # the action effect spans orders of magnitude between models
+        if entry is None:
+            return "-"
+        v = entry["mean"] if isinstance(entry, dict) else entry
+        return f"{v[0]:.2g} / {v[-1]:.2g}"
+
     return table(
         [
             "model",
@@ -149,6 +155,8 @@ def tdmpc_audit_table(models: dict) -> str:
             "rank rel",
             "consistency abs",
             "consistency rel",
+            "action effect",
+            "disagreement / effect",
         ],
         [
             [
@@ -159,6 +167,8 @@ def tdmpc_audit_table(models: dict) -> str:
                 hops(m["rank_rel"], 2),
                 scalar(m["consistency_abs"]),
                 scalar(m["consistency_rel"]),
+                small(m.get("action_effect")),
+                small(m.get("disagreement_fraction")),
             ]
             for name, m in models.items()
         ],

@@ -8,7 +8,8 @@ Steps (each skipped when its output exists, so an interrupted run resumes):
    `stock` (no orbit flag: TD-MPC's own loss), `pooled` (abs + rel, lambda 0), `lambda_1` and
    `repaired` (abs + rel, lambda 1 and 16);
 3. the TD-MPC audit of each on held-out episodes (per-hop agreement mean/worst, retrieval of the
-   true next latent per view, TD-MPC's consistency loss per view), make/break against `stock`;
+   true next latent per view, TD-MPC's consistency loss per view, the action effect against the
+   simulator's under the same commands), make/break against `stock`;
 4. closed loop in gym-pusht (LeRobot's fixed-goal task: coverage reward, success = coverage >
    0.95 within 300 steps): TD-MPC's MPPI with the actions written in abs and in rel, stock vs
    repaired, and `hold`, on the same episode seeds (each agent's result kept under
@@ -134,7 +135,10 @@ def report(res: dict) -> str:
         "",
         "Action effect: how far the abs rollout moves (mean squared distance) when each window's "
         "commanded displacements are swapped for another window's, from the same start. Agreement "
-        "bought by ignoring the actions shows as an action effect far below stock's.",
+        "bought by ignoring the actions shows as an action effect far below stock's. Effect "
+        "calibration: that effect over the simulator's, both commands replayed in gym-pusht from "
+        "the window's first frame (1: the model moves as much as the world). Counterfactual error: "
+        "the squared error of the rollout under the swapped commands against their replay.",
         "",
         "make/break against stock (per seed): "
         + ", ".join(f"{name}: {'/'.join(v)}" for name, v in res["make_break"].items()),
@@ -177,7 +181,7 @@ def main() -> None:
     for s in args.seeds:
         for v in VARIANTS:
             ref = None if v == "stock" else ckpts[("stock", s)]
-            r = audit_tdmpc(ckpts[(v, s)], dataset, 384, s, ref)
+            r = audit_tdmpc(ckpts[(v, s)], dataset, 384, s, ref, env="pusht")
             audits[v].append(r["model"])
             if ref is not None:
                 make_break[v].append(r["make_break"]["model"]["verdict"])

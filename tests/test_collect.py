@@ -118,3 +118,28 @@ def test_hold_baseline_leaves_agent_and_block_where_they_start():
     assert abs(out["agent_err_px"] - 30.0) < 1.0
     assert abs(out["block_err_px"] - 40.0) < 1.0 and abs(out["angle_err_rad"] - 0.5) < 0.02
     assert not out["success"]
+
+
+def test_replay_reproduces_the_recorded_windows(tiny_dataset):
+    """The simulator, started at rest from a window's first frame, follows the recorded frames
+    under the recorded commands: the block within a pixel, the agent within a fraction of its
+    move (the recorded agent was already moving)."""
+    from lerobot_orbit.envs import env_adapter
+
+    cols = read_columns(
+        open_dataset("local/pusht_tiny", tiny_dataset),
+        ["action", "observation.state", "observation.environment_state", "episode_index"],
+    )
+    ep, h = cols["episode_index"].reshape(-1), 5
+    rows = np.array([r for r in range(0, len(ep) - h, 23) if ep[r] == ep[r + h]])
+    frames = rows[:, None] + np.arange(h)[None]
+    state, kps = cols["observation.state"], cols["observation.environment_state"]
+    out = env_adapter("pusht").replay(state[rows], kps[rows], cols["action"][frames])
+    assert out["observation.state"].shape == (len(rows), h, 2)
+    assert np.abs(out["observation.environment_state"] - kps[frames + 1]).mean() < 1.0
+    agent_err = np.abs(out["observation.state"] - state[frames + 1]).mean((0, 2))
+    agent_move = np.abs(state[frames + 1] - state[rows][:, None]).mean((0, 2))
+    assert (agent_err < 0.5 * agent_move).all(), (agent_err, agent_move)
+    # Other commands from the same start go elsewhere.
+    other = env_adapter("pusht").replay(state[rows], kps[rows], cols["action"][np.roll(frames, 1, 0)])
+    assert np.abs(other["observation.state"] - out["observation.state"]).mean() > 5.0

@@ -191,13 +191,23 @@ def test_audit_reports_per_hop_agreement(state_dataset, tmp_path, monkeypatch):
     meta = LeRobotDataset("local/pusht_state", root=state_dataset).meta
     for pipeline in make_pre_post_processors(policy.config, dataset_stats=meta.stats):
         pipeline.save_pretrained(ckpt)
-    cfg = audit.AuditConfig(policy_path=ckpt, output_dir=tmp_path / "audit", n_test=64, episodes="all")
+    cfg = audit.AuditConfig(
+        policy_path=ckpt, output_dir=tmp_path / "audit", n_test=64, episodes="all", env="pusht"
+    )
     cfg.dataset.repo_id, cfg.dataset.root = "local/pusht_state", str(state_dataset)
     results = audit.run(cfg)
     m = results["model"]
     h = policy.config.horizon
     assert len(m["agreement_mean"]) == h and len(m["rank_rel"]) == h
     assert all(w <= a + 1e-6 for w, a in zip(m["agreement_worst"], m["agreement_mean"], strict=True))
+    # The simulator's replay under the swapped commands: the world moves, and the calibration is
+    # the model's move over the world's.
+    assert min(m["true_action_effect"]) > 0
+    for model, world, calib in zip(
+        m["action_effect"], m["true_action_effect"], m["effect_calibration"], strict=True
+    ):
+        assert calib == pytest.approx(model / world)
+    assert len(m["counterfactual_error"]) == h and min(m["counterfactual_error"]) > 0
     assert (tmp_path / "audit" / "report.md").read_text().startswith("# TD-MPC audit")
 
 

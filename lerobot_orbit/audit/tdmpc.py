@@ -14,7 +14,14 @@ valid), per hop h = 1..H:
   swapped for the next window's, from the same start (mean squared distance per hop). A model
   that ignores its actions agrees across views for nothing; this is what shows it.
   `disagreement_fraction` is the squared distance between the views' rollouts as a fraction of
-  the action effect, per hop.
+  the action effect, per hop;
+- with a simulator (`env`, an environment adapter with a `replay`, e.g. `pusht`), the truth
+  behind the action effect: both command sequences are replayed from each window's first frame
+  and encoded by the model's target encoder. `true_action_effect` is the distance between the two
+  replays' latents, `effect_calibration` the model's action effect over it (1: the model moves as
+  much as the world does; near 0: it ignores its actions), and `counterfactual_error` the squared
+  error of the model's rollout under the swapped commands against their replay. That last one is
+  TD-MPC's consistency on commands the data never showed from that start.
 The make/break verdict against a reference (the stock-trained TD-MPC) uses, per window, the
 negative rank averaged over the views as the metric and 1 - cos between the views (averaged over
 hops) as the dispersion, as for orbit_wm.
@@ -91,9 +98,42 @@ def window_pool(dataset, policy, n: int, seed: int, episodes: str = "test") -> d
     return ds.get_batch(torch.from_numpy(rows))
 
 
+def replay_targets(world, dataset, batch: dict, env: str):
+    """actions (N, H, A) in the model's abs input space -> the target encoder's latents (N, H, D)
+    of the frames the simulator reaches from each window's first frame under them."""
+    from lerobot.configs import NormalizationMode
+    from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
+
+    from lerobot_orbit.envs import env_adapter
+    from lerobot_orbit.models.tdmpc import FeatureScale
+
+    adapter = env_adapter(env)
+    if adapter.replay is None:
+        raise OrbitInputError(f"environment adapter {env!r} has no simulator replay; audit without --env.")
+    if OBS_ENV_STATE not in batch:
+        raise OrbitInputError(f"a replay needs {OBS_ENV_STATE} in the data to set the simulator's state.")
+    mode = NormalizationMode(world.policy.config.normalization_mapping["ENV"])
+    env_scale = FeatureScale(mode, dataset.meta.stats[OBS_ENV_STATE])
+    state = world.raw_state(batch).cpu().numpy()
+    env_state = env_scale.raw(batch[OBS_ENV_STATE][:, 0]).cpu().numpy()
+
+    def targets(actions: torch.Tensor) -> torch.Tensor:
+        raw = world.action_scale.raw(actions).cpu().numpy()
+        frames = adapter.replay(state, env_state, raw)
+        obs = {
+            OBS_STATE: world.state_scale.normalise(torch.from_numpy(frames[OBS_STATE])),
+            OBS_ENV_STATE: env_scale.normalise(torch.from_numpy(frames[OBS_ENV_STATE])),
+        }
+        return world.policy.model_target.encode({k: v.to(actions) for k, v in obs.items()})
+
+    return targets
+
+
 @torch.no_grad()
-def rollout_metrics(world, batch: dict, views: list[str]) -> tuple[dict, dict]:
-    """Per-hop agreement, retrieval and consistency (summary) and per-window samples."""
+def rollout_metrics(world, batch: dict, views: list[str], replay=None) -> tuple[dict, dict]:
+    """Per-hop agreement, retrieval and consistency (summary) and per-window samples.
+
+    `replay` (from `replay_targets`) adds the simulated truth behind the action effect."""
     rollouts = torch.stack([world.predict(batch, v) for v in views])  # (K, N, H, D)
     target = world.target(batch)  # (N, H, D)
     k, n, h, _ = rollouts.shape
@@ -122,6 +162,14 @@ def rollout_metrics(world, batch: dict, views: list[str]) -> tuple[dict, dict]:
     out["action_effect"] = effect.tolist()
     apart = (rollouts[i] - rollouts[j]).pow(2).mean(-1).mean((0, 1))  # (H,)
     out["disagreement_fraction"] = (apart / effect).tolist()  # nan where the actions do nothing
+    if replay is not None:
+        swapped = world.swapped_actions(batch)
+        factual, other = replay(batch["action"]), replay(swapped)
+        true_effect = (factual - other).pow(2).mean(-1).mean(0)
+        out["true_action_effect"] = true_effect.tolist()
+        out["effect_calibration"] = (effect / true_effect).tolist()
+        out["counterfactual_error"] = (world.counterfactual(batch) - other).pow(2).mean(-1).mean(0).tolist()
+        out["replay_error"] = (rollouts[views.index("abs")] - factual).pow(2).mean(-1).mean(0).tolist()
     samples = {"rank": ranks.mean((0, 2)).numpy(), "dispersion": (1 - cos).mean((0, 2)).numpy()}
     return out, samples
 
@@ -133,12 +181,17 @@ def audit_tdmpc(
     seed: int,
     reference_path: Path | None = None,
     episodes: str = "test",
+    env: str | None = None,
 ) -> dict:
-    """The TD-MPC audit's results (see the module docstring), and make/break against a reference."""
+    """The TD-MPC audit's results (see the module docstring), and make/break against a reference.
+
+    `env`: an environment adapter with a simulator replay (`pusht`) for the simulated action effect.
+    """
     policy, pre, _, world = load_tdmpc(policy_path, dataset)
     batch = pre(window_pool(dataset, policy, n, seed, episodes))
     views = ["abs", "rel"]
-    metrics, samples = rollout_metrics(world, batch, views)
+    replay = replay_targets(world, dataset, batch, env) if env else None
+    metrics, samples = rollout_metrics(world, batch, views, replay)
     orbit = {"mode": world.orbit.mode, "lambda": world.orbit.lambda_, "rel_anchor": world.orbit.rel_anchor}
     results = {"model": metrics, "orbit": orbit}
     if reference_path is not None:
@@ -146,7 +199,8 @@ def audit_tdmpc(
             reference_path, dataset, "--reference_path", rel_anchor=world.orbit.rel_anchor
         )
         ref_batch = ref_pre(window_pool(dataset, ref_policy, n, seed, episodes))
-        ref_metrics, ref_samples = rollout_metrics(ref_world, ref_batch, views)
+        ref_replay = replay_targets(ref_world, dataset, ref_batch, env) if env else None
+        ref_metrics, ref_samples = rollout_metrics(ref_world, ref_batch, views, ref_replay)
         results["reference"] = ref_metrics
         results["make_break"] = make_break_table({"teacher": [ref_samples], "model": [samples]})
     return results

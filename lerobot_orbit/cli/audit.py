@@ -10,7 +10,8 @@ teacher) the make/break verdict of Definition 1, as results.json plus report.md.
 A LeRobot TD-MPC checkpoint (stock, or trained with `--policy.type=tdmpc --orbit.lambda=16`) gets
 the TD-MPC audit instead (`lerobot_orbit.audit.tdmpc`): per-hop agreement of its latent rollouts
 across abs and rel, retrieval of the true next latent under each view, its consistency loss per
-view, and make/break against --reference_path (the stock-trained TD-MPC).
+view, its action effect (and with --env=pusht, the simulator's), and make/break against
+--reference_path (the stock-trained TD-MPC).
 """
 
 import json
@@ -53,6 +54,9 @@ class AuditConfig:
     # Which episodes form the pool: "test" (the 20% held out by --seed's split) or "all".
     episodes: str = "test"
     seed: int = 0
+    # TD-MPC checkpoints: an environment adapter with a simulator replay (pusht) to measure the
+    # action effect against what the simulator does under the same commands. None: no replay.
+    env: str | None = None
 
 
 def load_orbit_policy(path: Path, flag: str = "--policy_path"):
@@ -87,7 +91,9 @@ def run_tdmpc(cfg: AuditConfig) -> dict:
     from lerobot_orbit.audit.tdmpc import audit_tdmpc
 
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
-    results = audit_tdmpc(cfg.policy_path, dataset, cfg.n_test, cfg.seed, cfg.reference_path, cfg.episodes)
+    results = audit_tdmpc(
+        cfg.policy_path, dataset, cfg.n_test, cfg.seed, cfg.reference_path, cfg.episodes, cfg.env
+    )
     results.update(
         {
             **run_metadata("cpu"),

@@ -4,7 +4,9 @@ The generic policy and planner know no environment. An adapter supplies, by name
 (`--policy.planner.env=pusht`):
 - the action bounds candidates are clipped to;
 - the default fixed goal (for PushT the block's pose x, y, theta) and how to turn a goal into
-  goal observation frames the frozen encoder reads.
+  goal observation frames the frozen encoder reads;
+- optionally, a replay in the simulator: what a window's commands do from its first frame
+  (the TD-MPC audit scores a model's counterfactual predictions against it).
 Which latent dimensions the goal is scored on is the encoder's to say (`BLOCK_DIMS`).
 
 `register_env(EnvAdapter(...))` adds one; importing the simulator is deferred to the first goal.
@@ -14,10 +16,13 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+import numpy as np
 from torch import Tensor
 
 # goal_frames(goal, state (B, S), camera_key) -> the goal's observation frames {key: (B, ...)}
 GoalFrames = Callable[[Sequence[float], Tensor, str], dict[str, Tensor]]
+# replay(state (N, S), env_state (N, E), actions (N, H, A)) -> the frames reached {key: (N, H, ...)}
+Replay = Callable[[np.ndarray, np.ndarray, np.ndarray], dict[str, np.ndarray]]
 
 
 @dataclass(frozen=True)
@@ -28,6 +33,7 @@ class EnvAdapter:
     default_goal: tuple[float, ...]
     goal_frames: GoalFrames
     doc: str = ""
+    replay: Replay | None = None
 
 
 ENV_ADAPTERS: dict[str, EnvAdapter] = {}
@@ -53,6 +59,12 @@ def _pusht_goal_frames(goal: Sequence[float], state: Tensor, camera_key: str) ->
     return goal_frames(goal, state, camera_key)
 
 
+def _pusht_replay(state: np.ndarray, env_state: np.ndarray, actions: np.ndarray) -> dict[str, np.ndarray]:
+    from lerobot_orbit.envs.pusht.sim import replay_windows
+
+    return replay_windows(state, env_state, actions)
+
+
 register_env(
     EnvAdapter(
         name="pusht",
@@ -60,6 +72,7 @@ register_env(
         action_high=512.0,
         default_goal=(256.0, 256.0, math.pi / 4),
         goal_frames=_pusht_goal_frames,
+        replay=_pusht_replay,
         doc="gym-pusht: 512 x 512 px workspace; goal = the block's pose (x, y, theta), agent in a corner",
     )
 )

@@ -157,6 +157,8 @@ def tdmpc_audit_table(models: dict) -> str:
             "consistency rel",
             "action effect",
             "disagreement / effect",
+            "effect calibration",
+            "counterfactual error",
         ],
         [
             [
@@ -169,6 +171,8 @@ def tdmpc_audit_table(models: dict) -> str:
                 scalar(m["consistency_rel"]),
                 small(m.get("action_effect")),
                 small(m.get("disagreement_fraction")),
+                small(m.get("effect_calibration")),
+                small(m.get("counterfactual_error")),
             ]
             for name, m in models.items()
         ],

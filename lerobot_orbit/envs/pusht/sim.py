@@ -186,3 +186,29 @@ def reset_request(state: np.ndarray) -> list[float]:
     rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
     xy = np.asarray(state[2:4], dtype=np.float64) - BLOCK_COG + rot @ BLOCK_COG
     return [float(state[0]), float(state[1]), float(xy[0]), float(xy[1]), theta]
+
+
+def replay_windows(state: np.ndarray, env_state: np.ndarray, actions: np.ndarray) -> dict[str, np.ndarray]:
+    """What each window's commands do from its first frame, in the simulator.
+
+    Args:
+        state: (N, 2) agent xy of each window's first frame; env_state: (N, 16) its block keypoints.
+        actions: (N, H, 2) absolute targets to execute from there.
+    Returns:
+        {"observation.state": (N, H, 2), "observation.environment_state": (N, H, 16)}: the frames
+        reached after each action. The simulator starts each window at rest (the dataset's agent
+        may have been moving), so compare replays with replays, not with the dataset's frames.
+    """
+    env = make_env("environment_state_agent_pos", max_episode_steps=actions.shape[1] + 1)
+    n, h = actions.shape[:2]
+    agent, kps = np.zeros((n, h, 2), np.float32), np.zeros((n, h, 16), np.float32)
+    try:
+        for i in range(n):
+            start = reset_request(state_from_frame(state[i], env_state[i]))
+            env.reset(seed=0, options={"reset_to_state": start})
+            for t in range(h):
+                env.step(actions[i, t])
+                agent[i, t], kps[i, t] = agent_xy(env), keypoints(env)
+    finally:
+        env.close()
+    return {"observation.state": agent, "observation.environment_state": kps}

@@ -104,6 +104,11 @@ class TDMPCWorldModel:
         self.policy, self.orbit, self.view_band = policy, orbit, float(view_band)
         norm = policy.config.normalization_mapping
         self.action_scale = FeatureScale(NormalizationMode(norm["ACTION"]), dataset_stats[ACTION])
+        stats = dataset_stats[ACTION]
+        self.action_range = tuple(
+            torch.as_tensor(np.asarray(stats[k]), dtype=torch.float32) if k in stats else None
+            for k in ("min", "max")
+        )
         self.state_scale = FeatureScale(NormalizationMode(norm["STATE"]), dataset_stats[OBS_STATE])
         self.view_mean = {v: torch.as_tensor(m, dtype=torch.float32) for v, m in view_mean.items()}
         self.view_std = {v: torch.as_tensor(s, dtype=torch.float32) for v, s in view_std.items()}
@@ -206,12 +211,14 @@ class TDMPCWorldModel:
 
     def swapped_actions(self, batch: dict) -> Tensor:
         """Each window's start with the next window's commanded displacements (B, H, A), written
-        in abs in the model's input space: other actions, as plausible from here as the real ones."""
+        in abs in the model's input space: other actions, as plausible from here as the real ones
+        (kept inside the dataset's action range)."""
         raw = self.action_scale.raw(batch[ACTION])
         state = self.raw_state(batch)
         rel = to_view(raw, state, "rel", **self.view_kwargs()).roll(1, dims=0)
         swapped = from_view(rel, state, "rel", **self.view_kwargs())
-        return self.action_scale.normalise(swapped).clamp(-1.0, 1.0)
+        lo, hi = (None if b is None else b.to(swapped) for b in self.action_range)
+        return self.action_scale.normalise(swapped.clamp(lo, hi) if lo is not None else swapped)
 
     def counterfactual(self, batch: dict) -> Tensor:
         """The abs rollout (B, H, D) from each window's start under `swapped_actions` (the audit's

@@ -51,7 +51,8 @@ class AuditConfig:
     # Pool size of retrieval and action selection, and rollout hops.
     n_test: int = 384
     hops: int = 2
-    # Which episodes form the pool: "test" (the 20% held out by --seed's split) or "all".
+    # Which episodes form the pool: "test" (the fifth of the episodes held out by --seed's split)
+    # or "all".
     episodes: str = "test"
     seed: int = 0
     # TD-MPC checkpoints: an environment adapter with a simulator replay (pusht) to measure the

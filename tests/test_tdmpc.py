@@ -229,6 +229,19 @@ def test_audit_action_effect_exposes_a_model_that_ignores_its_actions(state_data
     assert all(np.isnan(f) for f in dead["disagreement_fraction"])
 
 
+def test_replay_needs_a_simulator_and_the_block_state(state_dataset):
+    from lerobot_orbit.audit.tdmpc import replay_targets
+    from lerobot_orbit.core.errors import OrbitInputError
+
+    _, batches, world = make(state_dataset, OrbitConfig(lambda_=16.0))
+    data = LeRobotDataset("local/pusht_state", root=state_dataset)
+    with pytest.raises(ValueError, match="no environment adapter 'gym_x'.*known: .*pusht"):
+        replay_targets(world, data, batches[0], "gym_x")
+    no_block = {k: v for k, v in batches[0].items() if k != "observation.environment_state"}
+    with pytest.raises(OrbitInputError, match="observation.environment_state"):
+        replay_targets(world, data, no_block, "pusht")
+
+
 def test_mppi_acts_in_gym_pusht_in_both_notations(state_dataset):
     """TD-MPC's planner through the agent: abs goes through the postprocessor, rel executes
     each planned action against the state its plan started from (held over the action repeat)."""

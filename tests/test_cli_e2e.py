@@ -56,10 +56,28 @@ def test_results_json_shape_and_report(ablated):
     assert list((out / "a" / "wandb").glob("offline-run-*"))
 
 
+def assert_same_results(a, b, path: str = "") -> None:
+    """The same structure, ranks and counts exactly; floats to float32 round-off. Two processes
+    need not agree in the last bits: the BLAS kernels may take another code path with another
+    memory alignment (seen once: a cosine off by 2e-7, every rank identical)."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), path
+        for k in a:
+            assert_same_results(a[k], b[k], f"{path}/{k}")
+    elif isinstance(a, list):
+        assert isinstance(b, list) and len(a) == len(b), path
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same_results(x, y, f"{path}[{i}]")
+    elif isinstance(a, float):
+        assert b == pytest.approx(a, rel=1e-5, abs=1e-6), path
+    else:
+        assert a == b, path
+
+
 def test_same_seed_gives_identical_results(ablated):
     out, _ = ablated
     a, b = load(out / "a" / "results.json"), load(out / "b" / "results.json")
-    assert a["per_seed"] == b["per_seed"]
+    assert_same_results(a["per_seed"], b["per_seed"])
     seed0, seed1 = a["per_seed"]["teacher"]
     assert seed0 != seed1  # different seeds, different splits
 

@@ -13,7 +13,7 @@ Steps (each skipped when its output exists, so an interrupted run resumes):
 4. closed loop in gym-pusht (LeRobot's fixed-goal task: coverage reward, success = coverage >
    0.95 within 300 steps): TD-MPC's MPPI with the actions written in abs and in rel, stock vs
    repaired, and `hold`, on the same episode seeds (each agent's result kept under
-   runs/closed_loop/, reused when the planner and episode count match).
+   runs/closed_loop/, reused when its checkpoint, view, planner and episode count match).
 Writes results.json and report.md under --out and prints the tables.
 """
 
@@ -113,11 +113,10 @@ def cached_closed_loop(
         if saved.get("settings") == settings:
             bar.update(episodes)
             return saved["result"]
+    from lerobot_orbit.latents.cache import atomic_write_json
+
     result = closed_loop(ckpt, dataset, view, episodes, planner, bar)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"settings": settings, "result": result}, indent=2))
-    os.replace(tmp, path)
+    atomic_write_json(path, {"settings": settings, "result": result})
     return result
 
 

@@ -157,19 +157,20 @@ def rollout_metrics(world, batch: dict, views: list[str], replay=None) -> tuple[
         out[f"r1_{v}"] = (ranks[v_i] == 1).float().mean(0).tolist()
         out[f"consistency_{v}"] = float(world.task_loss(rollouts[v_i], target, batch))
         out[f"consistency_{v}_per_hop"] = (rollouts[v_i] - target).pow(2).mean(-1).mean(0).tolist()
-    # make_break_table takes the rank (lower is better) and the dispersion, per window.
-    effect = (rollouts[views.index("abs")] - world.counterfactual(batch)).pow(2).mean(-1).mean(0)  # (H,)
+    swapped = world.swapped_actions(batch)
+    counterfactual = world.rollout(batch, "abs", swapped)
+    effect = (rollouts[views.index("abs")] - counterfactual).pow(2).mean(-1).mean(0)  # (H,)
     out["action_effect"] = effect.tolist()
     apart = (rollouts[i] - rollouts[j]).pow(2).mean(-1).mean((0, 1))  # (H,)
     out["disagreement_fraction"] = (apart / effect).tolist()  # nan where the actions do nothing
     if replay is not None:
-        swapped = world.swapped_actions(batch)
         factual, other = replay(batch["action"]), replay(swapped)
         true_effect = (factual - other).pow(2).mean(-1).mean(0)
         out["true_action_effect"] = true_effect.tolist()
         out["effect_calibration"] = (effect / true_effect).tolist()
-        out["counterfactual_error"] = (world.counterfactual(batch) - other).pow(2).mean(-1).mean(0).tolist()
+        out["counterfactual_error"] = (counterfactual - other).pow(2).mean(-1).mean(0).tolist()
         out["replay_error"] = (rollouts[views.index("abs")] - factual).pow(2).mean(-1).mean(0).tolist()
+    # make_break_table takes the rank (lower is better) and the dispersion, per window.
     samples = {"rank": ranks.mean((0, 2)).numpy(), "dispersion": (1 - cos).mean((0, 2)).numpy()}
     return out, samples
 

@@ -104,10 +104,8 @@ class TDMPCWorldModel:
         self.policy, self.orbit, self.view_band = policy, orbit, float(view_band)
         norm = policy.config.normalization_mapping
         self.action_scale = FeatureScale(NormalizationMode(norm["ACTION"]), dataset_stats[ACTION])
-        stats = dataset_stats[ACTION]
-        self.action_range = tuple(
-            torch.as_tensor(np.asarray(stats[k]), dtype=torch.float32) if k in stats else None
-            for k in ("min", "max")
+        self.action_min, self.action_max = (
+            torch.as_tensor(np.asarray(dataset_stats[ACTION][k]), dtype=torch.float32) for k in ("min", "max")
         )
         self.state_scale = FeatureScale(NormalizationMode(norm["STATE"]), dataset_stats[OBS_STATE])
         self.view_mean = {v: torch.as_tensor(m, dtype=torch.float32) for v, m in view_mean.items()}
@@ -217,13 +215,8 @@ class TDMPCWorldModel:
         state = self.raw_state(batch)
         rel = to_view(raw, state, "rel", **self.view_kwargs()).roll(1, dims=0)
         swapped = from_view(rel, state, "rel", **self.view_kwargs())
-        lo, hi = (None if b is None else b.to(swapped) for b in self.action_range)
-        return self.action_scale.normalise(swapped.clamp(lo, hi) if lo is not None else swapped)
-
-    def counterfactual(self, batch: dict) -> Tensor:
-        """The abs rollout (B, H, D) from each window's start under `swapped_actions` (the audit's
-        action effect: how much the rollout depends on the actions at all)."""
-        return self.rollout(batch, "abs", self.swapped_actions(batch))
+        swapped = swapped.clamp(self.action_min.to(swapped), self.action_max.to(swapped))
+        return self.action_scale.normalise(swapped)
 
     def task_loss(self, pred: Tensor, target: Tensor, batch: dict) -> Tensor:
         """TD-MPC's consistency loss on one view's rollout (B, H, D)."""

@@ -229,6 +229,24 @@ def test_audit_action_effect_exposes_a_model_that_ignores_its_actions(state_data
     assert all(np.isnan(f) for f in dead["disagreement_fraction"])
 
 
+def test_replay_targets_are_the_target_encoders_latents_of_what_the_simulator_does(state_dataset):
+    """Replaying a window's own commands lands where the data went, in the model's latent space;
+    the swapped commands land elsewhere."""
+    from lerobot_orbit.audit.tdmpc import replay_targets
+
+    _, batches, world = make(state_dataset, OrbitConfig(lambda_=16.0))
+    batch = batches[0]
+    full = ~batch["action_is_pad"].any(1) & ~batch["observation.state_is_pad"].any(1)
+    targets = replay_targets(world, LeRobotDataset("local/pusht_state", root=state_dataset), batch, "pusht")
+    with torch.no_grad():
+        recorded = world.target(batch)[full]
+        own, swapped = targets(batch["action"])[full], targets(world.swapped_actions(batch))[full]
+    spread = (recorded - recorded.mean(0)).pow(2).mean()
+    assert full.sum() >= 32
+    assert (own - recorded).pow(2).mean() < 0.05 * spread
+    assert (swapped - recorded).pow(2).mean() > 2 * (own - recorded).pow(2).mean()
+
+
 def test_replay_needs_a_simulator_and_the_block_state(state_dataset):
     from lerobot_orbit.audit.tdmpc import replay_targets
     from lerobot_orbit.core.errors import OrbitInputError

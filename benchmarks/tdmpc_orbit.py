@@ -1,12 +1,15 @@
 """LeRobot's TD-MPC, stock vs trained through the orbit adapter (lambda 0, 1 and 16), 3 seeds.
 
     python benchmarks/tdmpc_orbit.py --out outputs/bench_tdmpc            # ~60 min on 2 CPU cores
+    python benchmarks/tdmpc_orbit.py --out outputs/bench_tdmpc --supervised --jobs 2  # +~45 min
 
 Steps (each skipped when its output exists, so an interrupted run resumes):
 1. a state-only PushT dataset from the project's collector (3,000 episodes, seed 1, wander 0.3);
 2. per seed, four TD-MPCs with `configs/train_tdmpc_pusht.yaml` through `lerobot-orbit-train`:
    `stock` (no orbit flag: TD-MPC's own loss), `pooled` (abs + rel, lambda 0), `lambda_1` and
-   `repaired` (abs + rel, lambda 1 and 16);
+   `repaired` (abs + rel, lambda 1 and 16); with --supervised also `stock_cf`, `pooled_cf` and
+   `effect_cf` (`--orbit.counterfactual=pusht`; effect_cf: `--orbit.disagreement=effect` at
+   lambda 0.01), audited but not run closed loop;
 3. the TD-MPC audit of each on held-out episodes (per-hop agreement mean/worst, retrieval of the
    true next latent per view, TD-MPC's consistency loss per view, the action effect against the
    simulator's under the same commands), make/break against `stock`;
@@ -22,6 +25,7 @@ import json
 import os
 import subprocess
 import sys
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +40,15 @@ VARIANTS = {
     "pooled": ["--orbit.mode=pooled", "--orbit.lambda=0"],
     "lambda_1": ["--orbit.lambda=1"],
     "repaired": ["--orbit.lambda=16"],
+}
+# With counterfactual supervision (the simulator replays each batch's swapped commands while
+# training; about half the training speed): stock, pooled, and the effect-relative disagreement
+# at lambda 0.01 (at 16 it diverges, README).
+COUNTERFACTUAL = ["--orbit.counterfactual=pusht"]
+SUPERVISED = {
+    "stock_cf": ["--orbit.mode=teacher", "--orbit.views=[abs]", *COUNTERFACTUAL],
+    "pooled_cf": ["--orbit.mode=pooled", "--orbit.lambda=0", *COUNTERFACTUAL],
+    "effect_cf": ["--orbit.lambda=0.01", "--orbit.disagreement=effect", *COUNTERFACTUAL],
 }
 
 
@@ -68,7 +81,7 @@ def train(runs: Path, data: Path, variant: str, seed: int, steps: int | None) ->
         f"--dataset.root={data}",
         f"--seed={seed}",
         f"--output_dir={out}",
-        *VARIANTS[variant],
+        *{**VARIANTS, **SUPERVISED}[variant],
     ]
     if steps:
         args.append(f"--steps={steps}")
@@ -165,6 +178,12 @@ def main() -> None:
     parser.add_argument("--eval_episodes", type=int, default=10)
     parser.add_argument("--samples", type=int, default=64, help="MPPI samples per iteration")
     parser.add_argument("--iterations", type=int, default=3, help="MPPI iterations")
+    parser.add_argument(
+        "--supervised",
+        action="store_true",
+        help="also train and audit the counterfactual-supervised rows (stock_cf, pooled_cf, effect_cf)",
+    )
+    parser.add_argument("--jobs", type=int, default=1, help="trainings run side by side (one thread each)")
     args = parser.parse_args()
     os.environ.setdefault("MUJOCO_GL", "egl")
     from lerobot_orbit.audit.tdmpc import audit_tdmpc
@@ -175,10 +194,14 @@ def main() -> None:
     runs.mkdir(parents=True, exist_ok=True)
     ensure_dataset(data, args.episodes)
     dataset = open_dataset("local/pusht_tdmpc", data)
-    ckpts = {(v, s): train(runs, data, v, s, args.steps) for s in args.seeds for v in VARIANTS}
-    audits, make_break = {v: [] for v in VARIANTS}, {v: [] for v in VARIANTS if v != "stock"}
+    variants = [*VARIANTS, *(SUPERVISED if args.supervised else ())]
+    todo = [(v, s) for s in args.seeds for v in variants]
+    with ThreadPoolExecutor(max_workers=max(1, args.jobs)) as pool:
+        done = pool.map(lambda vs: train(runs, data, vs[0], vs[1], args.steps), todo)
+        ckpts = dict(zip(todo, done, strict=True))
+    audits, make_break = {v: [] for v in variants}, {v: [] for v in variants if v != "stock"}
     for s in args.seeds:
-        for v in VARIANTS:
+        for v in variants:
             ref = None if v == "stock" else ckpts[("stock", s)]
             r = audit_tdmpc(ckpts[(v, s)], dataset, 384, s, ref, env="pusht")
             audits[v].append(r["model"])

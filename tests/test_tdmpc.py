@@ -126,6 +126,73 @@ def test_lambda_16_brings_the_rollouts_together(state_dataset):
     assert ends[16.0] < 0.5 * ends[0.0], ends
 
 
+def test_effect_disagreement_does_not_fall_when_the_actions_are_ignored(state_dataset):
+    """The squared disagreement falls with the square of the action effect (ignoring the actions
+    pays); the effect-relative one does not move (it is the same disagreement, measured in
+    action effects)."""
+    _, batches, world = make(state_dataset, OrbitConfig(lambda_=0.01, disagreement="effect"))
+    batch = batches[0]
+    with torch.no_grad():
+        counterfactual = world.rollout(batch, "abs", world.swapped_actions(batch))
+        preds = torch.stack([world.predict(batch, v) for v in ("abs", "rel")])
+    moved = preds - counterfactual
+    values = {}
+    for scale in (1.0, 0.01):
+        world.step_cache = {"counterfactual": counterfactual}
+        shrunk = counterfactual + scale * moved  # each view's move from the counterfactual, scaled
+        values[scale] = (
+            float(world.effect_disagreement(shrunk, batch)),
+            float(((shrunk[0] - shrunk[1]).pow(2).mean(-1)).mean()),
+        )
+    world.step_cache = None
+    (effect_1, sq_1), (effect_small, sq_small) = values[1.0], values[0.01]
+    assert effect_1 > 0 and sq_1 > 0
+    assert abs(effect_small - effect_1) < 1e-3 * effect_1
+    assert sq_small < 1e-3 * sq_1
+    apart = (preds[0] - preds[1]).pow(2).mean(-1).mean(0)
+    effect = (preds[0] - counterfactual).pow(2).mean(-1).mean(0)
+    assert abs(effect_1 - float((apart / effect).mean())) < 1e-4 * effect_1
+
+
+def test_counterfactual_supervision_adds_the_replayed_consistency(state_dataset):
+    """--orbit.counterfactual=pusht adds TD-MPC's consistency on the swapped commands' rollout
+    against their replay in gym-pusht (a stock TD-MPC can take it too), and trained with it the
+    model predicts those commands better than stock trained from the same start."""
+    stock, batches, plain = make(state_dataset, OrbitConfig(mode="teacher", views=["abs"]))
+    orbit = OrbitConfig(mode="teacher", views=["abs"], counterfactual="pusht")
+    supervised, _, world = make(state_dataset, orbit)
+    supervised.load_state_dict(stock.state_dict())
+    a, _ = stock.forward(dict(batches[0]))
+    b, info = supervised.forward(dict(batches[0]))
+    cf = info["orbit_counterfactual"]
+    with torch.no_grad():
+        swapped = world.swapped_actions(batches[0])
+        replayed = world.replay_targets(batches[0], "pusht")(swapped)
+        by_hand = world.task_loss(world.rollout(batches[0], "abs", swapped), replayed, batches[0])
+    assert cf > 0 and abs(cf - float(by_hand)) < 1e-6 * cf
+    assert abs(float((b - a).detach()) - supervised.config.consistency_coeff * cf) < 1e-5 * float(b.detach())
+    train(stock, batches, 120)
+    train(supervised, batches, 120)
+    with torch.no_grad():
+        errors = [sum(float(w.counterfactual_loss(b, "pusht")) for b in batches) for w in (plain, world)]
+    assert errors[1] < 0.9 * errors[0], errors  # 0.81 here; 0.98 after 40 steps
+
+
+def test_effect_and_counterfactual_are_checked(state_dataset):
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
+
+    with pytest.raises(ValueError, match="disagreement='ratio'.*effect"):
+        OrbitConfig(disagreement="ratio").validate()
+    with pytest.raises(ValueError, match="counterfactual='aloha' needs .*replay.*pusht"):
+        OrbitConfig(counterfactual="aloha").validate()
+    with pytest.raises(ValueError, match="effect and --orbit.counterfactual .* for TD-MPC"):
+        OrbitWMConfig(device="cpu", orbit=OrbitConfig(disagreement="effect"))
+    from lerobot_orbit.core.errors import OrbitInputError
+
+    with pytest.raises(OrbitInputError, match="put abs in --orbit.views"):
+        make(state_dataset, OrbitConfig(views=["rel", "milli"], canonical="rel", disagreement="effect"))
+
+
 def test_cli_checkpoint_is_a_plain_tdmpc(state_dataset, tmp_path, monkeypatch):
     from lerobot_orbit.cli import train as train_cli
 
@@ -232,12 +299,10 @@ def test_audit_action_effect_exposes_a_model_that_ignores_its_actions(state_data
 def test_replay_targets_are_the_target_encoders_latents_of_what_the_simulator_does(state_dataset):
     """Replaying a window's own commands lands where the data went, in the model's latent space;
     the swapped commands land elsewhere."""
-    from lerobot_orbit.audit.tdmpc import replay_targets
-
     _, batches, world = make(state_dataset, OrbitConfig(lambda_=16.0))
     batch = batches[0]
     full = ~batch["action_is_pad"].any(1) & ~batch["observation.state_is_pad"].any(1)
-    targets = replay_targets(world, LeRobotDataset("local/pusht_state", root=state_dataset), batch, "pusht")
+    targets = world.replay_targets(batch, "pusht")
     with torch.no_grad():
         recorded = world.target(batch)[full]
         own, swapped = targets(batch["action"])[full], targets(world.swapped_actions(batch))[full]
@@ -248,16 +313,14 @@ def test_replay_targets_are_the_target_encoders_latents_of_what_the_simulator_do
 
 
 def test_replay_needs_a_simulator_and_the_block_state(state_dataset):
-    from lerobot_orbit.audit.tdmpc import replay_targets
     from lerobot_orbit.core.errors import OrbitInputError
 
     _, batches, world = make(state_dataset, OrbitConfig(lambda_=16.0))
-    data = LeRobotDataset("local/pusht_state", root=state_dataset)
     with pytest.raises(ValueError, match="no environment adapter 'gym_x'.*known: .*pusht"):
-        replay_targets(world, data, batches[0], "gym_x")
+        world.replay_targets(batches[0], "gym_x")
     no_block = {k: v for k, v in batches[0].items() if k != "observation.environment_state"}
     with pytest.raises(OrbitInputError, match="observation.environment_state"):
-        replay_targets(world, data, no_block, "pusht")
+        world.replay_targets(no_block, "pusht")
 
 
 def test_mppi_acts_in_gym_pusht_in_both_notations(state_dataset):

@@ -98,42 +98,11 @@ def window_pool(dataset, policy, n: int, seed: int, episodes: str = "test") -> d
     return ds.get_batch(torch.from_numpy(rows))
 
 
-def replay_targets(world, dataset, batch: dict, env: str):
-    """actions (N, H, A) in the model's abs input space -> the target encoder's latents (N, H, D)
-    of the frames the simulator reaches from each window's first frame under them."""
-    from lerobot.configs import NormalizationMode
-    from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
-
-    from lerobot_orbit.envs import env_adapter
-    from lerobot_orbit.models.tdmpc import FeatureScale
-
-    adapter = env_adapter(env)
-    if adapter.replay is None:
-        raise OrbitInputError(f"environment adapter {env!r} has no simulator replay; audit without --env.")
-    if OBS_ENV_STATE not in batch:
-        raise OrbitInputError(f"a replay needs {OBS_ENV_STATE} in the data to set the simulator's state.")
-    mode = NormalizationMode(world.policy.config.normalization_mapping["ENV"])
-    env_scale = FeatureScale(mode, dataset.meta.stats[OBS_ENV_STATE])
-    state = world.raw_state(batch).cpu().numpy()
-    env_state = env_scale.raw(batch[OBS_ENV_STATE][:, 0]).cpu().numpy()
-
-    def targets(actions: torch.Tensor) -> torch.Tensor:
-        raw = world.action_scale.raw(actions).cpu().numpy()
-        frames = adapter.replay(state, env_state, raw)
-        obs = {
-            OBS_STATE: world.state_scale.normalise(torch.from_numpy(frames[OBS_STATE])),
-            OBS_ENV_STATE: env_scale.normalise(torch.from_numpy(frames[OBS_ENV_STATE])),
-        }
-        return world.policy.model_target.encode({k: v.to(actions) for k, v in obs.items()})
-
-    return targets
-
-
 @torch.no_grad()
 def rollout_metrics(world, batch: dict, views: list[str], replay=None) -> tuple[dict, dict]:
     """Per-hop agreement, retrieval and consistency (summary) and per-window samples.
 
-    `replay` (from `replay_targets`) adds the simulated truth behind the action effect."""
+    `replay` (from `TDMPCWorldModel.replay_targets`) adds the simulated truth behind the action effect."""
     rollouts = torch.stack([world.predict(batch, v) for v in views])  # (K, N, H, D)
     target = world.target(batch)  # (N, H, D)
     k, n, h, _ = rollouts.shape
@@ -191,7 +160,7 @@ def audit_tdmpc(
     policy, pre, _, world = load_tdmpc(policy_path, dataset)
     batch = pre(window_pool(dataset, policy, n, seed, episodes))
     views = ["abs", "rel"]
-    replay = replay_targets(world, dataset, batch, env) if env else None
+    replay = world.replay_targets(batch, env) if env else None
     metrics, samples = rollout_metrics(world, batch, views, replay)
     orbit = {"mode": world.orbit.mode, "lambda": world.orbit.lambda_, "rel_anchor": world.orbit.rel_anchor}
     results = {"model": metrics, "orbit": orbit}
@@ -200,7 +169,7 @@ def audit_tdmpc(
             reference_path, dataset, "--reference_path", rel_anchor=world.orbit.rel_anchor
         )
         ref_batch = ref_pre(window_pool(dataset, ref_policy, n, seed, episodes))
-        ref_replay = replay_targets(ref_world, dataset, ref_batch, env) if env else None
+        ref_replay = ref_world.replay_targets(ref_batch, env) if env else None
         ref_metrics, ref_samples = rollout_metrics(ref_world, ref_batch, views, ref_replay)
         results["reference"] = ref_metrics
         results["make_break"] = make_break_table({"teacher": [ref_samples], "model": [samples]})

@@ -213,10 +213,13 @@ def install_tdmpc_orbit() -> None:
             means, stds = window_view_statistics(ds_meta.root, ds_meta.repo_id, cfg.horizon, orbit)
         attach(policy, orbit, ds_meta.stats, means, stds, band)
         logging.getLogger(__name__).info(
-            "TD-MPC trains with Eq. (repair): views %s, mode %s, lambda %s",
+            "TD-MPC trains with Eq. (repair): views %s, mode %s, lambda %s, disagreement %s, "
+            "counterfactual supervision %s",
             orbit.views,
             orbit.mode,
             orbit.lambda_,
+            orbit.disagreement,
+            orbit.counterfactual or "off",
         )
         return policy
 

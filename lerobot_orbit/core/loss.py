@@ -3,7 +3,7 @@
     L = (1/K) sum_v l(g(z, phi_v(a)), y) + lambda * 2/(K(K-1)) sum_{v<w} d(g(z, phi_v(a)), g(z, phi_w(a)))
 
 `l` is InfoNCE with in-batch negatives (direction targets) or squared error (regression
-targets); `d` is 1 - cosine or squared distance. Modes:
+targets); `d` is 1 - cosine, squared distance, or a model's own. Modes:
 
 - `teacher`: trained on the canonical view only; the other views are only evaluated,
 - `pooled`: every view, lambda = 0,
@@ -85,9 +85,12 @@ def orbit_consistency_loss(
     lambda_: float,
     task: TaskLoss = "infonce",
     temperature: float = TEMPERATURE,
-    disagreement: str | None = None,
+    disagreement: str | Callable[[Tensor], Tensor] | None = None,
 ) -> tuple[Tensor, dict[str, float]]:
     """Eq. (repair) over per-view predictions (K, B, D) and one target (B, D).
+
+    `disagreement`: "cosine", "sq", a function of the stacked predictions, or None (cosine for
+    InfoNCE, sq otherwise).
 
     Returns the scalar loss and an info dict with each view's task loss (`task_loss_v{k}`), the
     disagreement and the mean pairwise cosine agreement.
@@ -99,7 +102,7 @@ def orbit_consistency_loss(
     loss = per_view.mean()
     info = {f"task_loss_v{k}": float(x) for k, x in enumerate(per_view.detach())}
     if preds.shape[0] >= 2:
-        dis = pairwise_disagreement(preds, kind)
+        dis = kind(preds) if callable(kind) else pairwise_disagreement(preds, kind)
         if lambda_ > 0:
             loss = loss + lambda_ * dis
         info["disagreement"] = float(dis.detach())
@@ -122,7 +125,7 @@ def orbit_objective(
     task: TaskLoss = "infonce",
     temperature: float = TEMPERATURE,
     teacher_predict: Callable[[str], Tensor] | None = None,
-    disagreement: str | None = None,
+    disagreement: str | Callable[[Tensor], Tensor] | None = None,
 ) -> tuple[Tensor, dict[str, float]]:
     """The training objective for one batch under `mode`.
 
@@ -185,6 +188,7 @@ class ActionConditionedWorldModel(Protocol):
     - `target(batch) -> (B, D)`: the true future the prediction is scored against.
 
     Optional: `task_loss(pred, target, batch) -> scalar`, the model's own per-view loss `l`.
+    `OrbitLoss(disagreement=f)` takes a model's own `d` as `f(preds (K, ...), batch) -> scalar`.
     """
 
     def predict(self, batch: dict, action_view: str) -> Tensor: ...
@@ -209,7 +213,7 @@ class OrbitLoss(nn.Module):
         task: str = "infonce",
         temperature: float = TEMPERATURE,
         teacher: nn.Module | None = None,
-        disagreement: str | None = None,
+        disagreement: str | Callable[[Tensor, dict], Tensor] | None = None,
     ) -> None:
         super().__init__()
         if not isinstance(model, ActionConditionedWorldModel):
@@ -229,6 +233,9 @@ class OrbitLoss(nn.Module):
         task = self.task
         if callable(getattr(self.model, "task_loss", None)):
             task = lambda p, t: self.model.task_loss(p, t, batch)  # noqa: E731
+        disagreement = self.disagreement
+        if callable(disagreement):
+            disagreement = lambda p: self.disagreement(p, batch)  # noqa: E731
         return orbit_objective(
             lambda v: self.model.predict(batch, v),
             self.model.target(batch),
@@ -239,5 +246,5 @@ class OrbitLoss(nn.Module):
             task,
             self.temperature,
             teacher_predict,
-            self.disagreement,
+            disagreement,
         )

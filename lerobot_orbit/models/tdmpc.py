@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 import torch
 from lerobot.configs import NormalizationMode
-from lerobot.utils.constants import ACTION, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor
 
 from lerobot_orbit.core.errors import OrbitInputError
@@ -102,6 +102,7 @@ class TDMPCWorldModel:
         view_band: float = VIEW_BAND,
     ):
         self.policy, self.orbit, self.view_band = policy, orbit, float(view_band)
+        self.dataset_stats = dataset_stats
         norm = policy.config.normalization_mapping
         self.action_scale = FeatureScale(NormalizationMode(norm["ACTION"]), dataset_stats[ACTION])
         self.action_min, self.action_max = (
@@ -218,6 +219,63 @@ class TDMPCWorldModel:
         swapped = swapped.clamp(self.action_min.to(swapped), self.action_max.to(swapped))
         return self.action_scale.normalise(swapped)
 
+    def counterfactual(self, batch: dict) -> Tensor:
+        """The abs rollout (B, H, D) under `swapped_actions` (once per training step)."""
+        step = getattr(self, "step_cache", None)
+        if step is not None and "counterfactual" in step:
+            return step["counterfactual"]
+        out = self.rollout(batch, "abs", self.swapped_actions(batch))
+        if step is not None:
+            step["counterfactual"] = out
+        return out
+
+    def effect_disagreement(self, preds: Tensor, batch: dict) -> Tensor:
+        """`--orbit.disagreement=effect`: the views' squared distance (mean over pairs and windows,
+        per hop) as a fraction of the action effect (the abs rollout's squared distance from the
+        `counterfactual` one, per hop), averaged over hops. The gradient runs through both, so
+        shrinking the action effect raises the term instead of lowering it."""
+        k = preds.shape[0]
+        i, j = torch.triu_indices(k, k, offset=1, device=preds.device)
+        apart = (preds[i] - preds[j]).pow(2).mean(-1).mean((0, 1))
+        effect = (preds[self.orbit.views.index("abs")] - self.counterfactual(batch)).pow(2).mean(-1).mean(0)
+        return (apart / effect.clamp(min=1e-12)).mean()
+
+    def replay_targets(self, batch: dict, env: str):
+        """A function: actions (B, H, A) in the model's abs input space -> the target encoder's
+        latents (B, H, D) of the frames the simulator of `env` reaches from each window's first
+        frame under them."""
+        from lerobot.utils.constants import OBS_ENV_STATE
+
+        from lerobot_orbit.envs import env_adapter
+
+        adapter = env_adapter(env)
+        if adapter.replay is None:
+            raise OrbitInputError(f"environment adapter {env!r} has no simulator replay.")
+        if OBS_ENV_STATE not in batch or OBS_ENV_STATE not in self.dataset_stats:
+            raise OrbitInputError(f"a replay needs {OBS_ENV_STATE} in the data to set the simulator's state.")
+        mode = NormalizationMode(self.policy.config.normalization_mapping["ENV"])
+        env_scale = FeatureScale(mode, self.dataset_stats[OBS_ENV_STATE])
+        state = self.raw_state(batch).detach().cpu().numpy()
+        env_state = env_scale.raw(batch[OBS_ENV_STATE][:, 0]).detach().cpu().numpy()
+
+        def targets(actions: Tensor) -> Tensor:
+            raw = self.action_scale.raw(actions).detach().cpu().numpy()
+            frames = adapter.replay(state, env_state, raw)
+            obs = {
+                OBS_STATE: self.state_scale.normalise(torch.from_numpy(frames[OBS_STATE])),
+                OBS_ENV_STATE: env_scale.normalise(torch.from_numpy(frames[OBS_ENV_STATE])),
+            }
+            with torch.no_grad():
+                return self.policy.model_target.encode({k: v.to(actions) for k, v in obs.items()})
+
+        return targets
+
+    def counterfactual_loss(self, batch: dict, env: str) -> Tensor:
+        """`--orbit.counterfactual=<env>`: TD-MPC's consistency loss on the `counterfactual`
+        rollout against the simulator's replay of the swapped commands."""
+        target = self.replay_targets(batch, env)(self.swapped_actions(batch))
+        return self.task_loss(self.counterfactual(batch), target, batch)
+
     def task_loss(self, pred: Tensor, target: Tensor, batch: dict) -> Tensor:
         """TD-MPC's consistency loss on one view's rollout (B, H, D)."""
         h = pred.shape[1]
@@ -236,18 +294,26 @@ def orbit_forward(world_model: TDMPCWorldModel, loss_fn: OrbitLoss, batch: dict,
         raise ValueError("the orbit TD-MPC loss is a batch mean; per-sample losses are not supported.")
     policy = world_model.policy
     loss, info = TDMPCPolicy.forward(policy, batch)
-    if loss_fn.mode == "teacher" and len(loss_fn.views) == 1:
+    stock = loss_fn.mode == "teacher" and len(loss_fn.views) == 1
+    env = world_model.orbit.counterfactual
+    if stock and env is None:
         return loss, info
-    world_model.step_cache = {}  # one rollout per view and one target per step, reused below
+    coeff = policy.config.consistency_coeff
+    world_model.step_cache = {}  # one rollout per view, one target, one counterfactual per step
     try:
-        orbit_loss, orbit_info = loss_fn(batch)
-        canonical = world_model.task_loss(
-            world_model.predict(batch, loss_fn.canonical), world_model.target(batch), batch
-        )
+        if not stock:
+            orbit_loss, orbit_info = loss_fn(batch)
+            canonical = world_model.task_loss(
+                world_model.predict(batch, loss_fn.canonical), world_model.target(batch), batch
+            )
+            loss = loss + coeff * (orbit_loss - canonical)
+            info.update({f"orbit_{k}": v for k, v in orbit_info.items()})
+        if env is not None:
+            counterfactual = world_model.counterfactual_loss(batch, env)
+            loss = loss + coeff * counterfactual
+            info["orbit_counterfactual"] = float(counterfactual.detach())
     finally:
         world_model.step_cache = None
-    loss = loss + policy.config.consistency_coeff * (orbit_loss - canonical)
-    info.update({f"orbit_{k}": v for k, v in orbit_info.items()})
     return loss, info
 
 
@@ -311,14 +377,25 @@ def attach(
     saved weights stay those of a stock TD-MPC.
     """
     orbit.validate()
+    if orbit.disagreement == "effect" and "abs" not in orbit.views:
+        raise OrbitInputError(
+            "--orbit.disagreement=effect measures the action effect on abs: put abs in --orbit.views."
+        )
+    if orbit.counterfactual is not None and OBS_ENV_STATE not in dataset_stats:
+        raise OrbitInputError(
+            f"--orbit.counterfactual={orbit.counterfactual} sets the simulator from {OBS_ENV_STATE}, "
+            "which this dataset does not have."
+        )
     world_model = TDMPCWorldModel(policy, orbit, dataset_stats, view_mean, view_std, view_band)
+    own = {"auto": "sq", "effect": world_model.effect_disagreement}
+    disagreement = own.get(orbit.disagreement, orbit.disagreement)
     loss_fn = OrbitLoss(
         world_model,
         views=orbit.views,
         canonical=orbit.canonical,
         mode=orbit.mode,
         lambda_=orbit.lambda_,
-        disagreement="sq",
+        disagreement=disagreement,
     )
     policy.forward = partial(orbit_forward, world_model, loss_fn)
     save = policy._save_pretrained

@@ -14,6 +14,7 @@ from lerobot_orbit.models.predictor import LATENT_SPACES, LR, PredictorConfig
 from lerobot_orbit.planning.planner import PlannerConfig
 
 REL_ANCHORS: tuple[str, ...] = ("start", "step")
+DISAGREEMENTS: tuple[str, ...] = ("auto", "cosine", "sq", "effect")
 
 
 @dataclass
@@ -47,6 +48,16 @@ class OrbitConfig:
     temperature: float = TEMPERATURE
     # Trained teacher checkpoint, needed by mode `orbit_mean`.
     teacher_path: str | None = None
+    # How the views' disagreement d is measured. auto: 1 - cos for infonce, squared distance
+    # for mse and for TD-MPC (the units of its consistency loss); cosine; sq; effect (TD-MPC
+    # only): the squared distance as a fraction of the action effect, how far the abs rollout
+    # moves when the window's commands are swapped for another window's. Ignoring the actions
+    # then no longer pays. It is scale-free, so it wants a lambda near 0.01, not 16.
+    disagreement: str = "auto"
+    # TD-MPC only: an environment adapter with a simulator replay (pusht). Each batch's swapped
+    # commands are replayed from the window's first frame and their rollout is trained with
+    # TD-MPC's consistency loss (counterfactual supervision). Needs the simulator while training.
+    counterfactual: str | None = None
 
     def validate(self) -> None:
         check_view_names(self.views, flag="--orbit.views")
@@ -62,6 +73,20 @@ class OrbitConfig:
             )
         if self.temperature <= 0:
             raise ValueError(f"--orbit.temperature must be > 0, got {self.temperature=}.")
+        if self.disagreement not in DISAGREEMENTS:
+            raise ValueError(
+                f"Unknown --orbit.disagreement={self.disagreement!r}; expected one of {list(DISAGREEMENTS)}."
+            )
+        if self.counterfactual is not None:
+            from lerobot_orbit.envs import ENV_ADAPTERS
+
+            adapter = ENV_ADAPTERS.get(self.counterfactual)
+            if adapter is None or adapter.replay is None:
+                with_replay = sorted(k for k, a in ENV_ADAPTERS.items() if a.replay is not None)
+                raise ValueError(
+                    f"--orbit.counterfactual={self.counterfactual!r} needs an environment adapter with a "
+                    f"simulator replay; these have one: {with_replay}."
+                )
 
 
 @PreTrainedConfig.register_subclass("orbit_wm")
@@ -130,6 +155,11 @@ class OrbitWMConfig(PreTrainedConfig):
             raise ValueError(
                 "orbit_wm reads one window per horizon, written against the state at its start: "
                 f"--orbit.rel_anchor={self.orbit.rel_anchor!r} is for TD-MPC (--policy.type=tdmpc)."
+            )
+        if self.orbit.disagreement == "effect" or self.orbit.counterfactual is not None:
+            raise ValueError(
+                "--orbit.disagreement=effect and --orbit.counterfactual need an action effect to "
+                "measure and a simulator to replay it in: they are for TD-MPC (--policy.type=tdmpc)."
             )
         self.encoder.validate("--policy.encoder")
         self.predictor.validate("--policy.predictor")

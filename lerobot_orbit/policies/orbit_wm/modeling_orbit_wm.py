@@ -453,6 +453,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
                 orbit.task,
                 orbit.temperature,
                 teacher_predict,
+                None if orbit.disagreement == "auto" else orbit.disagreement,
             )
             losses.append(loss_k)
             infos.append(info_k)

@@ -278,6 +278,31 @@ def test_audit_reports_per_hop_agreement(state_dataset, tmp_path, monkeypatch):
     assert (tmp_path / "audit" / "report.md").read_text().startswith("# TD-MPC audit")
 
 
+def test_audit_reads_another_dataset_in_the_checkpoints_units(state_dataset, tmp_path):
+    """A held-out collection has statistics of its own; the audit's world model converts raw and
+    normalised actions and states with the checkpoint's, as its preprocessor does."""
+    import copy
+
+    from lerobot_orbit.audit.tdmpc import load_tdmpc
+
+    policy, _, _ = make(state_dataset, None)
+    ckpt = tmp_path / "stock"
+    policy.save_pretrained(ckpt)
+    data = LeRobotDataset("local/pusht_state", root=state_dataset)
+    trained = copy.deepcopy(data.meta.stats)
+    for pipeline in make_pre_post_processors(policy.config, dataset_stats=trained):
+        pipeline.save_pretrained(ckpt)
+    for key in ("action", "observation.state"):  # another collection: a wider range
+        data.meta.stats[key]["min"] = np.asarray(data.meta.stats[key]["min"]) - 40.0
+        data.meta.stats[key]["max"] = np.asarray(data.meta.stats[key]["max"]) + 40.0
+    _, pre, _, world = load_tdmpc(ckpt, data)
+    np.testing.assert_allclose(world.action_min.numpy(), np.asarray(trained["action"]["min"]), rtol=1e-6)
+    raw = torch.as_tensor(np.asarray(trained["action"]["max"]), dtype=torch.float32)[None]
+    normalised = pre({"action": raw, "observation.state": torch.zeros(1, 2)})["action"]
+    torch.testing.assert_close(world.action_scale.normalise(raw), normalised)
+    torch.testing.assert_close(world.action_scale.raw(normalised), raw)
+
+
 def test_audit_action_effect_exposes_a_model_that_ignores_its_actions(state_dataset):
     """Agreement alone is fooled by a dynamics that ignores its action input; the action effect
     (the rollout's move when the window's displacements are swapped for another's) is not."""

@@ -1,7 +1,11 @@
 """The audit of a TD-MPC checkpoint: do its latent rollouts depend on how the actions are written?
 
-Measured on held-out episodes' horizon windows (TD-MPC's own `horizon` steps, every frame
-valid), per hop h = 1..H:
+Measured on horizon windows (TD-MPC's own `horizon` steps, every frame valid) of the audit
+split's test episodes (`episodes="test"`, a fifth by seed) or of every episode (`"all"`). Stock
+`lerobot-train` trains on every episode of its dataset, so the test split is held out only from
+a run given `--dataset.episodes` without it; for windows no model saw, audit a separately
+collected dataset with `all`. The world model reads it in the checkpoint's own units (its
+normaliser's statistics, `trained_stats`). Per hop h = 1..H:
 - `agreement`: cosine between the rollouts of the same commanded actions written in each view,
   mean and worst over windows and view pairs. The latents are centred on the pool's mean target
   latent at that hop first: TD-MPC's latents share a large common component, so raw cosines sit
@@ -71,8 +75,25 @@ def load_tdmpc(path: Path, dataset, flag: str = "--policy_path", rel_anchor: str
         orbit = OrbitConfig(mode="teacher", views=["abs", "rel"], rel_anchor=rel_anchor or "start")
         means, stds = window_view_statistics(dataset.root, dataset.repo_id, policy.config.horizon, orbit)
         band = 0.0  # a stock model is fed rel on the range it was trained on
-    world = TDMPCWorldModel(policy, orbit, dataset.meta.stats, means, stds, band)
+    world = TDMPCWorldModel(policy, orbit, trained_stats(pre) or dataset.meta.stats, means, stds, band)
     return policy, pre, post, world
+
+
+def trained_stats(pre) -> dict | None:
+    """The statistics the checkpoint's own normaliser was saved with (None if it has none).
+
+    The world model converts between raw and normalised actions and states with them, as the
+    preprocessor does, so a dataset other than the training one (a held-out collection audited
+    with `--episodes=all`) is read in the units the model was trained in."""
+    from lerobot.processor import NormalizerProcessorStep
+
+    for step in getattr(pre, "steps", []):
+        if isinstance(step, NormalizerProcessorStep) and step.stats:
+            return {
+                key: {name: torch.as_tensor(v).cpu().numpy() for name, v in feature.items()}
+                for key, feature in step.stats.items()
+            }
+    return None
 
 
 def window_pool(dataset, policy, n: int, seed: int, episodes: str = "test") -> dict:

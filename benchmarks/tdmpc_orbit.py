@@ -10,9 +10,9 @@ Steps (each skipped when its output exists, so an interrupted run resumes):
    `repaired` (abs + rel, lambda 1 and 16); with --supervised also `stock_cf`, `pooled_cf` and
    `effect_cf` (`--orbit.counterfactual=pusht`; effect_cf: `--orbit.disagreement=effect` at
    lambda 0.01), audited but not run closed loop;
-3. the TD-MPC audit of each on held-out episodes (per-hop agreement mean/worst, retrieval of the
-   true next latent per view, TD-MPC's consistency loss per view, the action effect against the
-   simulator's under the same commands), make/break against `stock`;
+3. the TD-MPC audit of each on the audit split's test episodes (per-hop agreement mean/worst,
+   retrieval of the true next latent per view, TD-MPC's consistency loss per view, the action
+   effect against the simulator's under the same commands), make/break against `stock`;
 4. closed loop in gym-pusht (LeRobot's fixed-goal task: coverage reward, success = coverage >
    0.95 within 300 steps): TD-MPC's MPPI with the actions written in abs and in rel, stock vs
    repaired, and `hold`, on the same episode seeds (each agent's result kept under
@@ -141,7 +141,8 @@ def mean_std(values: list) -> dict:
 def report(res: dict) -> str:
     from lerobot_orbit.report.tables import tdmpc_audit_table
 
-    lines = ["## TD-MPC audit (held-out PushT windows, mean over seeds; hop 1 / hop 5)", ""]
+    title = "## TD-MPC audit (windows of the audit split's test episodes, mean over seeds; hop 1 / hop 5)"
+    lines = [title, ""]
     lines.append(tdmpc_audit_table(res["audit"]))
     lines += [
         "",

@@ -1,15 +1,15 @@
 """LeRobot's TD-MPC, stock vs trained through the orbit adapter (lambda 0, 1 and 16), 3 seeds.
 
     python benchmarks/tdmpc_orbit.py --out outputs/bench_tdmpc            # ~60 min on 2 CPU cores
-    python benchmarks/tdmpc_orbit.py --out outputs/bench_tdmpc --supervised --jobs 2  # +~45 min
+    python benchmarks/tdmpc_orbit.py --out outputs/bench_tdmpc --supervised --jobs 2  # +~60 min
 
 Steps (each skipped when its output exists, so an interrupted run resumes):
 1. a state-only PushT dataset from the project's collector (3,000 episodes, seed 1, wander 0.3);
 2. per seed, four TD-MPCs with `configs/train_tdmpc_pusht.yaml` through `lerobot-orbit-train`:
    `stock` (no orbit flag: TD-MPC's own loss), `pooled` (abs + rel, lambda 0), `lambda_1` and
-   `repaired` (abs + rel, lambda 1 and 16); with --supervised also `stock_cf`, `pooled_cf` and
-   `effect_cf` (`--orbit.counterfactual=pusht`; effect_cf: `--orbit.disagreement=effect` at
-   lambda 0.01), audited but not run closed loop;
+   `repaired` (abs + rel, lambda 1 and 16); with --supervised also `stock_cf`, `pooled_cf`,
+   `effect_cf` and `effect_cf_l0003` (`--orbit.counterfactual=pusht`; the last two with
+   `--orbit.disagreement=effect` at lambda 0.01 and 0.003), audited but not run closed loop;
 3. the TD-MPC audit of each on the audit split's test episodes (per-hop agreement mean/worst,
    retrieval of the true next latent per view, TD-MPC's consistency loss per view, the action
    effect against the simulator's under the same commands), make/break against `stock`;
@@ -43,12 +43,14 @@ VARIANTS = {
 }
 # With counterfactual supervision (the simulator replays each batch's swapped commands while
 # training; about half the training speed): stock, pooled, and the effect-relative disagreement
-# at lambda 0.01 (at 16 it diverges, README).
+# at lambda 0.01 and 0.003 (at 16 it diverges, README).
 COUNTERFACTUAL = ["--orbit.counterfactual=pusht"]
 SUPERVISED = {
     "stock_cf": ["--orbit.mode=teacher", "--orbit.views=[abs]", *COUNTERFACTUAL],
     "pooled_cf": ["--orbit.mode=pooled", "--orbit.lambda=0", *COUNTERFACTUAL],
     "effect_cf": ["--orbit.lambda=0.01", "--orbit.disagreement=effect", *COUNTERFACTUAL],
+    # lambda 0.003: the best of the seed-0 sweep (README), so seeds 1 and 2 confirm a choice
+    "effect_cf_l0003": ["--orbit.lambda=0.003", "--orbit.disagreement=effect", *COUNTERFACTUAL],
 }
 
 
@@ -182,7 +184,7 @@ def main() -> None:
     parser.add_argument(
         "--supervised",
         action="store_true",
-        help="also train and audit the counterfactual-supervised rows (stock_cf, pooled_cf, effect_cf)",
+        help="also train and audit the counterfactual-supervised rows (stock_cf, pooled_cf, effect_cf*)",
     )
     parser.add_argument("--jobs", type=int, default=1, help="trainings run side by side (one thread each)")
     args = parser.parse_args()

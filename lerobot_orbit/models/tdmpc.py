@@ -176,14 +176,18 @@ class TDMPCWorldModel:
             obs["observation.image"] = batch[next(iter(self.policy.config.image_features))]
         return {k: v[:, frames] for k, v in obs.items()}
 
-    def predict(self, batch: dict, action_view: str) -> Tensor:
+    def once(self, key, compute):
+        """`compute()`, computed once per training step: `orbit_forward` opens `step_cache` for a
+        step's loss terms, which share rollouts, targets and swapped commands through it."""
         step = getattr(self, "step_cache", None)
-        if step is not None and ("predict", action_view) in step:
-            return step[("predict", action_view)]
-        out = self.rollout(batch, action_view)
-        if step is not None:
-            step[("predict", action_view)] = out
-        return out
+        if step is None:
+            return compute()
+        if key not in step:
+            step[key] = compute()
+        return step[key]
+
+    def predict(self, batch: dict, action_view: str) -> Tensor:
+        return self.once(("predict", action_view), lambda: self.rollout(batch, action_view))
 
     def rollout(self, batch: dict, action_view: str, actions: Tensor | None = None) -> Tensor:
         """The latent rollout (B, H, D) from the window's first observation under its actions in
@@ -199,19 +203,19 @@ class TDMPCWorldModel:
         return torch.stack(rollout, dim=1)
 
     def target(self, batch: dict) -> Tensor:
-        step = getattr(self, "step_cache", None)
-        if step is not None and "target" in step:
-            return step["target"]
-        with torch.no_grad():
-            out = self.policy.model_target.encode(self.observations(batch, slice(1, None)))
-        if step is not None:
-            step["target"] = out
-        return out
+        return self.once("target", lambda: self.encode_target(self.observations(batch, slice(1, None))))
+
+    @torch.no_grad()
+    def encode_target(self, observations: dict) -> Tensor:
+        return self.policy.model_target.encode(observations)
 
     def swapped_actions(self, batch: dict) -> Tensor:
         """Each window's start with the next window's commanded displacements (B, H, A), written
         in abs in the model's input space: other actions, as plausible from here as the real ones
         (kept inside the dataset's action range)."""
+        return self.once("swapped", lambda: self._swapped_actions(batch))
+
+    def _swapped_actions(self, batch: dict) -> Tensor:
         raw = self.action_scale.raw(batch[ACTION])
         state = self.raw_state(batch)
         rel = to_view(raw, state, "rel", **self.view_kwargs()).roll(1, dims=0)
@@ -220,14 +224,8 @@ class TDMPCWorldModel:
         return self.action_scale.normalise(swapped)
 
     def counterfactual(self, batch: dict) -> Tensor:
-        """The abs rollout (B, H, D) under `swapped_actions` (once per training step)."""
-        step = getattr(self, "step_cache", None)
-        if step is not None and "counterfactual" in step:
-            return step["counterfactual"]
-        out = self.rollout(batch, "abs", self.swapped_actions(batch))
-        if step is not None:
-            step["counterfactual"] = out
-        return out
+        """The abs rollout (B, H, D) under `swapped_actions`."""
+        return self.once("counterfactual", lambda: self.rollout(batch, "abs", self.swapped_actions(batch)))
 
     def effect_disagreement(self, preds: Tensor, batch: dict) -> Tensor:
         """`--orbit.disagreement=effect`: the views' squared distance (mean over pairs and windows,
@@ -244,8 +242,6 @@ class TDMPCWorldModel:
         """A function: actions (B, H, A) in the model's abs input space -> the target encoder's
         latents (B, H, D) of the frames the simulator of `env` reaches from each window's first
         frame under them."""
-        from lerobot.utils.constants import OBS_ENV_STATE
-
         from lerobot_orbit.envs import env_adapter
 
         adapter = env_adapter(env)
@@ -265,8 +261,7 @@ class TDMPCWorldModel:
                 OBS_STATE: self.state_scale.normalise(torch.from_numpy(frames[OBS_STATE])),
                 OBS_ENV_STATE: env_scale.normalise(torch.from_numpy(frames[OBS_ENV_STATE])),
             }
-            with torch.no_grad():
-                return self.policy.model_target.encode({k: v.to(actions) for k, v in obs.items()})
+            return self.encode_target({k: v.to(actions) for k, v in obs.items()})
 
         return targets
 
@@ -299,7 +294,7 @@ def orbit_forward(world_model: TDMPCWorldModel, loss_fn: OrbitLoss, batch: dict,
     if stock and env is None:
         return loss, info
     coeff = policy.config.consistency_coeff
-    world_model.step_cache = {}  # one rollout per view, one target, one counterfactual per step
+    world_model.step_cache = {}  # see TDMPCWorldModel.once
     try:
         if not stock:
             orbit_loss, orbit_info = loss_fn(batch)

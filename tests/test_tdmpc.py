@@ -2,6 +2,7 @@
 
 import json
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -170,7 +171,12 @@ def test_counterfactual_supervision_adds_the_replayed_consistency(state_dataset)
         replayed = world.replay_targets(batches[0], "pusht")(swapped)
         by_hand = world.task_loss(world.rollout(batches[0], "abs", swapped), replayed, batches[0])
     assert cf > 0 and abs(cf - float(by_hand)) < 1e-6 * cf
-    assert abs(float((b - a).detach()) - supervised.config.consistency_coeff * cf) < 1e-5 * float(b.detach())
+    coeff = supervised.config.consistency_coeff
+    assert abs(float((b - a).detach()) - coeff * cf) < 1e-5 * float(b.detach())
+    weighted, _, _ = make(state_dataset, replace(orbit, counterfactual_weight=4.0))
+    weighted.load_state_dict(stock.state_dict())
+    c, _ = weighted.forward(dict(batches[0]))
+    assert abs(float((c - a).detach()) - 4.0 * coeff * cf) < 1e-5 * float(c.detach())
     train(stock, batches, 120)
     train(supervised, batches, 120)
     with torch.no_grad():
@@ -185,6 +191,10 @@ def test_effect_and_counterfactual_are_checked(state_dataset):
         OrbitConfig(disagreement="ratio").validate()
     with pytest.raises(ValueError, match="counterfactual='aloha' needs .*replay.*pusht"):
         OrbitConfig(counterfactual="aloha").validate()
+    with pytest.raises(ValueError, match="counterfactual_weight must be >= 0"):
+        OrbitConfig(counterfactual="pusht", counterfactual_weight=-1.0).validate()
+    with pytest.raises(ValueError, match="set --orbit.counterfactual=pusht as well"):
+        OrbitConfig(counterfactual_weight=16.0).validate()
     with pytest.raises(ValueError, match="effect and --orbit.counterfactual .* for TD-MPC"):
         OrbitWMConfig(device="cpu", orbit=OrbitConfig(disagreement="effect"))
     from lerobot_orbit.core.errors import OrbitInputError

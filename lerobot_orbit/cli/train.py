@@ -219,7 +219,9 @@ def install_tdmpc_orbit() -> None:
             orbit.mode,
             orbit.lambda_,
             orbit.disagreement,
-            orbit.counterfactual or "off",
+            f"{orbit.counterfactual} (weight {orbit.counterfactual_weight})"
+            if orbit.counterfactual
+            else "off",
         )
         return policy
 

@@ -305,7 +305,7 @@ def orbit_forward(world_model: TDMPCWorldModel, loss_fn: OrbitLoss, batch: dict,
             info.update({f"orbit_{k}": v for k, v in orbit_info.items()})
         if env is not None:
             counterfactual = world_model.counterfactual_loss(batch, env)
-            loss = loss + coeff * counterfactual
+            loss = loss + coeff * world_model.orbit.counterfactual_weight * counterfactual
             info["orbit_counterfactual"] = float(counterfactual.detach())
     finally:
         world_model.step_cache = None

@@ -58,6 +58,11 @@ class OrbitConfig:
     # commands are replayed from the window's first frame and their rollout is trained with
     # TD-MPC's consistency loss (counterfactual supervision). Needs the simulator while training.
     counterfactual: str | None = None
+    # Weight of that supervision against the data's own consistency loss (both also scaled by
+    # TD-MPC's consistency_coeff; 1: a swapped window counts as much as a recorded one). A larger
+    # weight makes ignoring the actions dearer against a squared-error disagreement at a large
+    # lambda (16 with --orbit.lambda=16, README).
+    counterfactual_weight: float = 1.0
 
     def validate(self) -> None:
         check_view_names(self.views, flag="--orbit.views")
@@ -76,6 +81,13 @@ class OrbitConfig:
         if self.disagreement not in DISAGREEMENTS:
             raise ValueError(
                 f"Unknown --orbit.disagreement={self.disagreement!r}; expected one of {list(DISAGREEMENTS)}."
+            )
+        if self.counterfactual_weight < 0:
+            raise ValueError(f"--orbit.counterfactual_weight must be >= 0, got {self.counterfactual_weight}.")
+        if self.counterfactual is None and self.counterfactual_weight != 1.0:
+            raise ValueError(
+                "--orbit.counterfactual_weight weights the counterfactual supervision; set "
+                "--orbit.counterfactual=pusht as well, or drop the weight."
             )
         if self.counterfactual is not None:
             from lerobot_orbit.envs import ENV_ADAPTERS

@@ -409,3 +409,17 @@ def test_stock_lerobot_train_spelling(state_dataset, tmp_path):
     ckpt = out / "checkpoints" / "last" / "pretrained_model"
     assert json.loads((ckpt / SIDECAR).read_text())["orbit"]["mode"] == "repaired"
     assert json.loads((ckpt / "config.json").read_text())["type"] == "tdmpc"
+
+
+def test_audit_table_gives_abs_consistency_against_the_reference():
+    from lerobot_orbit.report.tables import tdmpc_audit_table
+
+    hops = {k: [0.5, 0.4] for k in ("agreement_mean", "agreement_worst", "rank_abs", "rank_rel")}
+    models = {
+        "stock": {**hops, "consistency_abs": 0.002, "consistency_rel": 0.003},
+        "repaired": {**hops, "consistency_abs": {"mean": 0.001}, "consistency_rel": 0.003},
+    }
+    text = tdmpc_audit_table(models, reference="stock")
+    assert "consistency abs (x stock)" in text
+    assert "0.00200 (1.00x)" in text and "0.00100 (0.50x)" in text
+    assert "(x stock)" not in tdmpc_audit_table(models)

@@ -112,7 +112,7 @@ def run_tdmpc(cfg: AuditConfig) -> dict:
         "model": results["model"],
         **({"reference": results["reference"]} if "reference" in results else {}),
     }
-    text = "# TD-MPC audit\n\n" + report.tdmpc_audit_table(models) + "\n"
+    text = "# TD-MPC audit\n\n" + report.tdmpc_audit_table(models, reference="reference") + "\n"
     if results.get("make_break"):
         text += "\n" + report.make_break_table(results["make_break"]) + "\n"
     out = Path(cfg.output_dir)

@@ -130,20 +130,33 @@ def make_break_table(mb: dict) -> str:
     )
 
 
-def tdmpc_audit_table(models: dict) -> str:
-    """TD-MPC audits {model: metrics}, each metric a per-hop list (or {"mean": list} over seeds)."""
+def tdmpc_audit_table(models: dict, reference: str | None = None) -> str:
+    """TD-MPC audits {model: metrics}, each metric a per-hop list (or {"mean": list} over seeds).
+
+    `reference`: a model of `models` whose abs consistency the others' is also given against.
+    """
+    reference = reference if reference in models else None
+
+    def value(entry):
+        return entry["mean"] if isinstance(entry, dict) else entry
 
     def hops(entry, digits: int = 3) -> str:
-        v = entry["mean"] if isinstance(entry, dict) else entry
+        v = value(entry)
         return f"{v[0]:.{digits}f} / {v[-1]:.{digits}f}"
 
     def scalar(entry) -> str:
-        return f"{entry['mean'] if isinstance(entry, dict) else entry:.5f}"
+        return f"{value(entry):.5f}"
+
+    def against(m) -> str:
+        if reference is None:
+            return scalar(m["consistency_abs"])
+        ratio = value(m["consistency_abs"]) / value(models[reference]["consistency_abs"])
+        return f"{scalar(m['consistency_abs'])} ({ratio:.2f}x)"
 
     def small(entry) -> str:  # the action effect spans orders of magnitude between models
         if entry is None:
             return "-"
-        v = entry["mean"] if isinstance(entry, dict) else entry
+        v = value(entry)
         return f"{v[0]:.2g} / {v[-1]:.2g}"
 
     return table(
@@ -153,7 +166,7 @@ def tdmpc_audit_table(models: dict) -> str:
             "agree worst",
             "rank abs",
             "rank rel",
-            "consistency abs",
+            "consistency abs" if reference is None else f"consistency abs (x {reference})",
             "consistency rel",
             "action effect",
             "disagreement / effect",
@@ -167,7 +180,7 @@ def tdmpc_audit_table(models: dict) -> str:
                 hops(m["agreement_worst"]),
                 hops(m["rank_abs"], 2),
                 hops(m["rank_rel"], 2),
-                scalar(m["consistency_abs"]),
+                against(m),
                 scalar(m["consistency_rel"]),
                 small(m.get("action_effect")),
                 small(m.get("disagreement_fraction")),

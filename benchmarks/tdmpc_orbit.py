@@ -1,7 +1,7 @@
 """LeRobot's TD-MPC, stock vs trained through the orbit adapter (lambda 0, 1 and 16), 3 seeds.
 
     python benchmarks/tdmpc_orbit.py --out outputs/bench_tdmpc            # ~60 min on 2 CPU cores
-    python benchmarks/tdmpc_orbit.py --out outputs/bench_tdmpc --supervised --jobs 2  # +~90 min
+    python benchmarks/tdmpc_orbit.py --out outputs/bench_tdmpc --supervised --jobs 2  # +~2.5 h
 
 Steps (each skipped when its output exists, so an interrupted run resumes):
 1. a state-only PushT dataset from the project's collector (3,000 episodes, seed 1, wander 0.3);

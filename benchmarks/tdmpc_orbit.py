@@ -10,8 +10,8 @@ Steps (each skipped when its output exists, so an interrupted run resumes):
    `repaired` (abs + rel, lambda 1 and 16); with --supervised also the rows trained with
    counterfactual supervision (`--orbit.counterfactual=pusht`): `stock_cf`, `pooled_cf`,
    `effect_cf` and `effect_cf_l0003` (`--orbit.disagreement=effect` at lambda 0.01 and 0.003)
-   and `repaired_cfw16` (lambda 16, squared error, the supervision weighted 16x), audited but
-   not run closed loop;
+   and `repaired_cfw16` (lambda 16, squared error, the supervision weighted 16x); of these only
+   `effect_cf_l0003` and `repaired_cfw16` are run closed loop (step 5);
 3. the TD-MPC audit of each on the audit split's test episodes (per-hop agreement mean/worst,
    retrieval of the true next latent per view, TD-MPC's consistency loss per view, the action
    effect against the simulator's under the same commands), make/break against `stock`;
@@ -21,8 +21,9 @@ Steps (each skipped when its output exists, so an interrupted run resumes):
    separately collected test set (300 episodes, seed 8; no model trained on it);
 5. closed loop in gym-pusht (LeRobot's fixed-goal task: coverage reward, success = coverage >
    0.95 within 300 steps): TD-MPC's MPPI with the actions written in abs and in rel, stock vs
-   repaired, and `hold`, on the same episode seeds (each agent's result kept under
-   runs/closed_loop/, reused when its checkpoint, view, planner and episode count match).
+   repaired (and the two supervised repairs with --supervised), and `hold`, on the same episode
+   seeds (each agent's result kept under runs/closed_loop/, reused when its checkpoint, view,
+   planner and episode count match).
 Audits run side by side with --jobs as well; each is kept under runs/audit*/ and reused when its
 checkpoint, reference, dataset and seed match. Writes results.json and report.md under --out and
 prints the tables.
@@ -59,7 +60,7 @@ SUPERVISED = {
     "stock_cf": ["--orbit.mode=teacher", "--orbit.views=[abs]", *COUNTERFACTUAL],
     "pooled_cf": ["--orbit.mode=pooled", "--orbit.lambda=0", *COUNTERFACTUAL],
     "effect_cf": ["--orbit.lambda=0.01", "--orbit.disagreement=effect", *COUNTERFACTUAL],
-    # lambda 0.003: the best of the seed-0 sweep (README), so seeds 1 and 2 confirm a choice
+    # lambda 0.003: chosen on seed 0's validation collection (docs/tdmpc_experiments.md)
     "effect_cf_l0003": ["--orbit.lambda=0.003", "--orbit.disagreement=effect", *COUNTERFACTUAL],
     # the weight: the best of 4, 16 and 64 on seed 0's validation collection (docs/tdmpc_experiments.md)
     "repaired_cfw16": ["--orbit.lambda=16", *COUNTERFACTUAL, "--orbit.counterfactual_weight=16"],
@@ -248,7 +249,8 @@ def main() -> None:
     parser.add_argument(
         "--supervised",
         action="store_true",
-        help="also train and audit the counterfactual-supervised rows (stock_cf, pooled_cf, effect_cf*)",
+        help="also train and audit the counterfactual-supervised rows (stock_cf, pooled_cf, effect_cf*, "
+        "repaired_cfw16) and audit some on a separately collected test set",
     )
     parser.add_argument(
         "--heldout_root", type=Path, default=None, help="default: <out>/data/pusht_heldout (step 4)"

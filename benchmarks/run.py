@@ -20,6 +20,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from lerobot_orbit.core.loss import PAPER_LAMBDA
+from lerobot_orbit.core.views import VIEWS
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
@@ -123,12 +126,12 @@ def bench_training() -> dict:
     w = torch.stack([to_view(train.windows[:256], train.state[:256], v) for v in ("abs", "rel")])
 
     def batched_step():
-        loss, _ = orbit_consistency_loss(model.forward_views(z, w, ["abs", "rel"]), y, 16.0)
+        loss, _ = orbit_consistency_loss(model.forward_views(z, w, list(VIEWS)), y, PAPER_LAMBDA)
         loss.backward()
 
     def per_view_step():
         preds = torch.stack([model(z, w[k], v) for k, v in enumerate(("abs", "rel"))])
-        loss, _ = orbit_consistency_loss(preds, y, 16.0)
+        loss, _ = orbit_consistency_loss(preds, y, PAPER_LAMBDA)
         loss.backward()
 
     batched, per_view = timeit(batched_step, repeat=50, warmup=5), timeit(per_view_step, repeat=50, warmup=5)
@@ -183,15 +186,15 @@ def bench_planning() -> dict:
 def bench_closed_loop(root: Path, out: Path) -> dict:
     from lerobot_orbit.audit.experiments import export_policy
     from lerobot_orbit.audit.protocol import TrainSettings, train_predictor
-    from lerobot_orbit.cli.audit import load_orbit_policy
     from lerobot_orbit.datasets.reading import open_dataset
     from lerobot_orbit.envs.pusht.closed_loop import PlannerAgent, RandomAgent, fixed_goal_episode
     from lerobot_orbit.envs.pusht.sim import make_env
     from lerobot_orbit.latents.encoders import EncoderConfig
+    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
 
     pairs = synthetic_pairs(1200)
     settings = TrainSettings(steps=50)
-    predictor = train_predictor(pairs, "repaired", 16.0, settings, 0)
+    predictor = train_predictor(pairs, "repaired", PAPER_LAMBDA, settings, 0)
     ckpt = out / "bench_ckpt"
     export_policy(
         predictor,
@@ -199,7 +202,7 @@ def bench_closed_loop(root: Path, out: Path) -> dict:
         pairs,
         ckpt,
         "repaired",
-        16.0,
+        PAPER_LAMBDA,
         settings,
         EncoderConfig(name="keypoints"),
     )
@@ -213,7 +216,7 @@ def bench_closed_loop(root: Path, out: Path) -> dict:
 
     bare = np.median([rate(RandomAgent(0)) for _ in range(3)])
     with torch.no_grad():
-        planner = np.median([rate(PlannerAgent(load_orbit_policy(ckpt), "rel")) for _ in range(3)])
+        planner = np.median([rate(PlannerAgent(load_orbit_checkpoint(ckpt), "rel")) for _ in range(3)])
     return {
         "env_steps_per_s_planner": float(planner),
         "env_steps_per_s_random": float(bare),
@@ -404,7 +407,7 @@ def bench_lerobot_train(root: Path, out: Path) -> dict:
     z, y, w = torch.randn(256, 18), torch.randn(256, 18), torch.randn(2, 256, 16, 2)
 
     def bare_step():
-        loss, _ = orbit_consistency_loss(model.forward_views(z, w, ["abs", "rel"]), y, 16.0)
+        loss, _ = orbit_consistency_loss(model.forward_views(z, w, list(VIEWS)), y, PAPER_LAMBDA)
         opt.zero_grad()
         loss.backward()
         opt.step()

@@ -150,7 +150,7 @@ def cached(folder: Path, fn, jobs: dict[str, tuple[dict, tuple]], workers: int, 
     Each result is kept as folder/<name>.json beside its settings (written atomically) and reused
     while the settings match, so an interrupted run resumes.
     """
-    from lerobot_orbit.latents.cache import atomic_write_json
+    from lerobot_orbit.core.io import atomic_write_json
 
     done, todo = {}, {}
     for name, (settings, args) in jobs.items():

@@ -4,12 +4,12 @@ LeRobot imports every installed distribution whose name starts with `lerobot_pol
 module of the same name; importing the policy configuration registers `orbit_wm` with
 `PreTrainedConfig` and the processor steps with `ProcessorStepRegistry`. Under stock
 `lerobot-train` the import also rewrites `--orbit.*` flags (see
-`lerobot_orbit.cli.train.hook_stock_lerobot_train`), which is why `lerobot-train
+`lerobot_orbit.integration.hook_stock_lerobot_train`), which is why `lerobot-train
 --orbit.lambda=16 ...` works once the package is installed.
 """
 
-from lerobot_orbit.cli.train import hook_stock_lerobot_train
 from lerobot_orbit.core.processor import OrbitAbsoluteActionsStep, OrbitActionViewsStep  # noqa: F401
+from lerobot_orbit.integration import hook_stock_lerobot_train
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig  # noqa: F401
 
 hook_stock_lerobot_train()

@@ -20,8 +20,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from lerobot_orbit.cli import ablate, audit, plan_eval
-from lerobot_orbit.cli.common import parse, setup_logging
-from lerobot_orbit.cli.encode import DatasetArgs
+from lerobot_orbit.cli.common import DatasetArgs, parse, setup_logging
 from lerobot_orbit.envs.pusht.collect import collect, summarize
 
 

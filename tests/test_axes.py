@@ -119,7 +119,7 @@ def test_repair_trains_on_more_than_two_views():
 
 def test_axes_cli_writes_every_notation(tiny_dataset, tmp_path):
     from lerobot_orbit.cli.axes import AxesConfig, run
-    from lerobot_orbit.cli.encode import DatasetArgs
+    from lerobot_orbit.cli.common import DatasetArgs
 
     cfg = AxesConfig(
         dataset=DatasetArgs("local/pusht_tiny", str(tiny_dataset)),

@@ -177,4 +177,8 @@ def test_stock_lerobot_eval_runs_the_planner(ablated, tmp_path):
         "--env.episode_length=20",
         f"--output_dir={tmp_path}",
     )
-    assert "pc_success" in proc.stdout + proc.stderr
+    import json
+
+    info = json.loads(next(tmp_path.rglob("eval_info.json")).read_text())["overall"]
+    assert info["n_episodes"] == 1, proc.stdout[-2000:]
+    assert 0.0 <= info["avg_max_reward"] <= 1.0 and info["pc_success"] in (0.0, 100.0)

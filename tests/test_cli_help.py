@@ -13,5 +13,8 @@ def test_help_exits_cleanly(name, capsys):
     main = importlib.import_module(f"lerobot_orbit.cli.{name}").main
     with pytest.raises(SystemExit) as stop:
         main(["--help"])
-    assert stop.value.code == 0, capsys.readouterr().err
-    assert "usage" in capsys.readouterr().out.lower()
+    out = capsys.readouterr()
+    assert stop.value.code == 0, out.err
+    assert "usage" in out.out.lower()
+    options = [line.split()[0] for line in out.out.splitlines() if line.startswith("  --")]
+    assert len(options) == len(set(options)), sorted(o for o in options if options.count(o) > 1)

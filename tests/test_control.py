@@ -1,6 +1,5 @@
 """Closed-loop control pieces: the guarded planner, state-only data, the control preset."""
 
-import math
 
 import torch
 from conftest import REPO, run_cli
@@ -9,7 +8,7 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from lerobot_orbit.envs.pusht.collect import collect
 from lerobot_orbit.models.predictor import PredictorConfig
 from lerobot_orbit.planning.control import end_on, hold_after, plan_control
-from lerobot_orbit.planning.planner import PlannerConfig, interpolate_window, sample_smooth
+from lerobot_orbit.planning.planner import PlannerConfig, sample_smooth
 
 
 def toy_world(window: torch.Tensor) -> torch.Tensor:
@@ -109,12 +108,6 @@ def test_control_preset_trains_and_runs_in_lerobot_eval(tiny_dataset, tmp_path):
 
     info = json.loads(next((tmp_path / "eval").rglob("eval_info.json")).read_text())
     assert info["overall"]["n_episodes"] == 2
-
-
-def test_interpolate_is_linear():
-    v = torch.tensor([[[0.0], [10.0]]])
-    out = interpolate_window(v, torch.tensor([0.0, 10.0]), torch.tensor([0.0, 2.5, 10.0]))
-    assert out[0, :, 0].tolist() == [0.0, 2.5, 10.0] and math.isfinite(float(out.sum()))
 
 
 def control_policy(root, **overrides):

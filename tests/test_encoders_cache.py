@@ -84,11 +84,18 @@ def test_missing_weights_offline_say_how_to_pass_a_local_path():
 
 
 def test_fingerprint_changes_with_weights():
+    torch.manual_seed(0)
     a = HFVisionEncoder("ijepa", config=tiny_ijepa(), image_size=32)
     torch.manual_seed(1)
     b = HFVisionEncoder("ijepa", config=tiny_ijepa(), image_size=32)
+    torch.manual_seed(0)
+    same = HFVisionEncoder("ijepa", config=tiny_ijepa(), image_size=32)
     assert a.fingerprint()["weights_sha256"] != b.fingerprint()["weights_sha256"]
-    assert a.fingerprint() == a.fingerprint()
+    assert a.fingerprint() == same.fingerprint()  # the same weights hash alike in another object
+    with torch.no_grad():
+        next(same.backbone.parameters()).view(-1)[0] += 1e-3
+    same._weights_hash = None
+    assert same.fingerprint()["weights_sha256"] != a.fingerprint()["weights_sha256"]
 
 
 def test_cache_reuse_refusal_and_corruption(tiny_dataset, tmp_path):

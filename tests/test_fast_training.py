@@ -132,7 +132,7 @@ def test_stock_lerobot_train_takes_orbit_flags(tiny_dataset, tmp_path):
 
 
 def test_hook_leaves_other_lerobot_clis_alone(monkeypatch):
-    from lerobot_orbit.cli.train import hook_stock_lerobot_train
+    from lerobot_orbit.integration import hook_stock_lerobot_train
 
     argv = ["/venv/bin/lerobot-eval", "--orbit.lambda=4", "--policy.path=x"]
     monkeypatch.setattr(sys, "argv", list(argv))

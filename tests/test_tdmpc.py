@@ -216,8 +216,7 @@ def test_cli_checkpoint_is_a_plain_tdmpc(state_dataset, tmp_path, monkeypatch):
         "--steps=4",
         "--batch_size=16",
         "--save_freq=4",
-        "--policy.device=cpu",
-        "--policy.push_to_hub=false",
+        "--policy.device=cpu",  # no --policy.push_to_hub=false: with --orbit.* flags it is the default
         *[f"--policy.{k}={v}" for k, v in TINY.items()],
     ]
     monkeypatch.setattr(sys, "argv", ["lerobot-orbit-train"])

@@ -136,10 +136,11 @@ def test_accelerate_launch_trains_with_two_cpu_processes(tiny_dataset, tmp_path)
 @pytest.mark.parametrize(
     "flag,message",
     [
-        ("--orbit.lambda=-1", "--orbit.lambda must be a finite number >= 0"),
-        ("--orbit.lambda=abc", "--orbit.lambda must be a number"),
-        ("--orbit.views=[abs,delta]", "unknown view(s) ['delta'] in --orbit.views"),
-        ("--orbit.mode=median", "unknown --orbit.mode"),
+        ("--orbit.lambda=-1", "--orbit.lambda must be a number >= 0, got -1.0"),
+        ("--orbit.lambda=abc", "--orbit.lambda: Couldn't parse 'abc' into a float"),
+        ("--orbit.views=[abs,delta]", "Unknown view(s) ['delta'] in --orbit.views"),
+        ("--orbit.mode=median", "Unknown --orbit.mode='median'"),
+        ("--orbit.mode=orbit_mean", "--orbit.mode=orbit_mean needs --orbit.teacher_path"),
     ],
 )
 def test_invalid_orbit_flags_fail_before_work(tiny_dataset, tmp_path, flag, message):

@@ -27,6 +27,7 @@ from lerobot_orbit.audit.metrics import (
     retrieval_ranks,
 )
 from lerobot_orbit.audit.protocol import Pairs, TrainSettings, sample_split, train_predictor
+from lerobot_orbit.core.loss import PAPER_LAMBDA
 from lerobot_orbit.core.views import NOTATIONS, to_view
 from lerobot_orbit.models.predictor import OrbitPredictor, window_statistics
 
@@ -104,7 +105,7 @@ def run_transfer(
     n_train: int,
     n_test: int,
     settings: TrainSettings,
-    lambda_: float = 16.0,
+    lambda_: float = PAPER_LAMBDA,
     progress: Callable[[str], None] | None = None,
 ) -> dict:
     """Teacher vs repaired on {abs, rel} vs repaired on every certified notation but `heldout`.

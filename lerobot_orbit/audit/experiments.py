@@ -28,6 +28,7 @@ from lerobot_orbit.audit.protocol import (
     split_episodes,
     train_predictor,
 )
+from lerobot_orbit.core.io import atomic_write_json, replace_dir
 from lerobot_orbit.core.views import to_view
 from lerobot_orbit.datasets.reading import read_columns
 from lerobot_orbit.latents.cache import LatentCache
@@ -323,8 +324,7 @@ def export_policy(
     for pipeline in make_orbit_wm_pre_post_processors(config):
         pipeline.save_pretrained(tmp)
     write_training_split(tmp, ds_meta, np.unique(train.episode))
-    shutil.rmtree(path, ignore_errors=True)
-    tmp.rename(path)
+    replace_dir(tmp, path)
 
 
 SPLIT_FILE = "orbit_split.json"
@@ -332,7 +332,6 @@ SPLIT_FILE = "orbit_split.json"
 
 def write_training_split(path, ds_meta, train_episodes) -> None:
     """Record which episodes of which dataset a checkpoint trained on (plan-eval holds them out)."""
-    import json
     from pathlib import Path
 
     info = {
@@ -340,4 +339,4 @@ def write_training_split(path, ds_meta, train_episodes) -> None:
         "root": str(Path(ds_meta.root).resolve()),
         "train_episodes": [int(e) for e in train_episodes],
     }
-    (Path(path) / SPLIT_FILE).write_text(json.dumps(info, indent=2))
+    atomic_write_json(Path(path) / SPLIT_FILE, info, sort_keys=False)

@@ -39,6 +39,7 @@ import torch
 from lerobot_orbit.audit.experiments import make_break_table
 from lerobot_orbit.audit.protocol import split_episodes
 from lerobot_orbit.core.errors import OrbitInputError
+from lerobot_orbit.core.views import VIEWS
 
 
 def load_tdmpc(path: Path, dataset, flag: str = "--policy_path", rel_anchor: str | None = None):
@@ -72,7 +73,7 @@ def load_tdmpc(path: Path, dataset, flag: str = "--policy_path", rel_anchor: str
                 f"the audited model with {rel_anchor}: compare checkpoints of the same rel notation."
             )
     else:
-        orbit = OrbitConfig(mode="teacher", views=["abs", "rel"], rel_anchor=rel_anchor or "start")
+        orbit = OrbitConfig(mode="teacher", views=list(VIEWS), rel_anchor=rel_anchor or "start")
         means, stds = window_view_statistics(dataset.root, dataset.repo_id, policy.config.horizon, orbit)
         band = 0.0  # a stock model is fed rel on the range it was trained on
     world = TDMPCWorldModel(policy, orbit, trained_stats(pre) or dataset.meta.stats, means, stds, band)
@@ -180,7 +181,7 @@ def audit_tdmpc(
     """
     policy, pre, _, world = load_tdmpc(policy_path, dataset)
     batch = pre(window_pool(dataset, policy, n, seed, episodes))
-    views = ["abs", "rel"]
+    views = list(VIEWS)
     replay = world.replay_targets(batch, env) if env else None
     metrics, samples = rollout_metrics(world, batch, views, replay)
     orbit = {"mode": world.orbit.mode, "lambda": world.orbit.lambda_, "rel_anchor": world.orbit.rel_anchor}

@@ -29,6 +29,7 @@ from lerobot_orbit.audit.experiments import (
 )
 from lerobot_orbit.audit.protocol import TrainSettings, retrievals, sample_split
 from lerobot_orbit.cli.common import (
+    DatasetArgs,
     WandbArgs,
     parse,
     run_metadata,
@@ -37,10 +38,9 @@ from lerobot_orbit.cli.common import (
     setup_logging,
     wandb_cell,
 )
-from lerobot_orbit.cli.encode import DatasetArgs
+from lerobot_orbit.core.io import atomic_write, atomic_write_json
 from lerobot_orbit.core.views import window_indices
 from lerobot_orbit.datasets.reading import open_dataset
-from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
 from lerobot_orbit.latents.encode import encode_dataset
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder
 from lerobot_orbit.report import tables as report

@@ -29,11 +29,18 @@ from lerobot_orbit.audit.experiments import (
     run_certificate,
 )
 from lerobot_orbit.audit.protocol import Pairs, evaluate, per_sample, split_episodes
-from lerobot_orbit.cli.common import parse, run_metadata, run_or_exit, seed_everything, setup_logging
-from lerobot_orbit.cli.encode import DatasetArgs
+from lerobot_orbit.cli.common import (
+    DatasetArgs,
+    parse,
+    run_metadata,
+    run_or_exit,
+    seed_everything,
+    setup_logging,
+)
+from lerobot_orbit.core.io import atomic_write, atomic_write_json
 from lerobot_orbit.datasets.reading import open_dataset
-from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
 from lerobot_orbit.latents.encode import encode_dataset
+from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
 from lerobot_orbit.report import tables as report
 
 log = logging.getLogger(__name__)
@@ -60,13 +67,6 @@ class AuditConfig:
     env: str | None = None
 
 
-def load_orbit_policy(path: Path, flag: str = "--policy_path"):
-    """An orbit_wm checkpoint in eval mode; other types and damaged files get a message naming them."""
-    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
-
-    return load_orbit_checkpoint(path, flag)
-
-
 def pool_rows(pairs: Pairs, cfg: AuditConfig) -> np.ndarray:
     rows = np.arange(len(pairs))
     if cfg.episodes == "test":
@@ -85,7 +85,7 @@ def checkpoint_type(path: Path) -> str | None:
     try:
         return json.loads(config.read_text()).get("type")
     except (OSError, ValueError, AttributeError):
-        return None  # load_orbit_policy says what is wrong with the file
+        return None  # load_orbit_checkpoint says what is wrong with the file
 
 
 def run_tdmpc(cfg: AuditConfig) -> dict:
@@ -128,7 +128,7 @@ def run(cfg: AuditConfig) -> dict:
     seed_everything(cfg.seed)
     if checkpoint_type(cfg.policy_path) == "tdmpc":
         return run_tdmpc(cfg)
-    policy = load_orbit_policy(cfg.policy_path)
+    policy = load_orbit_checkpoint(cfg.policy_path)
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=policy.config.encoder.reads_frames)
     if dataset.fps != policy.config.fps:
         raise ValueError(
@@ -157,7 +157,7 @@ def run(cfg: AuditConfig) -> dict:
     )
     samples = {"model": [per_sample(policy.predictor, test)]}
     if cfg.reference_path is not None:
-        reference = load_orbit_policy(cfg.reference_path, "--reference_path")
+        reference = load_orbit_checkpoint(cfg.reference_path, "--reference_path")
         samples["teacher"] = [per_sample(reference.predictor, test)]
     results = {
         "models": {

@@ -29,11 +29,18 @@ from lerobot_orbit.audit.axes import (
 )
 from lerobot_orbit.audit.experiments import load_protocol_data
 from lerobot_orbit.audit.protocol import TrainSettings, sample_split
-from lerobot_orbit.cli.common import parse, run_metadata, run_or_exit, seed_everything, setup_logging
-from lerobot_orbit.cli.encode import DatasetArgs
+from lerobot_orbit.cli.common import (
+    DatasetArgs,
+    parse,
+    run_metadata,
+    run_or_exit,
+    seed_everything,
+    setup_logging,
+)
+from lerobot_orbit.core.io import atomic_write, atomic_write_json
+from lerobot_orbit.core.loss import PAPER_LAMBDA
 from lerobot_orbit.core.views import window_indices
 from lerobot_orbit.datasets.reading import open_dataset
-from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
 from lerobot_orbit.latents.encode import encode_dataset
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder, reads_frames
 from lerobot_orbit.report.tables import table
@@ -60,7 +67,7 @@ class AxesConfig:
     # Train and compare protocol models on the certified notations (see the module docstring).
     transfer: bool = False
     heldout: str = "rot90"
-    lambda_: float = 16.0
+    lambda_: float = PAPER_LAMBDA
     # The protocol's training settings, as in lerobot-orbit-ablate (`--train.steps=800 ...`).
     train: TrainSettings = field(default_factory=TrainSettings)
 

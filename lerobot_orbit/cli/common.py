@@ -14,15 +14,37 @@ import torch
 T = TypeVar("T")
 
 
+@dataclass
+class DatasetArgs:
+    """`--dataset.*` of the project's CLIs (lerobot-orbit-train takes LeRobot's own group)."""
+
+    # Hub id (users with the hub) or the id of a local dataset under --dataset.root.
+    repo_id: str = "local/pusht_orbit"
+    root: str | None = None
+
+
 def parse[T](config_class: type[T], argv: Sequence[str] | None = None) -> T:
     """Parse `--field=value` flags into `config_class` with draccus; exit with the message on error."""
     args = list(sys.argv[1:] if argv is None else argv)
     try:
-        cfg = draccus.parse(config_class=config_class, args=args)
+        parser = draccus.argparsing.ArgumentParser(config_class=config_class)
+        drop_repeated_options(parser.parser)
+        cfg = parser.parse_args(args)
     except (draccus.utils.DecodingError, ValueError, TypeError) as e:
         print(f"error: {e}", file=sys.stderr)
         raise SystemExit(2) from e
     return cfg
+
+
+def drop_repeated_options(parser) -> None:
+    """draccus 0.11 registers a group's config-file option (`--<group> str`, "Config file for
+    <group>") twice: the parser keeps the second, its help section lists both. Keep in the help
+    only the copy the parser uses, so `--help` lists each option once."""
+    live = {id(a) for a in parser._actions}
+    for group in parser._action_groups:
+        group._group_actions[:] = [
+            a for a in group._group_actions if id(a) in live or not a.option_strings
+        ]
 
 
 USER_ERRORS = (FileNotFoundError, FileExistsError, RuntimeError, KeyError, ValueError)

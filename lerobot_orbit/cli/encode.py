@@ -15,17 +15,10 @@ from pathlib import Path
 import torch
 from tqdm import tqdm
 
-from lerobot_orbit.cli.common import parse, run_or_exit, setup_logging
+from lerobot_orbit.cli.common import DatasetArgs, parse, run_or_exit, setup_logging
 from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.encode import encode_dataset
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder
-
-
-@dataclass
-class DatasetArgs:
-    # Hub id (users with the hub) or the id of a local dataset under --dataset.root.
-    repo_id: str = "local/pusht_orbit"
-    root: str | None = None
 
 
 @dataclass

@@ -23,10 +23,16 @@ import torch
 from tqdm import tqdm
 
 from lerobot_orbit.audit.experiments import SPLIT_FILE
-from lerobot_orbit.cli.audit import load_orbit_policy
-from lerobot_orbit.cli.common import parse, run_metadata, run_or_exit, seed_everything, setup_logging
-from lerobot_orbit.cli.encode import DatasetArgs
-from lerobot_orbit.core.views import check_view_names
+from lerobot_orbit.cli.common import (
+    DatasetArgs,
+    parse,
+    run_metadata,
+    run_or_exit,
+    seed_everything,
+    setup_logging,
+)
+from lerobot_orbit.core.io import atomic_write, atomic_write_json
+from lerobot_orbit.core.views import VIEWS, check_view_names
 from lerobot_orbit.datasets.reading import open_dataset, read_columns
 from lerobot_orbit.envs.pusht.closed_loop import (
     Goal25Pair,
@@ -40,7 +46,7 @@ from lerobot_orbit.envs.pusht.closed_loop import (
     summarise,
 )
 from lerobot_orbit.envs.pusht.sim import make_env, state_from_frame
-from lerobot_orbit.latents.cache import atomic_write, atomic_write_json
+from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
 from lerobot_orbit.report.tables import table
 
 log = logging.getLogger(__name__)
@@ -75,7 +81,7 @@ class PlanEvalConfig:
     dataset: DatasetArgs = field(default_factory=DatasetArgs)
     output_dir: Path = Path("outputs/plan_eval")
     protocols: list[str] = field(default_factory=lambda: list(PROTOCOLS))
-    notations: list[str] = field(default_factory=lambda: ["abs", "rel"])
+    notations: list[str] = field(default_factory=lambda: list(VIEWS))
     episodes: int = 50
     # fixed_goal: steps per episode; goal25: dataset steps between start and goal, and the step budget.
     max_steps: int = 300
@@ -259,7 +265,7 @@ def run(cfg: PlanEvalConfig) -> dict:
     validate(cfg)
     seed_everything(cfg.seed)
     policies = {
-        name: configure(load_orbit_policy(Path(path), f"--checkpoints.{name}"), cfg)
+        name: configure(load_orbit_checkpoint(Path(path), f"--checkpoints.{name}"), cfg)
         for name, path in cfg.checkpoints.items()
     }
     pairs = goal25_pairs(cfg, cfg.checkpoints) if "goal25" in cfg.protocols else []

@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from lerobot_orbit.core.views import check_view_names
+from lerobot_orbit.core.views import VIEWS, check_view_names
 
 MODES: tuple[str, ...] = ("teacher", "pooled", "repaired", "orbit_mean")
 TASKS: tuple[str, ...] = ("infonce", "mse")
@@ -32,6 +32,8 @@ TASKS: tuple[str, ...] = ("infonce", "mse")
 
 # InfoNCE temperature, the paper's; the default of --orbit.temperature and --train.temperature.
 TEMPERATURE = 0.1
+# The paper's operating point for lambda in Eq. (repair); the default of every lambda flag.
+PAPER_LAMBDA = 16.0
 
 
 def info_nce(pred: Tensor, target: Tensor, temperature: float = TEMPERATURE) -> Tensor:
@@ -206,10 +208,10 @@ class OrbitLoss(nn.Module):
     def __init__(
         self,
         model: nn.Module,
-        views: Sequence[str] = ("abs", "rel"),
+        views: Sequence[str] = VIEWS,
         canonical: str = "abs",
         mode: str = "repaired",
-        lambda_: float = 16.0,
+        lambda_: float = PAPER_LAMBDA,
         task: str = "infonce",
         temperature: float = TEMPERATURE,
         teacher: nn.Module | None = None,

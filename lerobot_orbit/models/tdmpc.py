@@ -30,8 +30,6 @@ actions (an absolute target, or a delta from the state) and pooled training paid
 """
 
 import json
-import os
-import tempfile
 from dataclasses import asdict
 from functools import partial
 from pathlib import Path
@@ -43,6 +41,7 @@ from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor
 
 from lerobot_orbit.core.errors import OrbitInputError
+from lerobot_orbit.core.io import atomic_write_json
 from lerobot_orbit.core.loss import OrbitLoss
 from lerobot_orbit.core.views import from_view, to_view
 from lerobot_orbit.models.predictor import view_statistics
@@ -344,11 +343,7 @@ def write_sidecar(
 ) -> None:
     """`orbit_tdmpc.json` beside a TD-MPC checkpoint, written atomically."""
     payload = {"orbit": asdict(orbit), "view_mean": view_mean, "view_std": view_std, "view_band": view_band}
-    directory.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=directory, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(payload, f, indent=2)
-    os.replace(tmp, directory / SIDECAR)
+    atomic_write_json(Path(directory) / SIDECAR, payload, sort_keys=False)
 
 
 def read_sidecar(directory: Path) -> dict | None:

@@ -23,8 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_orbit.core.io import replace_dir
 from lerobot_orbit.envs.aloha import sim
-from lerobot_orbit.envs.pusht.collect import no_image_embedding, replace_dir
+from lerobot_orbit.envs.pusht.collect import no_image_embedding
 
 log = logging.getLogger(__name__)
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_orbit.core.io import replace_dir
 from lerobot_orbit.envs.pusht.sim import TASK, ScriptedPusher, agent_xy, block_pose, keypoints, make_env
 
 log = logging.getLogger(__name__)
@@ -151,16 +152,6 @@ def no_image_embedding(enabled: bool):
         yield
     finally:
         dataset_writer.embed_images = original
-
-
-def replace_dir(new: Path, target: Path) -> None:
-    """Move `new` to `target`; an existing `target` is removed only after the move succeeded."""
-    old = target.with_name(target.name + ".old")
-    shutil.rmtree(old, ignore_errors=True)
-    if target.exists():
-        target.rename(old)
-    new.rename(target)
-    shutil.rmtree(old, ignore_errors=True)
 
 
 def summarize(stats: list[EpisodeStats]) -> dict[str, float]:

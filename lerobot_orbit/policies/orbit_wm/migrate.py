@@ -9,12 +9,11 @@ checkpoint already in the new layout is left untouched.
 """
 
 import json
-import os
 import shutil
 import sys
-import tempfile
 from pathlib import Path
 
+from lerobot_orbit.core.io import atomic_write_json
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import migrate_legacy
 
 
@@ -29,10 +28,7 @@ def migrate_file(path: Path, policy_key: str | None = None) -> bool:
         return False
     out = {**raw, policy_key: new} if policy_key else new
     shutil.copy2(path, path.with_name(path.stem + ".legacy.json"))
-    fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
-    with os.fdopen(fd, "w") as f:
-        json.dump(out, f, indent=4)
-    os.replace(tmp, path)
+    atomic_write_json(path, out, indent=4, sort_keys=False)
     return True
 
 

@@ -156,15 +156,20 @@ def build_argv(argv: Sequence[str]) -> list[str]:
     return default_args(args, fps)
 
 
-def reads_no_frames(policy_cfg) -> bool:
+def reads_no_frames(policy_cfg, camera_keys: Sequence[str] = ()) -> bool:
     """True for a policy that reads no camera frame during training: an orbit_wm config whose
-    encoder reads none, or a TD-MPC on a dataset without camera features."""
+    encoder reads none, or a TD-MPC on a dataset without camera features.
+
+    A TD-MPC config names its image features only once `make_policy` has read the dataset, which
+    is after the datasets are built; until then the dataset's `camera_keys` decide, since stock
+    TD-MPC reads the dataset's camera whenever it has one.
+    """
     from lerobot.policies.tdmpc.configuration_tdmpc import TDMPCConfig
 
     from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 
     if isinstance(policy_cfg, TDMPCConfig):
-        return not policy_cfg.image_features
+        return not (policy_cfg.image_features if policy_cfg.input_features else camera_keys)
     return isinstance(policy_cfg, OrbitWMConfig) and not policy_cfg.reads_frames
 
 
@@ -229,10 +234,13 @@ def install_column_reader() -> None:
         from lerobot_orbit.datasets.reading import check_dataset_files
         from lerobot_orbit.datasets.windows import ColumnWindowDataset
 
-        if cfg.dataset.root is not None and (Path(cfg.dataset.root) / "meta" / "info.json").is_file():
-            check_dataset_files(Path(cfg.dataset.root), videos=not reads_no_frames(cfg.policy))
+        info = None if cfg.dataset.root is None else Path(cfg.dataset.root) / "meta" / "info.json"
+        if info is not None and info.is_file():
+            features = json.loads(info.read_text()).get("features", {})
+            cameras = [k for k, f in features.items() if f.get("dtype") in ("video", "image")]
+            check_dataset_files(Path(cfg.dataset.root), videos=not reads_no_frames(cfg.policy, cameras))
         dataset, eval_dataset = original(cfg)
-        if not reads_no_frames(cfg.policy):
+        if not reads_no_frames(cfg.policy, dataset.meta.camera_keys):
             return dataset, eval_dataset
         logging.getLogger(__name__).info(
             "%s reads no frame: serving the dataset from its columns", cfg.policy.type

@@ -422,3 +422,26 @@ def test_audit_table_gives_abs_consistency_against_the_reference():
     assert "consistency abs (x stock)" in text
     assert "0.00200 (1.00x)" in text and "0.00100 (0.50x)" in text
     assert "(x stock)" not in tdmpc_audit_table(models)
+
+
+def test_orbit_flags_train_a_tdmpc_that_reads_the_camera(tiny_dataset, tmp_path):
+    """A dataset with frames: TD-MPC reads its camera, so the orbit run must serve it (it once got
+    the frame-free column reader and stopped on KeyError 'observation.image')."""
+    out = tmp_path / "run"
+    run_cli(
+        "lerobot-train",
+        "--policy.type=tdmpc",
+        "--orbit.lambda=16",
+        "--dataset.repo_id=local/pusht_tiny",
+        f"--dataset.root={tiny_dataset}",
+        f"--output_dir={out}",
+        "--steps=2",
+        "--batch_size=4",
+        "--save_freq=2",
+        "--policy.device=cpu",
+        *[f"--policy.{k}={v}" for k, v in TINY.items()],
+    )
+    ckpt = out / "checkpoints" / "last" / "pretrained_model"
+    config = json.loads((ckpt / "config.json").read_text())
+    assert config["type"] == "tdmpc" and "observation.image" in config["input_features"]
+    assert json.loads((ckpt / SIDECAR).read_text())["orbit"]["lambda_"] == 16.0

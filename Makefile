@@ -10,7 +10,7 @@ DEMO_OUT ?= outputs/demo
 PYTHON312 := $(shell for p in python3.12 $$HOME/.pyenv/versions/3.12*/bin/python3.12 /usr/local/bin/python3.12 /usr/bin/python3.12; do \
 	command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; assert sys.version_info[:2] == (3, 12)' >/dev/null 2>&1 && { command -v $$p; break; }; done)
 
-.PHONY: venv test demo bench lint clean
+.PHONY: venv test demo bench appendix lint clean
 
 venv: $(STAMP)
 
@@ -32,8 +32,12 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/run.py --out outputs/bench
 
+# The paper's appendix axes (Kepler, Lorenz, circular shift, node permutation, Lennard-Jones).
+appendix: $(STAMP)
+	$(PY) examples/appendix/run_all.py --out outputs/appendix
+
 lint: $(STAMP)
-	$(VENV)/bin/ruff check lerobot_orbit lerobot_policy_orbit tests benchmarks scripts
+	$(VENV)/bin/ruff check lerobot_orbit lerobot_policy_orbit tests benchmarks scripts examples
 
 clean:
 	rm -rf $(VENV) outputs

@@ -98,6 +98,7 @@ def bench_encoding(root: Path) -> dict:
         "per_frame_fps": 256 / loop,
         "speedup": loop / batched,
     }
+    out["pixel_encoder"] = bench_pixel_encoder(out["keypoints"]["batched_fps"])
     cache_root = root.parent / "bench_cache"
     start = time.perf_counter()
     encode_dataset(ds, vit, cache_root, batch_size=128)  # build (frames decoded from the dataset)
@@ -111,6 +112,42 @@ def bench_encoding(root: Path) -> dict:
         "build_fps_with_decode": ds.num_frames / build,
     }
     return out
+
+
+def bench_pixel_encoder(keypoint_fps: float) -> dict:
+    """The encoder lerobot-orbit-pretrain trains (a small ResNet with a spatial softmax, 96 px):
+    frames/s of pretraining (the JEPA step, two frames a sample) and of frozen encoding."""
+    from lerobot_orbit.latents.encoders import pool_feature_map
+    from lerobot_orbit.latents.pretrain import PixelJEPA, PretrainSettings, to_pixels
+
+    settings = PretrainSettings()
+    model = PixelJEPA(settings, action_dim=2, image_size=96)
+    opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
+    frames = torch.randint(0, 255, (settings.batch_size, 3, 96, 96), dtype=torch.uint8)
+    actions = torch.randn(settings.batch_size, settings.horizon, 2)
+
+    def step():
+        loss, _ = model.loss(frames, frames.flip(0), actions)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+
+    train_s = timeit(step, repeat=5)
+    images = torch.randint(0, 255, (256, 3, 96, 96), dtype=torch.uint8)
+    model.eval()
+    with torch.no_grad():
+        encode_s = timeit(
+            lambda: pool_feature_map(
+                model.backbone(pixel_values=to_pixels(images, 96)).last_hidden_state, "spatial_softmax"
+            ),
+            repeat=3,
+        )
+    return {
+        "pretrain_fps": 2 * settings.batch_size / train_s,
+        "encode_fps": 256 / encode_s,
+        "keypoint_fps": keypoint_fps,
+        "encode_vs_keypoints": (256 / encode_s) / keypoint_fps,
+    }
 
 
 def bench_training() -> dict:
@@ -333,6 +370,11 @@ def markdown(res: dict) -> str:
             "tiny ViT encoding, batched vs per frame",
             f"{e['tiny_vit_64px']['batched_fps']:,.0f} frames/s",
             f"{e['tiny_vit_64px']['speedup']:.1f}x",
+        ),
+        (
+            "pixel encoder (lerobot-orbit-pretrain's ResNet, 96 px): pretraining / encoding vs keypoints",
+            f"{e['pixel_encoder']['pretrain_fps']:,.0f} / {e['pixel_encoder']['encode_fps']:,.0f} frames/s",
+            f"{e['pixel_encoder']['encode_vs_keypoints']:.1e}x",
         ),
         (
             "latent cache hit vs rebuild (incl. decode)",

@@ -10,6 +10,10 @@ Registry:
 - `ijepa`: `transformers` I-JEPA (paper: `facebook/ijepa_vith14_1k`), frames resized to 224,
   embedding = concat(mean, std) over the patch tokens of the 4th-from-last block.
 - `dinov2`: `transformers` DINOv2 (the DINO-WM encoder), same pooling options.
+- `resnet`: a `transformers` ResNet; its last feature map pooled by a spatial softmax (the
+  expected image position of each channel's activation, 2 numbers a channel) or by mean/std.
+  The encoder `lerobot-orbit-pretrain` trains on a dataset's own frames is one, saved with
+  `save_pretrained` and loaded with `--encoder.name=resnet --encoder.name_or_path=<folder>`.
 
 Each encoder exposes `input_keys` (the batch keys it reads), `latent_dim`, `fingerprint()`
 (a JSON-safe dict naming weights and preprocessing) and `forward(frames) -> (N, D)`.
@@ -25,7 +29,7 @@ from torch import Tensor, nn
 
 from lerobot_orbit.datasets.hub import hub_error
 
-ENCODERS: tuple[str, ...] = ("keypoints", "aloha_state", "ijepa", "dinov2")
+ENCODERS: tuple[str, ...] = ("keypoints", "aloha_state", "ijepa", "dinov2", "resnet")
 # Encoders that read simulator state columns, never a camera frame.
 STATE_ENCODERS: tuple[str, ...] = ("keypoints", "aloha_state")
 
@@ -39,8 +43,14 @@ def reads_frames(name: str) -> bool:
     return name not in STATE_ENCODERS
 
 
-DEFAULT_WEIGHTS = {"ijepa": "facebook/ijepa_vith14_1k", "dinov2": "facebook/dinov2-small"}
-POOLINGS: tuple[str, ...] = ("mean_std", "mean", "cls")
+DEFAULT_WEIGHTS = {
+    "ijepa": "facebook/ijepa_vith14_1k",
+    "dinov2": "facebook/dinov2-small",
+    "resnet": "microsoft/resnet-18",
+}
+POOLINGS: tuple[str, ...] = ("mean_std", "mean", "cls", "spatial_softmax")
+# Written beside a pretrained encoder's weights: the preprocessing its latents were trained with.
+ENCODER_SETTINGS = "orbit_encoder.json"
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
 
@@ -144,6 +154,29 @@ class AlohaStateEncoder(FrozenEncoder):
         }
 
 
+def spatial_softmax(features: Tensor) -> Tensor:
+    """Feature maps (N, C, h, w) -> (N, 2C): per channel, the expected (x, y) in [-1, 1] under a
+    softmax of its activations over the image (where that channel fires)."""
+    n, c, h, w = features.shape
+    attention = features.flatten(2).softmax(-1).view(n, c, h, w)
+    ys = torch.linspace(-1, 1, h, device=features.device, dtype=features.dtype)
+    xs = torch.linspace(-1, 1, w, device=features.device, dtype=features.dtype)
+    x = (attention.sum(2) * xs).sum(-1)
+    y = (attention.sum(3) * ys).sum(-1)
+    return torch.cat([x, y], dim=-1)
+
+
+def pool_feature_map(features: Tensor, pooling: str) -> Tensor:
+    """Pool a convolutional feature map (N, C, h, w) into one vector per frame."""
+    if pooling == "spatial_softmax":
+        return spatial_softmax(features)
+    if pooling in ("mean", "mean_std"):
+        return pool_tokens(features.flatten(2).transpose(1, 2), pooling, has_cls=False)
+    raise ValueError(
+        f"pooling {pooling!r} does not apply to a feature map; use spatial_softmax, mean or mean_std."
+    )
+
+
 def pool_tokens(tokens: Tensor, pooling: str, has_cls: bool) -> Tensor:
     """Pool hidden states (N, L, H) into (N, 2H) for mean_std, (N, H) for mean or cls."""
     if pooling == "cls":
@@ -159,15 +192,17 @@ def pool_tokens(tokens: Tensor, pooling: str, has_cls: bool) -> Tensor:
 
 
 class HFVisionEncoder(FrozenEncoder):
-    """A `transformers` ViT (I-JEPA or DINOv2) pooled from one hidden layer.
+    """A `transformers` vision backbone: a ViT (I-JEPA, DINOv2) pooled from one hidden layer, or a
+    ResNet pooled from its last feature map.
 
     Args:
-        kind: `ijepa` or `dinov2`.
+        kind: `ijepa`, `dinov2` or `resnet`.
         camera_key: batch key of the frames, (N, 3, H, W) floats in [0, 1].
         name_or_path: hub id or local folder of the weights; ignored when `config` is given.
         config: a `transformers` config to build a randomly initialised model (tests, benchmarks).
         image_size: frames are resized to this square before encoding (224 in the paper).
-        layer: hidden_states index; -4 is the 4th-from-last block.
+        layer: hidden_states index of a ViT; -4 is the 4th-from-last block (a ResNet's last
+            feature map is always the one pooled).
         dtype: "float16" on GPU as in the paper, "float32" on CPU.
     """
 
@@ -188,8 +223,18 @@ class HFVisionEncoder(FrozenEncoder):
         self.name_or_path = name_or_path or DEFAULT_WEIGHTS[kind]
         self.backbone = load_backbone(kind, self.name_or_path, config).to(getattr(torch, dtype))
         self.has_cls = kind == "dinov2"
-        hidden = self.backbone.config.hidden_size
-        self.latent_dim = 2 * hidden if pooling == "mean_std" else hidden
+        if kind == "resnet":
+            if pooling == "cls":
+                raise ValueError(
+                    "a ResNet has no CLS token: use --encoder.pooling=spatial_softmax or mean_std."
+                )
+            hidden = self.backbone.config.hidden_sizes[-1]
+            self.latent_dim = hidden if pooling == "mean" else 2 * hidden
+        else:
+            if pooling == "spatial_softmax":
+                raise ValueError(f"spatial_softmax pools a feature map; {kind} gives tokens: use mean_std.")
+            hidden = self.backbone.config.hidden_size
+            self.latent_dim = 2 * hidden if pooling == "mean_std" else hidden
         self.register_buffer("pixel_mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1), persistent=False)
         self.register_buffer("pixel_std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1), persistent=False)
         self._weights_hash: str | None = None
@@ -205,6 +250,8 @@ class HFVisionEncoder(FrozenEncoder):
             x = x / 255.0
         x = F.interpolate(x, size=(self.image_size, self.image_size), mode="bilinear", align_corners=False)
         x = ((x - self.pixel_mean) / self.pixel_std).to(next(self.backbone.parameters()).dtype)
+        if self.kind == "resnet":
+            return pool_feature_map(self.backbone(pixel_values=x).last_hidden_state.float(), self.pooling)
         out = self.backbone(pixel_values=x, output_hidden_states=True)
         return pool_tokens(out.hidden_states[self.layer].float(), self.pooling, self.has_cls)
 
@@ -215,7 +262,7 @@ class HFVisionEncoder(FrozenEncoder):
             for name, t in sorted(self.backbone.state_dict().items()):
                 h.update(name.encode())
                 h.update(str(tuple(t.shape)).encode())
-                h.update(t.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes())
+                h.update(t.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
             self._weights_hash = h.hexdigest()
         return self._weights_hash
 
@@ -234,11 +281,11 @@ class HFVisionEncoder(FrozenEncoder):
 
 def load_backbone(kind: str, name_or_path: str, config: Any = None) -> nn.Module:
     """The `transformers` model for `kind`, from a config (random init) or pretrained weights."""
-    from transformers import Dinov2Model, IJepaModel
+    from transformers import Dinov2Model, IJepaModel, ResNetModel
 
-    cls = {"ijepa": IJepaModel, "dinov2": Dinov2Model}.get(kind)
+    cls = {"ijepa": IJepaModel, "dinov2": Dinov2Model, "resnet": ResNetModel}.get(kind)
     if cls is None:
-        raise ValueError(f"Unknown vision encoder {kind!r}; expected 'ijepa' or 'dinov2'.")
+        raise ValueError(f"Unknown vision encoder {kind!r}; expected 'ijepa', 'dinov2' or 'resnet'.")
     if config is not None:
         return cls(config)
     try:
@@ -258,7 +305,7 @@ class EncoderConfig:
     """
 
     # keypoints (PushT simulator state, CPU default) | aloha_state (ALOHA joints + cube) |
-    # ijepa | dinov2.
+    # ijepa | dinov2 | resnet (lerobot-orbit-pretrain's encoder, or a hub ResNet).
     name: str = "keypoints"
     # Hub id or local folder of the weights (ijepa: facebook/ijepa_vith14_1k).
     name_or_path: str | None = None
@@ -266,7 +313,8 @@ class EncoderConfig:
     camera_key: str = "observation.image"
     # Frames are resized to this square (224 in the paper).
     image_size: int = 224
-    # mean_std (the paper's concat(mean, std) of patch tokens) | mean | cls.
+    # mean_std (the paper's concat(mean, std) of patch tokens) | mean | cls | spatial_softmax
+    # (resnet: the expected image position of each feature channel).
     pooling: str = "mean_std"
     # Hidden layer the tokens are pooled from; -4 is the 4th-from-last block.
     layer: int = -4
@@ -291,9 +339,34 @@ class EncoderConfig:
         return self.dtype or ("float16" if str(device).startswith("cuda") else "float32")
 
 
+def with_saved_settings(cfg: EncoderConfig) -> EncoderConfig:
+    """`cfg` with the preprocessing a pretrained folder was trained with (`orbit_encoder.json`:
+    camera, resize, pooling) filled in where `cfg` keeps the default; a value set to something
+    else is refused, since the latents would not be the ones the encoder learned."""
+    import json
+    from dataclasses import fields, replace
+    from pathlib import Path
+
+    path = Path(cfg.name_or_path or "") / ENCODER_SETTINGS
+    if not cfg.name_or_path or not path.is_file():
+        return cfg
+    saved, defaults = json.loads(path.read_text()), {f.name: f.default for f in fields(EncoderConfig)}
+    updates = {}
+    for key in ("camera_key", "image_size", "pooling"):
+        given = getattr(cfg, key)
+        if given != saved[key] and given != defaults[key]:
+            raise ValueError(
+                f"--encoder.{key}={given!r} differs from {saved[key]!r}, which the encoder at "
+                f"{cfg.name_or_path} was trained with ({path}); drop the flag or pass "
+                f"--encoder.{key}={saved[key]!r}."
+            )
+        updates[key] = saved[key]
+    return replace(cfg, **updates)
+
+
 def make_encoder(cfg: EncoderConfig | None = None, device: str = "cpu") -> FrozenEncoder:
     """The frozen encoder `cfg` names (see the module docstring), on `device`."""
-    cfg = cfg or EncoderConfig()
+    cfg = with_saved_settings(cfg or EncoderConfig())
     cfg.validate()
     if cfg.name == "keypoints":
         return KeypointEncoder()

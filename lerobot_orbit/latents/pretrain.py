@@ -1,0 +1,323 @@
+"""An encoder trained on a dataset's own camera frames, self-supervised, then frozen.
+
+The objective is an action-conditioned JEPA (the world-model objective LeWM trains its encoder
+with): a ResNet maps a frame to a spatial-softmax latent `z` (the expected image position of each
+feature channel), a linear projector maps `z` to an embedding `e`, and a predictor reads `e_t`
+and the commanded window `a_{t:t+k}` (written relative to the robot state, so the notation does
+not leak a position) and predicts `e_{t+k}`. What is predictable from the actions alone (the
+agent) costs the encoder nothing to keep; what the actions move only on contact (the block) has
+to be seen. Against collapse, a batch-normalised projector and SIGReg (a characteristic-function
+test that the embeddings, projected on random directions, are standard normal) or VICReg's
+variance and covariance terms.
+No simulator state enters the loss: the frames, the actions and `observation.state` only.
+
+`probe` is the diagnostic: a ridge map from the frozen latent to PushT's block keypoints and
+agent position on held-out episodes (R^2 and error in workspace pixels); it reads the simulator
+state, which is why it is a probe and never a training signal.
+
+Plain functions and one module; the CLI (`lerobot-orbit-pretrain`) draws the progress bar, logs
+to wandb and saves the backbone with `save_pretrained`.
+"""
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from lerobot_orbit.latents.encoders import IMAGENET_MEAN, IMAGENET_STD, spatial_softmax
+
+OBJECTIVES: tuple[str, ...] = ("jepa", "none")
+REGULARISERS: tuple[str, ...] = ("sigreg", "vicreg")
+
+
+@dataclass
+class PretrainSettings:
+    """How the encoder is trained (`--train.*` of lerobot-orbit-pretrain)."""
+
+    # jepa: the action-conditioned prediction objective; none: keep the random initialisation
+    # (the baseline every probe is read against).
+    objective: str = "jepa"
+    # Anti-collapse term: sigreg (LeWM's) or vicreg (variance + covariance).
+    regulariser: str = "sigreg"
+    # Weight of the anti-collapse term against the prediction loss.
+    reg_weight: float = 1.0
+    # Frames between the observed and the predicted frame.
+    horizon: int = 4
+    steps: int = 1500
+    batch_size: int = 64
+    lr: float = 1e-3
+    # ResNet widths of its two stages (the feature map pooled has hidden_sizes[-1] channels).
+    hidden_sizes: tuple[int, ...] = (32, 64)
+    # Embedding width the predictor and the regulariser work in.
+    embed_dim: int = 64
+
+    def validate(self) -> None:
+        if self.objective not in OBJECTIVES:
+            raise ValueError(
+                f"Unknown --train.objective={self.objective!r}; expected one of {list(OBJECTIVES)}."
+            )
+        if self.regulariser not in REGULARISERS:
+            raise ValueError(
+                f"Unknown --train.regulariser={self.regulariser!r}; expected one of {list(REGULARISERS)}."
+            )
+        if self.horizon < 1 or self.steps < 0 or self.batch_size < 2:
+            raise ValueError(f"need horizon >= 1, steps >= 0, batch_size >= 2; got {self}.")
+
+
+def resnet_config(hidden_sizes: tuple[int, ...], embedding_size: int | None = None):
+    """A small `transformers` ResNet: one basic block a stage, the first stage at stride 1, so a
+    96 px frame gives a 12 x 12 map after two stages (the stem divides by 4)."""
+    from transformers import ResNetConfig
+
+    return ResNetConfig(
+        embedding_size=embedding_size or hidden_sizes[0],
+        hidden_sizes=list(hidden_sizes),
+        depths=[1] * len(hidden_sizes),
+        layer_type="basic",
+        downsample_in_first_stage=False,
+    )
+
+
+def to_pixels(frames: Tensor, image_size: int) -> Tensor:
+    """uint8 or [0, 1] frames (B, 3, H, W) -> ImageNet-normalised floats at image_size (the
+    preprocessing `HFVisionEncoder` applies, so the frozen latents are the trained ones)."""
+    x = frames.float()
+    if frames.dtype == torch.uint8:
+        x = x / 255.0
+    if x.shape[-1] != image_size or x.shape[-2] != image_size:
+        x = F.interpolate(x, size=(image_size, image_size), mode="bilinear", align_corners=False)
+    mean = torch.tensor(IMAGENET_MEAN, device=x.device).view(1, 3, 1, 1)
+    std = torch.tensor(IMAGENET_STD, device=x.device).view(1, 3, 1, 1)
+    return (x - mean) / std
+
+
+class PixelJEPA(nn.Module):
+    """ResNet -> spatial softmax `z` -> projector `e`; predictor (e_t, a_rel window) -> e_{t+k}."""
+
+    def __init__(self, settings: PretrainSettings, action_dim: int, image_size: int) -> None:
+        super().__init__()
+        from transformers import ResNetModel
+
+        self.settings, self.image_size = settings, image_size
+        self.backbone = ResNetModel(resnet_config(tuple(settings.hidden_sizes)))
+        latent = 2 * settings.hidden_sizes[-1]
+        # Batch-normalised, so the embedding cannot shrink towards a point: a spatial softmax starts
+        # near-uniform (every coordinate near 0), where SIGReg's gradient vanishes.
+        self.projector = nn.Sequential(
+            nn.Linear(latent, settings.embed_dim), nn.BatchNorm1d(settings.embed_dim, affine=False)
+        )
+        width = settings.embed_dim + settings.horizon * action_dim
+        self.predictor = nn.Sequential(
+            nn.Linear(width, 256),
+            nn.GELU(),
+            nn.Linear(256, 256),
+            nn.GELU(),
+            nn.Linear(256, settings.embed_dim),
+        )
+
+    def latent(self, frames: Tensor) -> Tensor:
+        """The frozen encoder's latent (B, 2C) of frames (B, 3, H, W)."""
+        return spatial_softmax(
+            self.backbone(pixel_values=to_pixels(frames, self.image_size)).last_hidden_state
+        )
+
+    def loss(self, frames: Tensor, future: Tensor, actions: Tensor) -> tuple[Tensor, dict[str, float]]:
+        """Prediction + anti-collapse loss on frames (B, 3, H, W), their futures k steps on, and
+        the relative action windows (B, k, A) between them."""
+        e = self.projector(self.latent(torch.cat([frames, future])))
+        e_now, e_next = e.chunk(2)
+        pred = self.predictor(torch.cat([e_now, actions.flatten(1)], 1))
+        predict = F.mse_loss(pred, e_next)
+        reg = sigreg(e) if self.settings.regulariser == "sigreg" else vicreg(e)
+        loss = predict + self.settings.reg_weight * reg
+        return loss, {
+            "loss": float(loss.detach()),
+            "predict": float(predict.detach()),
+            "reg": float(reg.detach()),
+        }
+
+
+def sigreg(e: Tensor, directions: int = 64, knots: int = 17) -> Tensor:
+    """Sketched isotropic Gaussian regulariser: the Epps-Pulley distance between the empirical
+    characteristic function of e (B, D) projected on random unit directions and the standard
+    normal's, weighted by exp(-t^2 / 2) on t in [-4, 4]. Zero for e ~ N(0, I)."""
+    u = F.normalize(torch.randn(e.shape[1], directions, device=e.device, dtype=e.dtype), dim=0)
+    x = e @ u  # (B, M)
+    t = torch.linspace(-4, 4, knots, device=e.device, dtype=e.dtype)
+    tx = x[..., None] * t  # (B, M, T)
+    gauss = torch.exp(-0.5 * t**2)
+    err = (tx.cos().mean(0) - gauss).pow(2) + tx.sin().mean(0).pow(2)
+    return (err * gauss).mean() * (t[1] - t[0]) * knots / math.sqrt(2 * math.pi)
+
+
+def vicreg(e: Tensor, gamma: float = 1.0) -> Tensor:
+    """VICReg's variance hinge (std of every dim >= gamma) plus its off-diagonal covariance."""
+    std = e.var(0).add(1e-4).sqrt()
+    centred = e - e.mean(0)
+    cov = centred.T @ centred / (len(e) - 1)
+    off = cov - torch.diag(torch.diag(cov))
+    return F.relu(gamma - std).mean() + off.pow(2).sum() / e.shape[1]
+
+
+@dataclass
+class FrameData:
+    """Every frame of a dataset in memory, with what the objective and the probe read."""
+
+    frames: Tensor  # (N, 3, H, W) uint8
+    actions: Tensor  # (N, A) absolute commands
+    state: Tensor  # (N, S) robot state (the agent's position for PushT)
+    episode: np.ndarray  # (N,)
+    env_state: Tensor | None = None  # (N, E) simulator state, for the probe only
+
+    def windows(self, rows: np.ndarray, horizon: int) -> tuple[Tensor, Tensor, Tensor]:
+        """(frames t, frames t + k, actions t..t+k-1 relative to the state at t) for anchors `rows`
+        whose future lies in the same episode."""
+        steps = torch.as_tensor(rows)[:, None] + torch.arange(horizon)
+        rel = self.actions[steps] - self.state[torch.as_tensor(rows)][:, None, : self.actions.shape[1]]
+        return self.frames[rows], self.frames[rows + horizon], rel
+
+
+def anchors(episode: np.ndarray, horizon: int, episodes: set[int]) -> np.ndarray:
+    """Rows t of the given episodes whose frame t + horizon belongs to the same episode."""
+    rows = np.arange(len(episode) - horizon)
+    keep = (episode[rows] == episode[rows + horizon]) & np.isin(episode[rows], list(episodes))
+    return rows[keep]
+
+
+def train_encoder(
+    model: PixelJEPA,
+    data: FrameData,
+    train_episodes: set[int],
+    seed: int = 0,
+    progress: Callable[[int, dict[str, float]], None] | None = None,
+) -> list[dict[str, float]]:
+    """Train `model` with its objective on windows of the training episodes; returns the loss
+    history (one entry per step). `progress(step, info)` is called after every step."""
+    s = model.settings
+    rows = anchors(data.episode, s.horizon, train_episodes)
+    if len(rows) < s.batch_size:
+        raise ValueError(f"only {len(rows)} training windows of {s.horizon} steps; collect more episodes.")
+    rng = np.random.default_rng(seed)
+    torch.manual_seed(seed)
+    opt = torch.optim.AdamW(model.parameters(), lr=s.lr, weight_decay=1e-4)
+    history = []
+    model.train()
+    for step in range(s.steps):
+        frames, future, actions = data.windows(rng.choice(rows, s.batch_size, replace=False), s.horizon)
+        loss, info = model.loss(frames, future, actions)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        history.append(info)
+        if progress:
+            progress(step, info)
+    return history
+
+
+@torch.no_grad()
+def latents(model: PixelJEPA, frames: Tensor, batch_size: int = 256) -> Tensor:
+    """The frozen latent (N, 2C) of frames (N, 3, H, W), in eval mode."""
+    model.eval()
+    return torch.cat([model.latent(frames[i : i + batch_size]) for i in range(0, len(frames), batch_size)])
+
+
+def ridge_predict(x_train: Tensor, y_train: Tensor, x_test: Tensor, alpha: float = 1e-3) -> Tensor:
+    """Ridge regression x -> y (inputs standardised, intercept unpenalised), predictions on x_test."""
+    mean, std = x_train.mean(0), x_train.std(0).clamp_min(1e-8)
+    a = torch.cat([(x_train - mean) / std, torch.ones(len(x_train), 1)], 1).double()
+    b = torch.cat([(x_test - mean) / std, torch.ones(len(x_test), 1)], 1).double()
+    eye = torch.eye(a.shape[1], dtype=a.dtype)
+    eye[-1, -1] = 0
+    w = torch.linalg.solve(a.T @ a + alpha * len(a) * eye, a.T @ y_train.double())
+    return (b @ w).float()
+
+
+def probe(z: Tensor, block: Tensor, agent: Tensor, train: np.ndarray, test: np.ndarray) -> dict[str, float]:
+    """How well a linear map of the latent z (N, D) recovers PushT's 8 block keypoints (N, 16) and
+    the agent (N, 2) on the test rows: R^2 and mean Euclidean error in workspace pixels."""
+    out = {}
+    for name, y in (("block", block), ("agent", agent)):
+        pred = ridge_predict(z[train], y[train], z[test])
+        truth = y[test]
+        sst = (truth - y[train].mean(0)).pow(2).sum()
+        out[f"{name}_r2"] = float(1 - (pred - truth).pow(2).sum() / sst)
+        out[f"{name}_px"] = float((pred - truth).view(len(truth), -1, 2).norm(dim=-1).mean())
+    return out
+
+
+def decoded_frames(
+    dataset, camera_key: str, cache_dir=None, progress: Callable[[int], None] | None = None
+) -> Tensor:
+    """Every frame of `camera_key` as uint8 (N, 3, H, W), decoded once: with `cache_dir`, kept
+    there as `frames-<key>.npy`, keyed by the dataset's fingerprint and the camera, written
+    atomically, so a later run (another objective, another seed) skips the decoding."""
+    import hashlib
+    import json
+    from pathlib import Path
+
+    from lerobot_orbit.core.io import atomic_write
+    from lerobot_orbit.datasets.reading import dataset_fingerprint, iter_frames
+
+    if camera_key not in dataset.meta.camera_keys:
+        raise KeyError(
+            f"camera {camera_key!r} is not in the dataset (cameras: {dataset.meta.camera_keys}); "
+            "pass --camera_key, or collect with frames (lerobot-orbit-collect --frames=true)."
+        )
+    path = None
+    if cache_dir is not None:
+        key = json.dumps({"dataset": dataset_fingerprint(dataset), "camera": camera_key}, sort_keys=True)
+        path = Path(cache_dir) / f"frames-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npy"
+        if path.is_file():
+            frames = torch.from_numpy(np.load(path))
+            if len(frames) == dataset.num_frames:
+                if progress:
+                    progress(len(frames))
+                return frames
+    chunks = []
+    for batch in iter_frames(dataset, [camera_key], 64):
+        chunks.append((batch[camera_key] * 255).round().clamp(0, 255).to(torch.uint8))
+        if progress:
+            progress(len(chunks[-1]))
+    frames = torch.cat(chunks)
+    if path is not None:
+        atomic_write(path, lambda f: np.save(f, frames.numpy()))
+    return frames
+
+
+def load_frame_data(
+    dataset, camera_key: str, cache_dir=None, progress: Callable[[int], None] | None = None
+) -> FrameData:
+    """The camera's frames (see `decoded_frames`) with the action, state and episode columns, and
+    the simulator state when the dataset has it (for the probe only)."""
+    from lerobot_orbit.datasets.reading import read_columns
+
+    frames = decoded_frames(dataset, camera_key, cache_dir, progress)
+    keys = ["action", "observation.state", "episode_index"]
+    has_env = "observation.environment_state" in dataset.meta.features
+    cols = read_columns(dataset, keys + (["observation.environment_state"] if has_env else []))
+    env = cols.get("observation.environment_state")
+    return FrameData(
+        frames=frames,
+        actions=torch.as_tensor(cols["action"], dtype=torch.float32),
+        state=torch.as_tensor(cols["observation.state"], dtype=torch.float32),
+        episode=cols["episode_index"].astype(np.int64).reshape(-1),
+        env_state=None if env is None else torch.as_tensor(env, dtype=torch.float32),
+    )
+
+
+def probe_rows(data: FrameData, train_episodes: set[int]) -> tuple[np.ndarray, np.ndarray]:
+    """(train, test) rows of the probe: the encoder's training episodes and the held-out ones."""
+    inside = np.isin(data.episode, list(train_episodes))
+    return np.flatnonzero(inside), np.flatnonzero(~inside)
+
+
+def probe_encoder(model: PixelJEPA, data: FrameData, train_episodes: set[int]) -> dict[str, float] | None:
+    """`probe` of the model's frozen latent on the held-out episodes; None without simulator state."""
+    if data.env_state is None or data.env_state.shape[1] != 16:
+        return None
+    train, test = probe_rows(data, train_episodes)
+    return probe(latents(model, data.frames), data.env_state, data.state[:, :2], train, test)

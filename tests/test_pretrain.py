@@ -1,0 +1,111 @@
+"""The pixel encoder the project trains itself: the objective's pieces, the probe, and the
+pretraining command end to end on a tiny generated dataset (its folder loads through
+`make_encoder` like a hub encoder, its fingerprint follows its weights, a stale cache is refused)."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+from conftest import run_cli
+from torch.testing import assert_close
+
+from lerobot_orbit.datasets.reading import open_dataset
+from lerobot_orbit.latents.cache import CacheMismatchError, load_cache
+from lerobot_orbit.latents.encode import encode_dataset
+from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder, spatial_softmax
+from lerobot_orbit.latents.pretrain import PixelJEPA, PretrainSettings, probe, sigreg, vicreg
+
+
+def test_spatial_softmax_finds_a_bright_spot():
+    maps = torch.full((1, 1, 5, 9), -30.0)
+    maps[0, 0, 4, 0] = 30.0  # bottom-left corner
+    assert_close(spatial_softmax(maps), torch.tensor([[-1.0, 1.0]]), atol=1e-4, rtol=0)
+
+
+def test_anti_collapse_terms_tell_gaussian_from_collapsed():
+    torch.manual_seed(0)
+    gaussian, collapsed = torch.randn(4096, 16), torch.zeros(4096, 16)
+    assert sigreg(gaussian) < 0.01 * sigreg(collapsed)
+    assert vicreg(gaussian) < 0.05 and vicreg(collapsed) > 0.98  # the hinge: 1 - sqrt(1e-4)
+
+
+def test_probe_recovers_a_linear_code_exactly():
+    g = torch.Generator().manual_seed(0)
+    block, agent = 512 * torch.rand(200, 16, generator=g), 512 * torch.rand(200, 2, generator=g)
+    mixing, _ = torch.linalg.qr(torch.randn(18, 18, generator=g))  # well conditioned: ridge ~ exact
+    z = torch.cat([block, agent], 1) @ mixing + 3.0
+    out = probe(z, block, agent, np.arange(150), np.arange(150, 200))
+    assert out["block_r2"] > 0.999 and out["agent_r2"] > 0.999 and out["block_px"] < 1.0
+    noise = probe(torch.randn(200, 18, generator=g), block, agent, np.arange(150), np.arange(150, 200))
+    assert noise["block_r2"] < 0.2 and noise["block_px"] > 100
+
+
+def test_settings_are_validated():
+    with pytest.raises(ValueError, match="--train.objective"):
+        PretrainSettings(objective="mae").validate()
+    with pytest.raises(ValueError, match="--train.regulariser"):
+        PretrainSettings(regulariser="none").validate()
+
+
+def test_loss_backpropagates_into_the_backbone():
+    model = PixelJEPA(PretrainSettings(horizon=2, hidden_sizes=(8, 16), embed_dim=8), 2, 32)
+    frames = torch.randint(0, 255, (4, 3, 32, 32), dtype=torch.uint8)
+    loss, info = model.loss(frames, frames.flip(0), torch.randn(4, 2, 2))
+    loss.backward()
+    grad = next(model.backbone.parameters()).grad
+    assert grad is not None and grad.abs().sum() > 0 and np.isfinite(info["loss"])
+
+
+def pretrain(tiny_dataset, out, *extra):
+    return run_cli(
+        "lerobot-orbit-pretrain",
+        "--dataset.repo_id=local/pusht_tiny",
+        f"--dataset.root={tiny_dataset}",
+        f"--output_dir={out}",
+        f"--frames_cache_dir={out.parent / 'frames'}",
+        "--train.steps=3",
+        "--train.batch_size=8",
+        "--train.hidden_sizes=[8,16]",
+        "--train.embed_dim=8",
+        "--wandb.enable=false",
+        *extra,
+    )
+
+
+def test_pretrain_writes_an_encoder_that_make_encoder_loads(tiny_dataset, tmp_path):
+    out = tmp_path / "enc"
+    pretrain(tiny_dataset, out)
+    settings = json.loads((out / "orbit_encoder.json").read_text())
+    assert settings["pooling"] == "spatial_softmax" and settings["image_size"] == 96
+    assert set(settings["heldout_episodes"]).isdisjoint(settings["train_episodes"])
+    assert settings["probe"]["block_px"] > 0 and settings["probe_random_init"]["block_px"] > 0
+    encoder = make_encoder(EncoderConfig(name="resnet", name_or_path=str(out)))
+    assert encoder.image_size == 96 and encoder.latent_dim == 32
+    ds = open_dataset("local/pusht_tiny", tiny_dataset)
+    frames = torch.stack([ds[i]["observation.image"] for i in (0, 7)])
+    z = encoder({"observation.image": frames})
+    assert z.shape == (2, 32) and z.abs().max() <= 1.0  # spatial-softmax coordinates
+    with pytest.raises(ValueError, match="--encoder.image_size=64 differs from 96"):
+        make_encoder(EncoderConfig(name="resnet", name_or_path=str(out), image_size=64))
+    # a second run reads the decoded frames from the cache and refuses to overwrite silently
+    proc = run_cli(
+        "lerobot-orbit-pretrain", f"--dataset.root={tiny_dataset}", f"--output_dir={out}", check=False
+    )
+    assert proc.returncode != 0 and "--overwrite=true" in proc.stderr
+
+
+def test_retrained_encoder_gets_a_new_fingerprint_and_the_cache_refuses_it(tiny_dataset, tmp_path):
+    out = tmp_path / "enc"
+    pretrain(tiny_dataset, out)
+    ds = open_dataset("local/pusht_tiny", tiny_dataset)
+    first = make_encoder(EncoderConfig(name="resnet", name_or_path=str(out)))
+    cache, _ = encode_dataset(ds, first, tmp_path / "cache")
+    other = tmp_path / "enc2"
+    shutil.copytree(out, other)
+    pretrain(tiny_dataset, other, "--overwrite=true", "--seed=1")
+    second = make_encoder(EncoderConfig(name="resnet", name_or_path=str(other)))
+    assert first.fingerprint()["weights_sha256"] != second.fingerprint()["weights_sha256"]
+    with pytest.raises(CacheMismatchError, match="weights_sha256"):
+        load_cache(cache.path, {**cache.fingerprint, "encoder": second.fingerprint()})

@@ -17,6 +17,7 @@ from torch import Tensor
 from lerobot_orbit.audit.certificate import certify, summarise_window
 from lerobot_orbit.audit.metrics import make_break
 from lerobot_orbit.audit.protocol import (
+    LONG_STEPS,
     Chains,
     Pairs,
     TrainSettings,
@@ -260,7 +261,7 @@ def run_axes(
     n_train: int,
     n_test: int,
     settings: TrainSettings,
-    long_steps: int = 8000,
+    long_steps: int = LONG_STEPS,
     big: tuple[int, int] = (2048, 3),
     progress: Progress | None = None,
 ) -> dict:

@@ -25,10 +25,17 @@ from lerobot_orbit.audit.metrics import (
     rollout_agreement,
 )
 from lerobot_orbit.core.loss import TEMPERATURE, orbit_objective
-from lerobot_orbit.core.views import VIEWS, to_view
+from lerobot_orbit.core.views import HORIZON_S, VIEWS, WINDOW_POINTS, to_view  # noqa: F401  (re-exported)
 from lerobot_orbit.models.predictor import LR, OrbitPredictor, PredictorConfig, view_statistics
 
 log = logging.getLogger(__name__)
+
+
+# The paper's protocol budget (appendix A): one source for every CLI and preset default.
+N_TRAIN = 1200  # training pairs
+N_TEST = 384  # the retrieval pool
+SEEDS = (0, 1, 2)
+LONG_STEPS = 8000  # the optimisation axis (800 vs 8000 steps)
 
 
 @dataclass

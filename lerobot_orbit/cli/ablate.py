@@ -27,7 +27,17 @@ from lerobot_orbit.audit.experiments import (
     run_headline,
     run_n_sweep,
 )
-from lerobot_orbit.audit.protocol import TrainSettings, retrievals, sample_split
+from lerobot_orbit.audit.protocol import (
+    HORIZON_S,
+    LONG_STEPS,
+    N_TEST,
+    N_TRAIN,
+    SEEDS,
+    WINDOW_POINTS,
+    TrainSettings,
+    retrievals,
+    sample_split,
+)
 from lerobot_orbit.cli.common import (
     DatasetArgs,
     WandbArgs,
@@ -65,15 +75,15 @@ class AblateConfig:
     output_dir: Path = Path("outputs/ablate")
     # Headline models: teacher, orbit_mean, lambda_<x> (lambda_0 is pooled training).
     models: list[str] = field(default_factory=lambda: list(HEADLINE_MODELS))
-    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
-    n_train: int = 1200
-    n_test: int = 384
+    seeds: list[int] = field(default_factory=lambda: list(SEEDS))
+    n_train: int = N_TRAIN
+    n_test: int = N_TEST
     # The protocol's training settings (`--train.steps=800 --train.predictor.hidden_dim=1024`), the
     # same dataclass lerobot-orbit-axes and the protocol code use.
     train: TrainSettings = field(default_factory=TrainSettings)
     # Delta in seconds and points per window; fps comes from the dataset.
-    horizon_s: float = 4.0
-    window_points: int = 16
+    horizon_s: float = HORIZON_S
+    window_points: int = WINDOW_POINTS
     # Rollout hops (PushT episodes are short: 2).
     hops: int = 2
     # Action dims that stay absolute in every view (ALOHA's grippers: [6, 13]).
@@ -82,7 +92,7 @@ class AblateConfig:
     sweeps: list[str] = field(default_factory=lambda: list(SWEEPS))
     ns: list[int] = field(default_factory=lambda: [150, 300, 600, 1200])
     lambdas: list[float] = field(default_factory=lambda: [0, 1, 4, 16, 256])
-    long_steps: int = 8000
+    long_steps: int = LONG_STEPS
     # Rows of the retrieval montage (0 disables it).
     montage_rows: int = 3
     # Save the first seed's teacher / lambda models as orbit_wm checkpoints under output_dir/checkpoints.

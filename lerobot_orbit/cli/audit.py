@@ -28,7 +28,7 @@ from lerobot_orbit.audit.experiments import (
     make_break_table,
     run_certificate,
 )
-from lerobot_orbit.audit.protocol import Pairs, evaluate, per_sample, split_episodes
+from lerobot_orbit.audit.protocol import N_TEST, N_TRAIN, Pairs, evaluate, per_sample, split_episodes
 from lerobot_orbit.cli.common import (
     DatasetArgs,
     parse,
@@ -56,7 +56,7 @@ class AuditConfig:
     cache_dir: Path = Path("outputs/cache")
     output_dir: Path = Path("outputs/audit")
     # Pool size of retrieval and action selection, and rollout hops.
-    n_test: int = 384
+    n_test: int = N_TEST
     hops: int = 2
     # Which episodes form the pool: "test" (the fifth of the episodes held out by --seed's split)
     # or "all".
@@ -171,7 +171,7 @@ def run(cfg: AuditConfig) -> dict:
             }
         },
         "make_break": make_break_table(samples) if "teacher" in samples else {},
-        "certificate": run_certificate(data, cfg.seed, 1200, cfg.n_test),
+        "certificate": run_certificate(data, cfg.seed, N_TRAIN, cfg.n_test),
         **run_metadata(str(policy.config.device)),
         "seeds": [cfg.seed],
         "provenance": {

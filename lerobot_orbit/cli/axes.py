@@ -28,7 +28,15 @@ from lerobot_orbit.audit.axes import (
     run_transfer,
 )
 from lerobot_orbit.audit.experiments import load_protocol_data
-from lerobot_orbit.audit.protocol import TrainSettings, sample_split
+from lerobot_orbit.audit.protocol import (
+    HORIZON_S,
+    N_TEST,
+    N_TRAIN,
+    SEEDS,
+    WINDOW_POINTS,
+    TrainSettings,
+    sample_split,
+)
 from lerobot_orbit.cli.common import (
     DatasetArgs,
     parse,
@@ -55,15 +63,15 @@ class AxesConfig:
     policy_path: Path | None = None
     # Without a checkpoint: the encoder and window of the protocol data.
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
-    horizon_s: float = 4.0
-    window_points: int = 16
+    horizon_s: float = HORIZON_S
+    window_points: int = WINDOW_POINTS
     cache_dir: Path = Path("outputs/cache")
     output_dir: Path = Path("outputs/axes")
     # Notations to examine (default: every registered one but abs).
     notations: list[str] | None = None
-    n_train: int = 1200
-    n_test: int = 384
-    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    n_train: int = N_TRAIN
+    n_test: int = N_TEST
+    seeds: list[int] = field(default_factory=lambda: list(SEEDS))
     # Train and compare protocol models on the certified notations (see the module docstring).
     transfer: bool = False
     heldout: str = "rot90"

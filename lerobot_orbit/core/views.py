@@ -21,6 +21,9 @@ from torch import Tensor
 
 # The pair every model is trained and audited on by default.
 VIEWS: tuple[str, ...] = ("abs", "rel")
+# The paper's action window: Delta = 4 s, 16 points sampled uniformly across it.
+HORIZON_S = 4.0
+WINDOW_POINTS = 16
 
 # write(absolute window (B, T, A), anchor (B, A), mask (A,) bool) -> the window in the notation.
 WriteFn = Callable[[Tensor, Tensor, Tensor], Tensor]

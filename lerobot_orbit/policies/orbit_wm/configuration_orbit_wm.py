@@ -8,7 +8,7 @@ from lerobot.optim import AdamWConfig
 
 from lerobot_orbit.core.config import OrbitConfig
 from lerobot_orbit.core.errors import OrbitInputError
-from lerobot_orbit.core.views import window_indices
+from lerobot_orbit.core.views import HORIZON_S, WINDOW_POINTS, window_indices
 from lerobot_orbit.latents.encoders import EncoderConfig
 from lerobot_orbit.models.predictor import LATENT_SPACES, LR, PredictorConfig
 from lerobot_orbit.planning.planner import PlannerConfig
@@ -33,8 +33,8 @@ class OrbitWMConfig(PreTrainedConfig):
 
     # Window.
     fps: int = 10
-    horizon_s: float = 4.0
-    window_points: int = 16
+    horizon_s: float = HORIZON_S
+    window_points: int = WINDOW_POINTS
 
     # Predictor MLP (`--policy.predictor.hidden_dim=512 --policy.predictor.depth=3`).
     predictor: PredictorConfig = field(default_factory=PredictorConfig)

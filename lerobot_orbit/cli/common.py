@@ -42,9 +42,7 @@ def drop_repeated_options(parser) -> None:
     only the copy the parser uses, so `--help` lists each option once."""
     live = {id(a) for a in parser._actions}
     for group in parser._action_groups:
-        group._group_actions[:] = [
-            a for a in group._group_actions if id(a) in live or not a.option_strings
-        ]
+        group._group_actions[:] = [a for a in group._group_actions if id(a) in live or not a.option_strings]
 
 
 USER_ERRORS = (FileNotFoundError, FileExistsError, RuntimeError, KeyError, ValueError)

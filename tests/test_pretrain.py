@@ -15,7 +15,15 @@ from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.cache import CacheMismatchError, load_cache
 from lerobot_orbit.latents.encode import encode_dataset
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder, spatial_softmax
-from lerobot_orbit.latents.pretrain import PixelJEPA, PretrainSettings, probe, sigreg, vicreg
+from lerobot_orbit.latents.pretrain import (
+    PixelJEPA,
+    PretrainSettings,
+    cross_correlation,
+    probe,
+    quadratic_features,
+    sigreg,
+    vicreg,
+)
 
 
 def test_spatial_softmax_finds_a_bright_spot():
@@ -29,6 +37,26 @@ def test_anti_collapse_terms_tell_gaussian_from_collapsed():
     gaussian, collapsed = torch.randn(4096, 16), torch.zeros(4096, 16)
     assert sigreg(gaussian) < 0.01 * sigreg(collapsed)
     assert vicreg(gaussian) < 0.05 and vicreg(collapsed) > 0.98  # the hinge: 1 - sqrt(1e-4)
+
+
+def test_proprioception_complement_by_hand():
+    state = torch.tensor([[1.0, 2.0], [3.0, 5.0]])
+    assert_close(
+        quadratic_features(state), torch.tensor([[1.0, 2.0, 1.0, 2.0, 4.0], [3.0, 5.0, 9.0, 15.0, 25.0]])
+    )
+    g = torch.Generator().manual_seed(0)
+    s = torch.randn(2000, 2, generator=g)
+    copies = torch.cat([s, -s], 1)  # every dim a copy of the state: correlation 1 with one feature
+    assert cross_correlation(copies, s) > 0.49
+    assert cross_correlation(torch.randn(2000, 4, generator=g), s) < 0.002
+
+
+def test_complement_feeds_the_state_to_the_predictor():
+    settings = PretrainSettings(horizon=2, hidden_sizes=(8, 16), embed_dim=8, proprio_weight=1.0)
+    model = PixelJEPA(settings, 2, 32, state_dim=2)
+    frames = torch.randint(0, 255, (4, 3, 32, 32), dtype=torch.uint8)
+    _, info = model.loss(frames, frames.flip(0), torch.randn(4, 2, 2), 100 * torch.rand(8, 2))
+    assert model.predictor[0].in_features == 8 + 2 * 2 + 2 and info["proprio"] >= 0
 
 
 def test_probe_recovers_a_linear_code_exactly():

@@ -7,6 +7,7 @@ from typing import Any
 import numpy as np
 import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from torch import Tensor
 
 from lerobot_orbit.datasets.reading import dataset_fingerprint, episode_last_index, iter_frames, read_columns
 from lerobot_orbit.latents.cache import LatentCache, get_or_build
@@ -18,16 +19,43 @@ def cache_fingerprint(dataset: LeRobotDataset, encoder: FrozenEncoder) -> dict[s
     return {"dataset": dataset_fingerprint(dataset), "encoder": encoder.fingerprint()}
 
 
+# Decoded frames are kept beside the latent cache only up to this size (uint8 bytes).
+KEEP_FRAMES_MAX_BYTES = 2 << 30
+
+
+def frame_batches(
+    dataset: LeRobotDataset, keys: tuple[str, ...], batch_size: int, frames_dir: str | Path | None
+) -> Iterator[dict[str, Tensor]]:
+    """Batches of the encoder's inputs in index order. A single camera is read from the decoded
+    frames kept in `frames_dir` (decoded and kept there on first use, up to
+    `KEEP_FRAMES_MAX_BYTES`), not decoded again."""
+    cameras = dataset.meta.camera_keys
+    size = (
+        dataset.num_frames * int(np.prod(dataset.meta.features[keys[0]]["shape"]))
+        if keys[0] in cameras
+        else 0
+    )
+    if frames_dir is None or len(keys) != 1 or keys[0] not in cameras or size > KEEP_FRAMES_MAX_BYTES:
+        yield from iter_frames(dataset, keys, batch_size)
+        return
+    from lerobot_orbit.latents.pretrain import decoded_frames
+
+    frames = decoded_frames(dataset, keys[0], frames_dir)
+    for start in range(0, len(frames), batch_size):
+        yield {keys[0]: torch.as_tensor(np.asarray(frames[start : start + batch_size])).float() / 255.0}
+
+
 @torch.no_grad()
 def encode_frames(
     dataset: LeRobotDataset,
     encoder: FrozenEncoder,
     batch_size: int = 64,
     progress: Callable[[int], None] | None = None,
+    frames_dir: str | Path | None = None,
 ) -> Iterator[np.ndarray]:
     """Latents of every frame, one (n, D) float32 chunk per batch; `progress(n)` after each batch."""
     device = next(iter(encoder.buffers()), torch.empty(0)).device
-    for batch in iter_frames(dataset, encoder.input_keys, batch_size):
+    for batch in frame_batches(dataset, encoder.input_keys, batch_size, frames_dir):
         z = encoder({k: v.to(device) for k, v in batch.items()})
         yield z.float().cpu().numpy()
         if progress:
@@ -54,10 +82,11 @@ def encode_dataset(
 ) -> tuple[LatentCache, bool]:
     """The dataset's latent cache under `cache_root`, encoding only when no valid cache exists.
 
-    Latents are streamed to disk batch by batch in `dtype` (float16 halves a ViT-H cache)."""
+    Latents are streamed to disk batch by batch in `dtype` (float16 halves a ViT-H cache); a
+    camera's decoded frames are kept under `cache_root` too, for the next encoder of the dataset."""
     fingerprint = cache_fingerprint(dataset, encoder)
 
     def build():
-        return encode_frames(dataset, encoder, batch_size, progress), frame_table(dataset)
+        return encode_frames(dataset, encoder, batch_size, progress, cache_root), frame_table(dataset)
 
     return get_or_build(cache_root, fingerprint, build, dtype)

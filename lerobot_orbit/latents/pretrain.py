@@ -54,6 +54,12 @@ class PretrainSettings:
     hidden_sizes: tuple[int, ...] = (32, 64)
     # Embedding width the predictor and the regulariser work in.
     embed_dim: int = 64
+    # Weight of the proprioception complement: the squared cross-correlation between the embedding
+    # and quadratic features of the robot state (observation.state) of the same frame. The robot
+    # knows its own state; the encoder is asked for what it does not know (for PushT, the block),
+    # and the predictor is handed the state. 0 leaves the encoder free to spend its variance on
+    # the agent, which the actions alone predict.
+    proprio_weight: float = 0.0
 
     def validate(self) -> None:
         if self.objective not in OBJECTIVES:
@@ -64,6 +70,8 @@ class PretrainSettings:
             raise ValueError(
                 f"Unknown --train.regulariser={self.regulariser!r}; expected one of {list(REGULARISERS)}."
             )
+        if self.proprio_weight < 0:
+            raise ValueError(f"--train.proprio_weight must be >= 0, got {self.proprio_weight}.")
         if self.horizon < 1 or self.steps < 0 or self.batch_size < 2:
             raise ValueError(f"need horizon >= 1, steps >= 0, batch_size >= 2; got {self}.")
 
@@ -98,7 +106,9 @@ def to_pixels(frames: Tensor, image_size: int) -> Tensor:
 class PixelJEPA(nn.Module):
     """ResNet -> spatial softmax `z` -> projector `e`; predictor (e_t, a_rel window) -> e_{t+k}."""
 
-    def __init__(self, settings: PretrainSettings, action_dim: int, image_size: int) -> None:
+    def __init__(
+        self, settings: PretrainSettings, action_dim: int, image_size: int, state_dim: int = 0
+    ) -> None:
         super().__init__()
         from transformers import ResNetModel
 
@@ -110,7 +120,8 @@ class PixelJEPA(nn.Module):
         self.projector = nn.Sequential(
             nn.Linear(latent, settings.embed_dim), nn.BatchNorm1d(settings.embed_dim, affine=False)
         )
-        width = settings.embed_dim + settings.horizon * action_dim
+        self.state_dim = state_dim if settings.proprio_weight > 0 else 0
+        width = settings.embed_dim + settings.horizon * action_dim + self.state_dim
         self.predictor = nn.Sequential(
             nn.Linear(width, 256),
             nn.GELU(),
@@ -125,20 +136,27 @@ class PixelJEPA(nn.Module):
             self.backbone(pixel_values=to_pixels(frames, self.image_size)).last_hidden_state
         )
 
-    def loss(self, frames: Tensor, future: Tensor, actions: Tensor) -> tuple[Tensor, dict[str, float]]:
-        """Prediction + anti-collapse loss on frames (B, 3, H, W), their futures k steps on, and
-        the relative action windows (B, k, A) between them."""
+    def loss(
+        self, frames: Tensor, future: Tensor, actions: Tensor, states: Tensor | None = None
+    ) -> tuple[Tensor, dict[str, float]]:
+        """Prediction + anti-collapse (+ proprioception complement) loss on frames (B, 3, H, W),
+        their futures k steps on, the relative action windows (B, k, A) between them and, for the
+        complement, the robot states (2B, S) of frames then futures."""
         e = self.projector(self.latent(torch.cat([frames, future])))
         e_now, e_next = e.chunk(2)
-        pred = self.predictor(torch.cat([e_now, actions.flatten(1)], 1))
+        inputs = [e_now, actions.flatten(1)]
+        if self.state_dim:  # standardised over the batch: raw states can be hundreds of pixels
+            inputs.append((states[: len(frames)] - states.mean(0)) / states.std(0).clamp_min(1e-6))
+        pred = self.predictor(torch.cat(inputs, 1))
         predict = F.mse_loss(pred, e_next)
         reg = sigreg(e) if self.settings.regulariser == "sigreg" else vicreg(e)
         loss = predict + self.settings.reg_weight * reg
-        return loss, {
-            "loss": float(loss.detach()),
-            "predict": float(predict.detach()),
-            "reg": float(reg.detach()),
-        }
+        info = {"predict": float(predict.detach()), "reg": float(reg.detach())}
+        if self.state_dim:
+            proprio = cross_correlation(e, quadratic_features(states))
+            loss = loss + self.settings.proprio_weight * proprio
+            info["proprio"] = float(proprio.detach())
+        return loss, {"loss": float(loss.detach()), **info}
 
 
 def sigreg(e: Tensor, directions: int = 64, knots: int = 17) -> Tensor:
@@ -152,6 +170,20 @@ def sigreg(e: Tensor, directions: int = 64, knots: int = 17) -> Tensor:
     gauss = torch.exp(-0.5 * t**2)
     err = (tx.cos().mean(0) - gauss).pow(2) + tx.sin().mean(0).pow(2)
     return (err * gauss).mean() * (t[1] - t[0]) * knots / math.sqrt(2 * math.pi)
+
+
+def quadratic_features(state: Tensor) -> Tensor:
+    """The state (B, S) with its squares and pairwise products, (B, S + S(S+1)/2)."""
+    i, j = torch.triu_indices(state.shape[1], state.shape[1])
+    return torch.cat([state, state[:, i] * state[:, j]], 1)
+
+
+def cross_correlation(e: Tensor, f: Tensor) -> Tensor:
+    """Mean squared correlation between every embedding dim (B, D) and every feature (B, F): 0 when
+    no feature linearly explains any embedding dim."""
+    ez = (e - e.mean(0)) / e.std(0).clamp_min(1e-4)
+    fz = (f - f.mean(0)) / f.std(0).clamp_min(1e-4)
+    return (ez.T @ fz / (len(e) - 1)).pow(2).mean()
 
 
 def vicreg(e: Tensor, gamma: float = 1.0) -> Tensor:
@@ -207,8 +239,10 @@ def train_encoder(
     history = []
     model.train()
     for step in range(s.steps):
-        frames, future, actions = data.windows(rng.choice(rows, s.batch_size, replace=False), s.horizon)
-        loss, info = model.loss(frames, future, actions)
+        picked = rng.choice(rows, s.batch_size, replace=False)
+        frames, future, actions = data.windows(picked, s.horizon)
+        states = data.state[np.concatenate([picked, picked + s.horizon])]
+        loss, info = model.loss(frames, future, actions, states)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -251,8 +285,9 @@ def probe(z: Tensor, block: Tensor, agent: Tensor, train: np.ndarray, test: np.n
 
 def decoded_frames(
     dataset, camera_key: str, cache_dir=None, progress: Callable[[int], None] | None = None
-) -> Tensor:
-    """Every frame of `camera_key` as uint8 (N, 3, H, W), decoded once: with `cache_dir`, kept
+) -> Tensor | np.ndarray:
+    """Every frame of `camera_key` as uint8 (N, 3, H, W) (a tensor, or a read-only memory map of
+    the kept file), decoded once: with `cache_dir`, kept
     there as `frames-<key>.npy`, keyed by the dataset's fingerprint and the camera, written
     atomically, so a later run (another objective, another seed) skips the decoding."""
     import hashlib
@@ -272,7 +307,7 @@ def decoded_frames(
         key = json.dumps({"dataset": dataset_fingerprint(dataset), "camera": camera_key}, sort_keys=True)
         path = Path(cache_dir) / f"frames-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npy"
         if path.is_file():
-            frames = torch.from_numpy(np.load(path))
+            frames = np.load(path, mmap_mode="r")  # read as needed: a large dataset stays on disk
             if len(frames) == dataset.num_frames:
                 if progress:
                     progress(len(frames))
@@ -295,7 +330,7 @@ def load_frame_data(
     the simulator state when the dataset has it (for the probe only)."""
     from lerobot_orbit.datasets.reading import read_columns
 
-    frames = decoded_frames(dataset, camera_key, cache_dir, progress)
+    frames = torch.as_tensor(np.asarray(decoded_frames(dataset, camera_key, cache_dir, progress)))
     keys = ["action", "observation.state", "episode_index"]
     has_env = "observation.environment_state" in dataset.meta.features
     cols = read_columns(dataset, keys + (["observation.environment_state"] if has_env else []))

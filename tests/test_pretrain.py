@@ -137,3 +137,10 @@ def test_retrained_encoder_gets_a_new_fingerprint_and_the_cache_refuses_it(tiny_
     assert first.fingerprint()["weights_sha256"] != second.fingerprint()["weights_sha256"]
     with pytest.raises(CacheMismatchError, match="weights_sha256"):
         load_cache(cache.path, {**cache.fingerprint, "encoder": second.fingerprint()})
+
+
+def test_every_encoder_has_a_provenance_note():
+    from lerobot_orbit.cli.ablate import ENCODER_NOTES
+    from lerobot_orbit.latents.encoders import ENCODERS
+
+    assert set(ENCODERS) <= set(ENCODER_NOTES)

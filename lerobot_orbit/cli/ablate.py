@@ -64,6 +64,8 @@ ENCODER_NOTES = {
     "simulator state, not pixels (not the paper's I-JEPA)",
     "ijepa": "frozen I-JEPA ViT, concat(mean, std) of patch tokens of the 4th-from-last block",
     "dinov2": "frozen DINOv2 ViT, pooled patch tokens of the 4th-from-last block",
+    "resnet": "frozen ResNet on camera frames, spatial softmax of its last feature map (from "
+    "lerobot-orbit-pretrain: trained on the dataset's own frames, self-supervised; or a hub ResNet)",
 }
 
 
@@ -252,6 +254,7 @@ def run(cfg: AblateConfig) -> dict:
             "episodes": dataset.num_episodes,
             "encoder": cfg.encoder.name,
             "encoder_note": ENCODER_NOTES[cfg.encoder.name],
+            "encoder_weights": cfg.encoder.name_or_path,
             "cache": str(cache.path),
             "n_train": cfg.n_train,
             "n_test": cfg.n_test,

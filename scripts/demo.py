@@ -4,7 +4,10 @@ collect (120 scripted PushT episodes) -> encode (keypoint encoder) -> ablate (he
 3 seeds) -> audit (repaired vs teacher) -> plan-eval (both protocols, short) -> control
 (state-only data, the control preset's teacher and lambda 16, goal25 on held-out episodes)
 -> ALOHA (80 state-only bimanual transfers from gym-aloha, the ALOHA preset's headline models x
-3 seeds, its own results.json under outputs/demo/aloha/) -> outputs/demo/.
+3 seeds, its own results.json under outputs/demo/aloha/) -> pixels (an encoder pretrained on the
+frames of 40 separately collected episodes, frozen; teacher, orbit-mean, pooled and lambda 16 on
+its latents of the same 120 episodes, outputs/demo/pixels/results.json with the encoder's probe)
+-> outputs/demo/.
 Idempotent: an existing dataset and latent cache are reused; results are recomputed.
 """
 
@@ -148,6 +151,55 @@ def aloha_section(out: Path, episodes: int) -> dict:
     return ablate.run(acfg)
 
 
+def pixel_section(out: Path, audit_root: Path, episodes: int, steps: int) -> dict:
+    """The audit from camera frames: an encoder pretrained on a separate collection's frames
+    (self-supervised, lerobot-orbit-pretrain), frozen, then the headline models on its latents."""
+    from lerobot_orbit.cli import pretrain
+    from lerobot_orbit.core.io import atomic_write_json
+
+    root = out / "data" / "pusht_pretrain_demo"
+    if (root / "meta" / "info.json").is_file():
+        print(f"reusing the dataset at {root}")
+    else:
+        with tqdm(total=episodes, desc="collect (frames, for the encoder)", unit="ep") as bar:
+            collect("local/pusht_pretrain_demo", root, episodes, seed=5, on_episode=lambda s: bar.update(1))
+    encoder_dir = out / "pixels" / "encoder"
+    pcfg = parse(
+        pretrain.PretrainConfig,
+        [
+            f"--config_path={CONFIGS / 'pretrain_pusht.yaml'}",
+            "--dataset.repo_id=local/pusht_pretrain_demo",
+            f"--dataset.root={root}",
+            f"--output_dir={encoder_dir}",
+            f"--frames_cache_dir={out / 'cache'}",
+            f"--train.steps={steps}",
+            "--overwrite=true",
+            "--wandb.enable=false",
+        ],
+    )
+    encoder = pretrain.run(pcfg)
+    acfg = parse(
+        ablate.AblateConfig,
+        [
+            f"--config_path={CONFIGS / 'ablate_demo.yaml'}",
+            "--dataset.repo_id=local/pusht_orbit_demo",
+            f"--dataset.root={audit_root}",
+            "--encoder.name=resnet",
+            f"--encoder.name_or_path={encoder_dir}",
+            f"--cache_dir={out / 'cache'}",
+            f"--output_dir={out / 'pixels'}",
+            "--models=[teacher,orbit_mean,lambda_0,lambda_16]",
+            "--montage_rows=0",
+            "--export_checkpoints=false",
+        ],
+    )
+    results = ablate.run(acfg)
+    keys = ("probe", "probe_random_init", "train_episodes", "heldout_episodes", "settings", "train_s")
+    results["encoder"] = {"path": str(encoder_dir), **{k: encoder[k] for k in keys}}
+    atomic_write_json(out / "pixels" / "results.json", results)
+    return results
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
@@ -157,6 +209,8 @@ def main() -> None:
     parser.add_argument("--control_steps", type=int, default=3000)
     parser.add_argument("--control_pairs", type=int, default=30)
     parser.add_argument("--aloha_episodes", type=int, default=80, help="0 skips the ALOHA section")
+    parser.add_argument("--pixel_episodes", type=int, default=40, help="0 skips the pixel section")
+    parser.add_argument("--pixel_steps", type=int, default=400, help="pretraining steps of the encoder")
     args = parser.parse_args()
     setup_logging(logging.WARNING)
     out, data_root = args.out, args.out / "data" / "pusht_orbit_demo"
@@ -203,6 +257,12 @@ def main() -> None:
             "ALOHA: gym-aloha bimanual transfers, headline models x 3 seeds",
             lambda: aloha_section(out, args.aloha_episodes),
         )
+    pixels = None
+    if args.pixel_episodes:
+        pixels = step(
+            "pixels: encoder pretrained on frames, headline models x 3 seeds on its latents",
+            lambda: pixel_section(out, data_root, args.pixel_episodes, args.pixel_steps),
+        )
     with open(out / "report.md", "a") as f:
         f.write("\n## Audit of the λ=16 checkpoint against the teacher\n")
         f.write(ablate.report.make_break_table(audited["make_break"]) + "\n")
@@ -218,11 +278,18 @@ def main() -> None:
             f.write(f"\n## ALOHA ({args.aloha_episodes} episodes; full report in aloha/report.md)\n")
             f.write(ablate.report.gap_table(aloha["models"]) + "\n\n")
             f.write(ablate.report.repair_table(aloha["models"]) + "\n")
+        if pixels is not None:
+            f.write("\n## From camera frames (pretrained ResNet encoder; full report in pixels/report.md)\n")
+            f.write(ablate.report.gap_table(pixels["models"]) + "\n\n")
+            f.write(ablate.report.repair_table(pixels["models"]) + "\n")
+            f.write(f"\nEncoder probe on held-out episodes: {json.dumps(pixels['encoder']['probe'])}\n")
     print(ablate.report.repair_table(results["models"]))
     print(plan_eval.markdown({k: v for k, v in planned.items() if k != "meta"}))
     print(plan_eval.markdown({k: v for k, v in control.items() if k != "meta"}))
     if aloha is not None:
         print("\nALOHA\n" + ablate.report.repair_table(aloha["models"]))
+    if pixels is not None:
+        print("\nPixels\n" + ablate.report.repair_table(pixels["models"]))
     print(f"\nreport: {out / 'report.md'}")
 
 

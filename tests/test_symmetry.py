@@ -51,6 +51,7 @@ def test_dispersions_by_hand():
 
 
 def test_repair_reduces_dispersion_against_the_teacher():
+    torch.set_grad_enabled(False)  # as an evaluation CLI earlier in the same process leaves it
     x, y = data(800)
     g = torch.Generator().manual_seed(2)
     views = torch.stack(
@@ -60,6 +61,7 @@ def test_repair_reduces_dispersion_against_the_teacher():
     repaired = fit_regressor(views[:, :600], y[:600], "repaired", 16.0, steps=300)
     d_t = orbit_dispersion(predict_views(teacher, views[:, 600:])).mean()
     d_r = orbit_dispersion(predict_views(repaired, views[:, 600:])).mean()
+    torch.set_grad_enabled(True)
     assert d_r < 0.5 * d_t, (float(d_t), float(d_r))
 
 
@@ -104,7 +106,8 @@ def test_appendix_axis_verdicts(name, args, verdict, tmp_path):
 
 
 def test_lennard_jones_rdf_makes_and_flatten_breaks(tmp_path):
-    result = run_example("lennard_jones", tmp_path, "--n", "450", "--sweeps", "20", "--steps", "300")
+    # at fewer configurations the accuracy CI of the RDF student is wider than epsilon (0.02)
+    result = run_example("lennard_jones", tmp_path, "--n", "900", "--sweeps", "20", "--steps", "300")
     enc = result["encoders"]
     assert enc["rdf_sigma0.01"]["verdict"] == "MAKE", enc["rdf_sigma0.01"]
     assert enc["flatten_sigma0.01"]["verdict"] == "BREAK", enc["flatten_sigma0.01"]

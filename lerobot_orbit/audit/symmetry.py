@@ -159,14 +159,15 @@ def fit_regressor(
     gen = torch.Generator().manual_seed(seed)
     used = views[:1] if mode == "teacher" else views
     scale = model.y_std
-    for _ in range(steps):
-        rows = torch.randint(0, y.shape[0], (min(batch_size, y.shape[0]),), generator=gen)
-        preds = torch.stack([model(v[rows]) for v in used]) / scale
-        lam = lambda_ if mode == "repaired" else 0.0
-        loss, _ = orbit_consistency_loss(preds, y[rows] / scale, lam, task="mse", disagreement="sq")
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+    with torch.enable_grad():  # a caller may have turned gradients off (an evaluation CLI does)
+        for _ in range(steps):
+            rows = torch.randint(0, y.shape[0], (min(batch_size, y.shape[0]),), generator=gen)
+            preds = torch.stack([model(v[rows]) for v in used]) / scale
+            lam = lambda_ if mode == "repaired" else 0.0
+            loss, _ = orbit_consistency_loss(preds, y[rows] / scale, lam, task="mse", disagreement="sq")
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
     return model.eval()
 
 
@@ -201,12 +202,13 @@ def fit_classifier(
     model.y_std.fill_(1.0)
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(seed)
-    for _ in range(steps):
-        rows = torch.randint(0, flat.shape[0], (min(256, flat.shape[0]),), generator=gen)
-        loss = -(target[rows] * F.log_softmax(model(flat[rows]), -1)).sum(-1).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+    with torch.enable_grad():
+        for _ in range(steps):
+            rows = torch.randint(0, flat.shape[0], (min(256, flat.shape[0]),), generator=gen)
+            loss = -(target[rows] * F.log_softmax(model(flat[rows]), -1)).sum(-1).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
     return model.eval()
 
 

@@ -114,7 +114,7 @@ def run(cfg: PretrainConfig) -> dict:
         data = load_frame_data(dataset, cfg.camera_key, cfg.frames_cache_dir, progress=bar.update)
     decode_s = time.perf_counter() - start
     train_eps, test_eps = split_episodes(data.episode, cfg.holdout, cfg.seed)
-    model = PixelJEPA(cfg.train, data.actions.shape[1], cfg.image_size).to(cfg.device)
+    model = PixelJEPA(cfg.train, data.actions.shape[1], cfg.image_size, data.state.shape[1]).to(cfg.device)
     probe_init = probe_encoder(model, data, train_eps)
     start = time.perf_counter()
     history = []

@@ -238,6 +238,7 @@ def train_encoder(
     opt = torch.optim.AdamW(model.parameters(), lr=s.lr, weight_decay=1e-4)
     history = []
     model.train()
+    torch.set_grad_enabled(True)  # a caller may have turned gradients off (an evaluation CLI does)
     for step in range(s.steps):
         picked = rng.choice(rows, s.batch_size, replace=False)
         frames, future, actions = data.windows(picked, s.horizon)

@@ -1,6 +1,5 @@
 """Closed-loop control pieces: the guarded planner, state-only data, the control preset."""
 
-
 import torch
 from conftest import REPO, run_cli
 from lerobot.datasets.lerobot_dataset import LeRobotDataset

@@ -155,16 +155,31 @@ def fit_regressor(
     torch.manual_seed(seed)
     y = target.reshape(len(target), -1).to(views.dtype)
     model = Standardised(mlp(views.shape[-1], y.shape[1], hidden, depth, views.dtype), views[0], y)
+    used = views[:1] if mode == "teacher" else views
+    scale, lam = model.y_std, lambda_ if mode == "repaired" else 0.0
+
+    def loss_of(rows: Tensor) -> Tensor:
+        preds = torch.stack([model(v[rows]) for v in used]) / scale
+        return orbit_consistency_loss(preds, y[rows] / scale, lam, task="mse", disagreement="sq")[0]
+
+    return optimise(model, loss_of, y.shape[0], steps, batch_size, lr, seed)
+
+
+def optimise(
+    model: nn.Module,
+    loss_of: Callable[[Tensor], Tensor],
+    n: int,
+    steps: int,
+    batch_size: int,
+    lr: float,
+    seed: int,
+) -> nn.Module:
+    """Adam on `loss_of(rows)` for random batches of rows out of n (seeded); the model in eval mode."""
     opt = torch.optim.Adam(model.parameters(), lr=lr)
     gen = torch.Generator().manual_seed(seed)
-    used = views[:1] if mode == "teacher" else views
-    scale = model.y_std
     with torch.enable_grad():  # a caller may have turned gradients off (an evaluation CLI does)
         for _ in range(steps):
-            rows = torch.randint(0, y.shape[0], (min(batch_size, y.shape[0]),), generator=gen)
-            preds = torch.stack([model(v[rows]) for v in used]) / scale
-            lam = lambda_ if mode == "repaired" else 0.0
-            loss, _ = orbit_consistency_loss(preds, y[rows] / scale, lam, task="mse", disagreement="sq")
+            loss = loss_of(torch.randint(0, n, (min(batch_size, n),), generator=gen))
             opt.zero_grad()
             loss.backward()
             opt.step()
@@ -200,16 +215,11 @@ def fit_classifier(
     model = Standardised(mlp(flat.shape[1], n_classes, hidden, 2, flat.dtype), flat, dummy)
     model.y_mean.zero_()  # logits are not standardised
     model.y_std.fill_(1.0)
-    opt = torch.optim.Adam(model.parameters(), lr=lr)
-    gen = torch.Generator().manual_seed(seed)
-    with torch.enable_grad():
-        for _ in range(steps):
-            rows = torch.randint(0, flat.shape[0], (min(256, flat.shape[0]),), generator=gen)
-            loss = -(target[rows] * F.log_softmax(model(flat[rows]), -1)).sum(-1).mean()
-            opt.zero_grad()
-            loss.backward()
-            opt.step()
-    return model.eval()
+
+    def loss_of(rows: Tensor) -> Tensor:
+        return -(target[rows] * F.log_softmax(model(flat[rows]), -1)).sum(-1).mean()
+
+    return optimise(model, loss_of, flat.shape[0], steps, 256, lr, seed)
 
 
 def class_probs(model: nn.Module, views: Tensor) -> Tensor:

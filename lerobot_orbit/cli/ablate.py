@@ -50,7 +50,7 @@ from lerobot_orbit.cli.common import (
 )
 from lerobot_orbit.core.io import atomic_write, atomic_write_json
 from lerobot_orbit.core.views import window_indices
-from lerobot_orbit.datasets.reading import open_dataset
+from lerobot_orbit.datasets.reading import open_dataset, state_width
 from lerobot_orbit.latents.encode import encode_dataset
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder
 from lerobot_orbit.report import tables as report
@@ -195,7 +195,7 @@ def run(cfg: AblateConfig) -> dict:
     seed_everything(cfg.seeds[0])
     torch.set_grad_enabled(True)
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=cfg.encoder.reads_frames)
-    encoder = make_encoder(cfg.encoder)
+    encoder = make_encoder(cfg.encoder, state_dim=state_width(dataset))
     with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
         cache, _ = encode_dataset(dataset, encoder, cfg.cache_dir, progress=bar.update)
     horizon = int(round(cfg.horizon_s * dataset.fps))

@@ -16,7 +16,7 @@ import torch
 from tqdm import tqdm
 
 from lerobot_orbit.cli.common import DatasetArgs, parse, run_or_exit, setup_logging
-from lerobot_orbit.datasets.reading import open_dataset
+from lerobot_orbit.datasets.reading import open_dataset, state_width
 from lerobot_orbit.latents.encode import encode_dataset
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder
 
@@ -35,7 +35,7 @@ class EncodeConfig:
 
 def run(cfg: EncodeConfig) -> dict:
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=cfg.encoder.reads_frames)
-    encoder = make_encoder(cfg.encoder, cfg.device)
+    encoder = make_encoder(cfg.encoder, cfg.device, state_width(dataset))
     start = time.perf_counter()
     with tqdm(total=dataset.num_frames, desc=f"encode ({cfg.encoder.name})", unit="frame") as bar:
         cache, hit = encode_dataset(

@@ -118,13 +118,13 @@ def run(cfg: PretrainConfig) -> dict:
     probe_init = probe_encoder(model, data, train_eps)
     start = time.perf_counter()
     history = []
-    if cfg.train.objective == "jepa":
-        with tqdm(total=cfg.train.steps, desc="pretrain (jepa)", unit="step") as bar:
+    if cfg.train.objective != "none":
+        with tqdm(total=cfg.train.steps, desc=f"pretrain ({cfg.train.objective})", unit="step") as bar:
 
             def progress(step, info):
                 bar.update(1)
                 if step % 20 == 0:
-                    bar.set_postfix(predict=f"{info['predict']:.4f}", reg=f"{info['reg']:.4f}")
+                    bar.set_postfix({k: f"{v:.4f}" for k, v in info.items() if k != "loss"})
 
             history = train_encoder(model, data, train_eps, cfg.seed, progress)
     train_s = time.perf_counter() - start

@@ -136,6 +136,12 @@ def arrow_column(hf_dataset, key: str) -> np.ndarray:
     return np.require(out, requirements="W")  # Arrow's buffers are read-only; torch wants writable
 
 
+def state_width(dataset: LeRobotDataset) -> int:
+    """Width of the dataset's observation.state (what `--encoder.proprio=true` appends)."""
+    feature = dataset.meta.features.get("observation.state")
+    return int(feature["shape"][0]) if feature else 0
+
+
 def episode_last_index(episode_index: np.ndarray) -> np.ndarray:
     """For each frame (N,), the global index of the last frame of its episode (frames sorted by index)."""
     n = len(episode_index)

@@ -28,21 +28,21 @@ def frame_batches(
 ) -> Iterator[dict[str, Tensor]]:
     """Batches of the encoder's inputs in index order. A single camera is read from the decoded
     frames kept in `frames_dir` (decoded and kept there on first use, up to
-    `KEEP_FRAMES_MAX_BYTES`), not decoded again."""
-    cameras = dataset.meta.camera_keys
-    size = (
-        dataset.num_frames * int(np.prod(dataset.meta.features[keys[0]]["shape"]))
-        if keys[0] in cameras
-        else 0
-    )
-    if frames_dir is None or len(keys) != 1 or keys[0] not in cameras or size > KEEP_FRAMES_MAX_BYTES:
+    `KEEP_FRAMES_MAX_BYTES`), not decoded again; state keys beside it come from the table."""
+    cameras = [k for k in keys if k in dataset.meta.camera_keys]
+    size = dataset.num_frames * int(np.prod(dataset.meta.features[cameras[0]]["shape"])) if cameras else 0
+    if frames_dir is None or len(cameras) != 1 or size > KEEP_FRAMES_MAX_BYTES:
         yield from iter_frames(dataset, keys, batch_size)
         return
     from lerobot_orbit.latents.pretrain import decoded_frames
 
-    frames = decoded_frames(dataset, keys[0], frames_dir)
+    frames = decoded_frames(dataset, cameras[0], frames_dir)
+    rest = [k for k in keys if k not in cameras]  # proprioception beside the camera
+    table = read_columns(dataset, rest) if rest else {}
     for start in range(0, len(frames), batch_size):
-        yield {keys[0]: torch.as_tensor(np.asarray(frames[start : start + batch_size])).float() / 255.0}
+        stop = start + batch_size
+        batch = {cameras[0]: torch.as_tensor(np.asarray(frames[start:stop])).float() / 255.0}
+        yield {**batch, **{k: torch.from_numpy(v[start:stop]) for k, v in table.items()}}
 
 
 @torch.no_grad()

@@ -15,6 +15,10 @@ Registry:
   The encoder `lerobot-orbit-pretrain` trains on a dataset's own frames is one, saved with
   `save_pretrained` and loaded with `--encoder.name=resnet --encoder.name_or_path=<folder>`.
 
+`--encoder.proprio=true` appends the robot's own state (`observation.state`) to a camera
+encoder's latent, as DINO-WM does: the planner then reads the agent from those dims
+(`agent_of`), and the camera has to tell it only what the robot cannot sense (PushT: the block).
+
 Each encoder exposes `input_keys` (the batch keys it reads), `latent_dim`, `fingerprint()`
 (a JSON-safe dict naming weights and preprocessing) and `forward(frames) -> (N, D)`.
 """
@@ -104,6 +108,10 @@ class KeypointEncoder(FrozenEncoder):
     def to_pixels(self, z: Tensor) -> Tensor:
         """Latents (..., 18) back to pixel coordinates (the inverse of the standardisation)."""
         return z * self.SCALE + self.CENTER
+
+    def agent_of(self, z: Tensor) -> Tensor:
+        """The agent (..., 2) a raw latent encodes, in action units (pixels)."""
+        return self.to_pixels(z)[..., list(self.AGENT_DIMS)]
 
     def fingerprint(self) -> dict[str, Any]:
         return {
@@ -279,6 +287,40 @@ class HFVisionEncoder(FrozenEncoder):
         }
 
 
+class ProprioEncoder(FrozenEncoder):
+    """A camera encoder's latent with the robot state appended: (B, D_v) ++ (B, S).
+
+    The state dims are the robot's own reading, in its units (PushT: the agent's xy in pixels,
+    the action's units), so `agent_of` hands the planner where the agent is or will be.
+    """
+
+    def __init__(self, visual: FrozenEncoder, state_key: str = "observation.state", state_dim: int = 2):
+        super().__init__()
+        self.visual = visual
+        self.input_keys = (*visual.input_keys, state_key)
+        self.visual_dim = visual.latent_dim
+        self.latent_dim = visual.latent_dim + state_dim
+        self.AGENT_DIMS = tuple(range(self.visual_dim, self.latent_dim))
+        self.freeze()
+
+    def forward(self, frames: dict[str, Tensor]) -> Tensor:
+        z = self.visual(frames)
+        state = frames[self.input_keys[-1]].to(z.device, torch.float32)
+        if state.ndim != 2 or state.shape[1] != len(self.AGENT_DIMS):
+            raise ValueError(
+                f"{self.input_keys[-1]} must be (N, {len(self.AGENT_DIMS)}) for --encoder.proprio, "
+                f"got {tuple(state.shape)}."
+            )
+        return torch.cat([z, state], dim=1)
+
+    def agent_of(self, z: Tensor) -> Tensor:
+        """The robot state (..., S) of raw latents, in its own units."""
+        return z[..., self.visual_dim :]
+
+    def fingerprint(self) -> dict[str, Any]:
+        return {**self.visual.fingerprint(), "proprio": self.input_keys[-1], "proprio_version": 1}
+
+
 def load_backbone(kind: str, name_or_path: str, config: Any = None) -> nn.Module:
     """The `transformers` model for `kind`, from a config (random init) or pretrained weights."""
     from transformers import Dinov2Model, IJepaModel, ResNetModel
@@ -320,6 +362,9 @@ class EncoderConfig:
     layer: int = -4
     # float16 on GPU as in the paper, float32 on CPU; None picks by device.
     dtype: str | None = None
+    # Append observation.state (the robot's proprioception) to a camera encoder's latent, as
+    # DINO-WM does; the control planner reads the agent from it. Camera encoders only.
+    proprio: bool = False
 
     def validate(self, flag: str = "--encoder") -> None:
         if self.name not in ENCODERS:
@@ -330,6 +375,11 @@ class EncoderConfig:
             raise ValueError(f"Unknown {flag}.pooling={self.pooling!r}; expected one of {list(POOLINGS)}.")
         if self.dtype not in (None, "float32", "float16", "bfloat16"):
             raise ValueError(f"Unknown {flag}.dtype={self.dtype!r}; expected float32, float16 or bfloat16.")
+        if self.proprio and not self.reads_frames:
+            raise ValueError(
+                f"{flag}.proprio=true appends observation.state to a camera encoder's latent; the "
+                f"{self.name!r} encoder reads the state already."
+            )
 
     @property
     def reads_frames(self) -> bool:
@@ -364,15 +414,16 @@ def with_saved_settings(cfg: EncoderConfig) -> EncoderConfig:
     return replace(cfg, **updates)
 
 
-def make_encoder(cfg: EncoderConfig | None = None, device: str = "cpu") -> FrozenEncoder:
-    """The frozen encoder `cfg` names (see the module docstring), on `device`."""
+def make_encoder(cfg: EncoderConfig | None = None, device: str = "cpu", state_dim: int = 2) -> FrozenEncoder:
+    """The frozen encoder `cfg` names (see the module docstring), on `device`; `state_dim` is the
+    width of observation.state that `--encoder.proprio=true` appends."""
     cfg = with_saved_settings(cfg or EncoderConfig())
     cfg.validate()
     if cfg.name == "keypoints":
         return KeypointEncoder()
     if cfg.name == "aloha_state":
         return AlohaStateEncoder()
-    return HFVisionEncoder(
+    encoder = HFVisionEncoder(
         cfg.name,
         camera_key=cfg.camera_key,
         name_or_path=cfg.name_or_path,
@@ -380,4 +431,5 @@ def make_encoder(cfg: EncoderConfig | None = None, device: str = "cpu") -> Froze
         pooling=cfg.pooling,
         layer=cfg.layer,
         dtype=cfg.dtype_for(device),
-    ).to(device)
+    )
+    return (ProprioEncoder(encoder, state_dim=state_dim) if cfg.proprio else encoder).to(device)

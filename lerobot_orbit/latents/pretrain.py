@@ -30,7 +30,7 @@ from torch import Tensor, nn
 
 from lerobot_orbit.latents.encoders import IMAGENET_MEAN, IMAGENET_STD, spatial_softmax
 
-OBJECTIVES: tuple[str, ...] = ("jepa", "none")
+OBJECTIVES: tuple[str, ...] = ("jepa", "contrast", "none")
 REGULARISERS: tuple[str, ...] = ("sigreg", "vicreg")
 
 
@@ -38,9 +38,12 @@ REGULARISERS: tuple[str, ...] = ("sigreg", "vicreg")
 class PretrainSettings:
     """How the encoder is trained (`--train.*` of lerobot-orbit-pretrain)."""
 
-    # jepa: the action-conditioned prediction objective; none: keep the random initialisation
-    # (the baseline every probe is read against).
+    # jepa: the action-conditioned prediction objective; contrast: temporal InfoNCE (a frame and
+    # the frame `horizon` steps on are positives, the batch's other frames negatives); none: keep
+    # the random initialisation (the baseline every probe is read against).
     objective: str = "jepa"
+    # contrast: the InfoNCE temperature.
+    temperature: float = 0.1
     # Anti-collapse term: sigreg (LeWM's) or vicreg (variance + covariance).
     regulariser: str = "sigreg"
     # Weight of the anti-collapse term against the prediction loss.
@@ -70,6 +73,8 @@ class PretrainSettings:
             raise ValueError(
                 f"Unknown --train.regulariser={self.regulariser!r}; expected one of {list(REGULARISERS)}."
             )
+        if self.temperature <= 0:
+            raise ValueError(f"--train.temperature must be > 0, got {self.temperature}.")
         if self.proprio_weight < 0:
             raise ValueError(f"--train.proprio_weight must be >= 0, got {self.proprio_weight}.")
         if self.horizon < 1 or self.steps < 0 or self.batch_size < 2:
@@ -143,6 +148,8 @@ class PixelJEPA(nn.Module):
         their futures k steps on, the relative action windows (B, k, A) between them and, for the
         complement, the robot states (2B, S) of frames then futures."""
         e = self.projector(self.latent(torch.cat([frames, future])))
+        if self.settings.objective == "contrast":
+            return self.contrast_loss(e)
         e_now, e_next = e.chunk(2)
         inputs = [e_now, actions.flatten(1)]
         if self.state_dim:  # standardised over the batch: raw states can be hundreds of pixels
@@ -157,6 +164,22 @@ class PixelJEPA(nn.Module):
             loss = loss + self.settings.proprio_weight * proprio
             info["proprio"] = float(proprio.detach())
         return loss, {"loss": float(loss.detach()), **info}
+
+
+    def contrast_loss(self, e: Tensor) -> tuple[Tensor, dict[str, float]]:
+        """Symmetric InfoNCE between the embeddings (2B, E) of frames and of their futures.
+
+        Within `horizon` steps the agent moves and the block mostly stays; across the batch the
+        block's pose is what tells one episode's frames from another's. So the encoder is paid to
+        see the block and to be indifferent to where the agent went (the robot knows that from its
+        own state).
+        """
+        e_now, e_next = F.normalize(e, dim=1).chunk(2)
+        logits = e_now @ e_next.T / self.settings.temperature
+        target = torch.arange(len(e_now), device=e.device)
+        loss = 0.5 * (F.cross_entropy(logits, target) + F.cross_entropy(logits.T, target))
+        accuracy = (logits.argmax(1) == target).float().mean()
+        return loss, {"loss": float(loss.detach()), "contrast": float(loss.detach()), "accuracy": float(accuracy)}
 
 
 def sigreg(e: Tensor, directions: int = 64, knots: int = 17) -> Tensor:

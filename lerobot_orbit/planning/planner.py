@@ -73,6 +73,9 @@ class PlannerConfig:
     wander_reach: float = 80.0
     # Weight of the agent's distance to its goal against the block's in the cost (pixels).
     agent_weight: float = 1.0
+    # Camera encoders with proprioception: weight of the mean squared standardised latent distance
+    # over the camera's dims, against the agent's distance in pixels.
+    latent_weight: float = 100.0
     # With an ensemble world model: cost = mean over members + ensemble_std x their std.
     ensemble_std: float = 1.0
     # Env steps from the episode start at which the goal must be reached (0: the model's horizon).

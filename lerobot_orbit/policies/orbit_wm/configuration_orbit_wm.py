@@ -5,6 +5,7 @@ from pathlib import Path
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig
+from lerobot.utils.constants import OBS_STATE
 
 from lerobot_orbit.core.config import OrbitConfig
 from lerobot_orbit.core.errors import OrbitInputError
@@ -166,6 +167,11 @@ class OrbitWMConfig(PreTrainedConfig):
                 f"camera {self.encoder.camera_key!r} is not an image feature of the dataset "
                 f"({sorted(self.image_features)}); pass --policy.encoder.camera_key."
             )
+        if self.encoder.reads_frames:
+            # From a camera the policy reads that camera and the robot state, nothing else: the
+            # same checkpoint runs where no simulator state exists (lerobot-eval pixels_agent_pos).
+            keep = (self.encoder.camera_key, OBS_STATE)
+            self.input_features = {k: v for k, v in self.input_features.items() if k in keep}
 
 
 # Flat fields of config.json files written before the encoder and predictor groups existed, and

@@ -138,7 +138,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
         config.validate_features()
         self.config = config
         # The frozen encoder is kept outside the module tree so checkpoints hold only the predictor.
-        self._encoder = [encoder or make_encoder(config.encoder, config.device or "cpu")]
+        state_dim = config.robot_state_feature.shape[0]
+        self._encoder = [encoder or make_encoder(config.encoder, config.device or "cpu", state_dim)]
         self.cache = self.open_cache(config.latent_cache)
         if self.cache is not None and dataset_meta is not None:
             self.check_cache(dataset_meta)
@@ -391,11 +392,15 @@ class OrbitWMPolicy(PreTrainedPolicy):
         return z
 
     def state_of(self, z: Tensor) -> Tensor:
-        """The agent state (N, A) a standardised keypoint latent (N, D') encodes, in action units."""
-        if not self.pixel_cost:
-            raise ValueError("multi-hop planning reads the agent from the latent: keypoint encoder only.")
+        """The agent state (N, A) a standardised latent (N, D') encodes, in action units: read off
+        the keypoints, or off the proprioception dims of a camera encoder with `proprio`."""
+        if not self.reads_agent:
+            raise ValueError(
+                "multi-hop planning reads the agent from the latent: use the keypoint encoder, or a "
+                "camera encoder with --policy.encoder.proprio=true, in the standardised latent space."
+            )
         d = self.encoder.latent_dim
-        return self.encoder.to_pixels(self.predictor.unembed(z[..., :d]))[..., list(self.encoder.AGENT_DIMS)]
+        return self.encoder.agent_of(self.predictor.unembed(z[..., :d]))
 
     # Training ---------------------------------------------------------------------------------
     def model_input(self, z: Tensor, z_prev: Tensor | None) -> Tensor:
@@ -520,18 +525,20 @@ class OrbitWMPolicy(PreTrainedPolicy):
         return cfg
 
     def cost_fn(self, goal: Tensor):
-        """The control planner's cost for one goal (D,): the success test's terms, in pixels.
+        """The control planner's cost for one goal (D,).
 
-        With the keypoint encoder in the standardised space: mean keypoint distance of the block
-        plus `agent_weight` x the agent's distance, both in pixels. Otherwise squared distance in
-        the model's latent space.
+        With the keypoint encoder in the standardised space: the success test's terms in pixels,
+        the mean keypoint distance of the block plus `agent_weight` x the agent's distance. With a
+        camera encoder and proprioception: `latent_weight` x the mean squared standardised distance
+        over the camera's dims plus `agent_weight` x the agent's distance in pixels (the agent read
+        off observation.state). Otherwise squared distance in the model's latent space.
         """
         cfg, enc, pred = self.config.planner, self.encoder, self.predictor
+        # A fixed goal pose says nothing about the agent: only the block counts then.
+        weight = cfg.agent_weight if self.goal_latent.numel() else 0.0
         if self.pixel_cost:
             block, agent = list(enc.BLOCK_DIMS), list(enc.AGENT_DIMS)
             goal_px = enc.to_pixels(pred.unembed(goal))
-            # PushT's fixed goal pose says nothing about the agent: only the block counts then.
-            weight = cfg.agent_weight if self.goal_latent.numel() else 0.0
 
             def cost(p: Tensor) -> Tensor:
                 px = enc.to_pixels(pred.unembed(p[..., : enc.latent_dim]))
@@ -539,6 +546,16 @@ class OrbitWMPolicy(PreTrainedPolicy):
                 return kp + weight * (px[:, agent] - goal_px[agent]).norm(dim=-1)
 
             return cost
+        if self.reads_agent:
+            visual, goal_agent = enc.visual_dim, enc.agent_of(pred.unembed(goal))
+
+            def latent_cost(p: Tensor) -> Tensor:
+                p = p[..., : enc.latent_dim]
+                seen = (p[:, :visual] - goal[:visual]).pow(2).mean(-1)
+                agent = (enc.agent_of(pred.unembed(p)) - goal_agent).norm(dim=-1)
+                return cfg.latent_weight * seen + weight * agent
+
+            return latent_cost
         return lambda p: (p[..., : goal.shape[-1]] - goal).pow(2).sum(-1)
 
     @property
@@ -546,10 +563,15 @@ class OrbitWMPolicy(PreTrainedPolicy):
         """Whether predictions map back to pixels (standardised keypoint latent)."""
         return self.config.latent_space == "standardised" and hasattr(self.encoder, "to_pixels")
 
+    @property
+    def reads_agent(self) -> bool:
+        """Whether the agent's position can be read off a prediction (keypoints, or proprioception)."""
+        return self.config.latent_space == "standardised" and hasattr(self.encoder, "agent_of")
+
     def goal_agent(self, goal: Tensor) -> Tensor | None:
         """Where the agent must end, in action units, when the encoder can say and the goal does."""
-        if self.pixel_cost and self.goal_latent.numel():
-            return self.encoder.to_pixels(self.predictor.unembed(goal))[list(self.encoder.AGENT_DIMS)]
+        if self.reads_agent and self.goal_latent.numel():
+            return self.encoder.agent_of(self.predictor.unembed(goal))
         return None
 
     def plan_row(self, b: int, z: Tensor, goal: Tensor, state: Tensor, cfg, bank) -> Tensor:

@@ -1,0 +1,146 @@
+"""Control from a camera: a camera encoder with proprioception, the latent cost, stock lerobot-eval."""
+
+import json
+
+import pytest
+import torch
+from conftest import REPO, run_cli
+
+from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder
+from lerobot_orbit.latents.pretrain import resnet_config
+from lerobot_orbit.models.predictor import PredictorConfig
+
+
+@pytest.fixture(scope="module")
+def tiny_encoder(tmp_path_factory):
+    """A randomly initialised two-stage ResNet saved as lerobot-orbit-pretrain saves one."""
+    from transformers import ResNetModel
+
+    from lerobot_orbit.latents.encoders import ENCODER_SETTINGS
+
+    torch.manual_seed(0)
+    out = tmp_path_factory.mktemp("encoder") / "resnet"
+    ResNetModel(resnet_config((8, 16))).save_pretrained(out)
+    settings = {"camera_key": "observation.image", "image_size": 96, "pooling": "spatial_softmax"}
+    (out / ENCODER_SETTINGS).write_text(json.dumps(settings))
+    return out
+
+
+def encoder_config(folder) -> EncoderConfig:
+    return EncoderConfig(name="resnet", name_or_path=str(folder), proprio=True)
+
+
+def pixel_policy(dataset_root, encoder_folder, **overrides):
+    from lerobot.policies.factory import make_policy
+
+    from lerobot_orbit.core.config import OrbitConfig
+    from lerobot_orbit.datasets.reading import open_dataset
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
+
+    fields = dict(
+        device="cpu",
+        encoder=encoder_config(encoder_folder),
+        predictor=PredictorConfig(hidden_dim=32),
+        latent_space="standardised",
+        velocity=True,
+        horizon_s=0.5,
+        window_points=5,
+        hops=2,
+        orbit=OrbitConfig(task="mse"),
+    )
+    cfg = OrbitWMConfig(**{**fields, **overrides})
+    cfg.planner.mode, cfg.planner.rounds, cfg.planner.refine_rounds = "control", 2, 1
+    return make_policy(cfg, ds_meta=open_dataset("local/pusht_tiny", dataset_root).meta).eval()
+
+
+def test_proprio_encoder_appends_the_robot_state(tiny_encoder):
+    encoder = make_encoder(encoder_config(tiny_encoder), state_dim=2)
+    assert encoder.input_keys == ("observation.image", "observation.state")
+    frames = {"observation.image": torch.rand(3, 3, 96, 96), "observation.state": torch.rand(3, 2) * 512}
+    z = encoder(frames)
+    assert z.shape == (3, 32 + 2) and encoder.AGENT_DIMS == (32, 33)
+    torch.testing.assert_close(encoder.agent_of(z), frames["observation.state"])
+    assert encoder.fingerprint()["proprio"] == "observation.state"
+    assert "proprio" not in make_encoder(EncoderConfig(name="resnet", name_or_path=str(tiny_encoder))).fingerprint()
+    with pytest.raises(ValueError, match=r"must be \(N, 2\)"):
+        encoder({**frames, "observation.state": torch.rand(3, 5)})
+    with pytest.raises(ValueError, match="reads the state already"):
+        EncoderConfig(name="keypoints", proprio=True).validate()
+
+
+def test_pixel_mode_policy_reads_only_the_camera_and_the_robot_state(tiny_dataset, tiny_encoder):
+    policy = pixel_policy(tiny_dataset, tiny_encoder)
+    assert set(policy.config.input_features) == {"observation.image", "observation.state"}
+    assert set(policy.encoder.input_keys) == {"observation.image", "observation.state"}
+    goal = {"observation.image": torch.rand(1, 3, 96, 96), "observation.state": torch.tensor([[300.0, 200.0]])}
+    policy.reset()
+    policy.set_goal(goal)
+    # A batch with no simulator state plans and acts.
+    batch = {"observation.image": torch.rand(1, 3, 96, 96), "observation.state": torch.tensor([[100.0, 100.0]])}
+    action = policy.select_action(batch)
+    assert action.shape == (1, 2) and torch.isfinite(action).all()
+    torch.testing.assert_close(policy.goal_agent(policy.goal_latent), goal["observation.state"][0])
+
+
+def test_latent_cost_is_zero_at_the_goal_and_counts_both_terms(tiny_dataset, tiny_encoder):
+    policy = pixel_policy(tiny_dataset, tiny_encoder)
+    policy.config.planner.latent_weight, policy.config.planner.agent_weight = 10.0, 2.0
+    frames = {"observation.image": torch.rand(1, 3, 96, 96), "observation.state": torch.tensor([[300.0, 200.0]])}
+    policy.set_goal(frames)
+    goal = policy.goal_latent
+    cost = policy.cost_fn(goal)
+    assert float(cost(goal[None])) == pytest.approx(0.0, abs=1e-4)
+    # The agent 30 px off: 2 x 30; the camera dims 1 standardised unit off each: 10 x 1.
+    moved = policy.encode({**frames, "observation.state": torch.tensor([[330.0, 200.0]])})
+    assert float(cost(moved)) == pytest.approx(60.0, rel=1e-3)
+    seen = goal.clone()
+    seen[: policy.encoder.visual_dim] += 1.0
+    assert float(cost(seen[None])) == pytest.approx(10.0, rel=1e-3)
+    # The multi-hop rollout reads the agent off the proprioception dims.
+    torch.testing.assert_close(policy.state_of(moved), torch.tensor([[330.0, 200.0]]))
+
+
+def test_pixel_checkpoint_runs_in_stock_lerobot_eval_with_pixels_agent_pos(tiny_dataset, tiny_encoder, tmp_path):
+    run_cli(
+        "lerobot-orbit-encode",
+        f"--dataset.root={tiny_dataset}",
+        "--dataset.repo_id=local/pusht_tiny",
+        "--encoder.name=resnet",
+        f"--encoder.name_or_path={tiny_encoder}",
+        "--encoder.proprio=true",
+        f"--cache_dir={tmp_path / 'cache'}",
+    )
+    cache = next(p.parent for p in (tmp_path / "cache").rglob("meta.json"))
+    run = tmp_path / "run"
+    run_cli(
+        "lerobot-orbit-train",
+        f"--config_path={REPO / 'configs' / 'train_control_pusht.yaml'}",
+        "--dataset.repo_id=local/pusht_tiny",
+        f"--dataset.root={tiny_dataset}",
+        f"--output_dir={run}",
+        "--steps=4",
+        "--batch_size=32",
+        "--save_freq=4",
+        "--policy.predictor.hidden_dim=32",
+        "--policy.encoder.name=resnet",
+        f"--policy.encoder.name_or_path={tiny_encoder}",
+        "--policy.encoder.proprio=true",
+        f"--policy.latent_cache={cache}",
+    )
+    ckpt = run / "checkpoints" / "last" / "pretrained_model"
+    saved = json.loads((ckpt / "config.json").read_text())
+    assert set(saved["input_features"]) == {"observation.image", "observation.state"}
+    proc = run_cli(
+        "lerobot-eval",
+        f"--policy.path={ckpt}",
+        "--env.type=pusht",
+        "--env.obs_type=pixels_agent_pos",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        "--eval.use_async_envs=false",
+        "--policy.device=cpu",
+        "--env.episode_length=6",
+        f"--output_dir={tmp_path / 'eval'}",
+    )
+    info = json.loads(next((tmp_path / "eval").rglob("eval_info.json")).read_text())
+    assert info["overall"]["n_episodes"] == 1, proc.stdout[-2000:]

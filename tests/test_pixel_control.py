@@ -135,6 +135,8 @@ def test_pixel_checkpoint_runs_in_stock_lerobot_eval_with_pixels_agent_pos(tiny_
         f"--policy.path={ckpt}",
         "--env.type=pusht",
         "--env.obs_type=pixels_agent_pos",
+        "--env.observation_height=96",  # the collector's frame size (gym-pusht's default is 384)
+        "--env.observation_width=96",
         "--eval.n_episodes=1",
         "--eval.batch_size=1",
         "--eval.use_async_envs=false",

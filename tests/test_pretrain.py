@@ -86,6 +86,23 @@ def test_loss_backpropagates_into_the_backbone():
     assert grad is not None and grad.abs().sum() > 0 and np.isfinite(info["loss"])
 
 
+def test_contrast_objective_pays_for_telling_frames_apart():
+    """Temporal InfoNCE: low when each frame's embedding matches its own future's and no other's."""
+    settings = PretrainSettings(objective="contrast", horizon=2, hidden_sizes=(8, 16), embed_dim=8)
+    model = PixelJEPA(settings, 2, 32)
+    g = torch.Generator().manual_seed(0)
+    codes = torch.randn(16, 8, generator=g)
+    matched, _ = model.contrast_loss(torch.cat([codes, codes]))
+    shuffled, info = model.contrast_loss(torch.cat([codes, codes.roll(1, 0)]))
+    assert matched < 0.1 < 2.0 < shuffled and info["accuracy"] == 0.0
+    frames = torch.randint(0, 255, (4, 3, 32, 32), dtype=torch.uint8)
+    loss, info = model.loss(frames, frames.flip(0), torch.randn(4, 2, 2))
+    loss.backward()
+    assert next(model.backbone.parameters()).grad.abs().sum() > 0 and 0 <= info["accuracy"] <= 1
+    with pytest.raises(ValueError, match="--train.temperature"):
+        PretrainSettings(objective="contrast", temperature=0).validate()
+
+
 def pretrain(tiny_dataset, out, *extra):
     return run_cli(
         "lerobot-orbit-pretrain",

@@ -636,6 +636,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """Plan one window per batch row; returns absolute per-step targets (B, n_action_steps, A)."""
         cfg = self.planner_config()
+        self.check_frame_size(batch)
         z = self.encode({k: batch[k] for k in self.encoder.input_keys})
         z_in = self.model_input(z, z if self._prev_z is None else self._prev_z)
         goal = self.goal_for(batch)
@@ -649,6 +650,22 @@ class OrbitWMPolicy(PreTrainedPolicy):
         offsets = torch.arange(windows[0].shape[0]) if control else self.window_offsets.cpu()
         chunks = [window_to_steps(w, offsets, cfg.n_action_steps) for w in windows]
         return torch.stack(chunks).to(state.device)
+
+    def check_frame_size(self, batch: dict[str, Tensor]) -> None:
+        """Warn once when the camera's frames are not the size the model was trained on: the
+        encoder resizes them, but a frame rendered at another size is not the same picture."""
+        key = self.config.encoder.camera_key
+        feature = self.config.input_features.get(key)
+        if getattr(self, "_size_checked", False) or key not in batch or feature is None:
+            return
+        self._size_checked = True
+        got, want = tuple(batch[key].shape[-2:]), tuple(feature.shape[-2:])
+        if got != want:
+            log.warning(
+                "%s frames are %s, the model was trained on %s frames: in lerobot-eval pass "
+                "--env.observation_height=%d --env.observation_width=%d.",
+                key, "x".join(map(str, got)), "x".join(map(str, want)), want[0], want[1],
+            )
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:

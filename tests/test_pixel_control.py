@@ -61,7 +61,10 @@ def test_proprio_encoder_appends_the_robot_state(tiny_encoder):
     assert z.shape == (3, 32 + 2) and encoder.AGENT_DIMS == (32, 33)
     torch.testing.assert_close(encoder.agent_of(z), frames["observation.state"])
     assert encoder.fingerprint()["proprio"] == "observation.state"
-    assert "proprio" not in make_encoder(EncoderConfig(name="resnet", name_or_path=str(tiny_encoder))).fingerprint()
+    assert (
+        "proprio"
+        not in make_encoder(EncoderConfig(name="resnet", name_or_path=str(tiny_encoder))).fingerprint()
+    )
     with pytest.raises(ValueError, match=r"must be \(N, 2\)"):
         encoder({**frames, "observation.state": torch.rand(3, 5)})
     with pytest.raises(ValueError, match="reads the state already"):
@@ -72,11 +75,17 @@ def test_pixel_mode_policy_reads_only_the_camera_and_the_robot_state(tiny_datase
     policy = pixel_policy(tiny_dataset, tiny_encoder)
     assert set(policy.config.input_features) == {"observation.image", "observation.state"}
     assert set(policy.encoder.input_keys) == {"observation.image", "observation.state"}
-    goal = {"observation.image": torch.rand(1, 3, 96, 96), "observation.state": torch.tensor([[300.0, 200.0]])}
+    goal = {
+        "observation.image": torch.rand(1, 3, 96, 96),
+        "observation.state": torch.tensor([[300.0, 200.0]]),
+    }
     policy.reset()
     policy.set_goal(goal)
     # A batch with no simulator state plans and acts.
-    batch = {"observation.image": torch.rand(1, 3, 96, 96), "observation.state": torch.tensor([[100.0, 100.0]])}
+    batch = {
+        "observation.image": torch.rand(1, 3, 96, 96),
+        "observation.state": torch.tensor([[100.0, 100.0]]),
+    }
     action = policy.select_action(batch)
     assert action.shape == (1, 2) and torch.isfinite(action).all()
     torch.testing.assert_close(policy.goal_agent(policy.goal_latent), goal["observation.state"][0])
@@ -85,7 +94,10 @@ def test_pixel_mode_policy_reads_only_the_camera_and_the_robot_state(tiny_datase
 def test_latent_cost_is_zero_at_the_goal_and_counts_both_terms(tiny_dataset, tiny_encoder):
     policy = pixel_policy(tiny_dataset, tiny_encoder)
     policy.config.planner.latent_weight, policy.config.planner.agent_weight = 10.0, 2.0
-    frames = {"observation.image": torch.rand(1, 3, 96, 96), "observation.state": torch.tensor([[300.0, 200.0]])}
+    frames = {
+        "observation.image": torch.rand(1, 3, 96, 96),
+        "observation.state": torch.tensor([[300.0, 200.0]]),
+    }
     policy.set_goal(frames)
     goal = policy.goal_latent
     cost = policy.cost_fn(goal)
@@ -100,7 +112,9 @@ def test_latent_cost_is_zero_at_the_goal_and_counts_both_terms(tiny_dataset, tin
     torch.testing.assert_close(policy.state_of(moved), torch.tensor([[330.0, 200.0]]))
 
 
-def test_pixel_checkpoint_runs_in_stock_lerobot_eval_with_pixels_agent_pos(tiny_dataset, tiny_encoder, tmp_path):
+def test_pixel_checkpoint_runs_in_stock_lerobot_eval_with_pixels_agent_pos(
+    tiny_dataset, tiny_encoder, tmp_path
+):
     run_cli(
         "lerobot-orbit-encode",
         f"--dataset.root={tiny_dataset}",

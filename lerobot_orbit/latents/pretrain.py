@@ -165,7 +165,6 @@ class PixelJEPA(nn.Module):
             info["proprio"] = float(proprio.detach())
         return loss, {"loss": float(loss.detach()), **info}
 
-
     def contrast_loss(self, e: Tensor) -> tuple[Tensor, dict[str, float]]:
         """Symmetric InfoNCE between the embeddings (2B, E) of frames and of their futures.
 
@@ -179,7 +178,11 @@ class PixelJEPA(nn.Module):
         target = torch.arange(len(e_now), device=e.device)
         loss = 0.5 * (F.cross_entropy(logits, target) + F.cross_entropy(logits.T, target))
         accuracy = (logits.argmax(1) == target).float().mean()
-        return loss, {"loss": float(loss.detach()), "contrast": float(loss.detach()), "accuracy": float(accuracy)}
+        return loss, {
+            "loss": float(loss.detach()),
+            "contrast": float(loss.detach()),
+            "accuracy": float(accuracy),
+        }
 
 
 def sigreg(e: Tensor, directions: int = 64, knots: int = 17) -> Tensor:

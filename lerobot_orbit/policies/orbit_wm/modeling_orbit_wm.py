@@ -28,6 +28,7 @@ from lerobot_orbit.envs import env_adapter
 from lerobot_orbit.latents.cache import load_cache
 from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
 from lerobot_orbit.models.predictor import OrbitPredictor
+from lerobot_orbit.planning import costs
 from lerobot_orbit.planning.control import plan_control, shift_plan
 from lerobot_orbit.planning.planner import plan, window_to_steps
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig, migrate_legacy
@@ -525,38 +526,17 @@ class OrbitWMPolicy(PreTrainedPolicy):
         return cfg
 
     def cost_fn(self, goal: Tensor):
-        """The control planner's cost for one goal (D,).
-
-        With the keypoint encoder in the standardised space: the success test's terms in pixels,
-        the mean keypoint distance of the block plus `agent_weight` x the agent's distance. With a
-        camera encoder and proprioception: `latent_weight` x the mean squared standardised distance
-        over the camera's dims plus `agent_weight` x the agent's distance in pixels (the agent read
-        off observation.state). Otherwise squared distance in the model's latent space.
-        """
-        cfg, enc, pred = self.config.planner, self.encoder, self.predictor
+        """The control planner's cost for one goal (D,), in the encoder's terms
+        (`lerobot_orbit.planning.costs`): keypoints in pixels, a camera latent with the agent
+        from observation.state, or squared distance in the model's latent space."""
+        cfg, enc, unembed = self.config.planner, self.encoder, self.predictor.unembed
         # A fixed goal pose says nothing about the agent: only the block counts then.
         weight = cfg.agent_weight if self.goal_latent.numel() else 0.0
         if self.pixel_cost:
-            block, agent = list(enc.BLOCK_DIMS), list(enc.AGENT_DIMS)
-            goal_px = enc.to_pixels(pred.unembed(goal))
-
-            def cost(p: Tensor) -> Tensor:
-                px = enc.to_pixels(pred.unembed(p[..., : enc.latent_dim]))
-                kp = (px[:, block] - goal_px[block]).reshape(len(px), -1, 2).norm(dim=-1).mean(-1)
-                return kp + weight * (px[:, agent] - goal_px[agent]).norm(dim=-1)
-
-            return cost
+            return costs.keypoint_cost(enc, unembed, goal, weight)
         if self.reads_agent:
-            visual, goal_agent = enc.visual_dim, enc.agent_of(pred.unembed(goal))
-
-            def latent_cost(p: Tensor) -> Tensor:
-                p = p[..., : enc.latent_dim]
-                seen = (p[:, :visual] - goal[:visual]).pow(2).mean(-1)
-                agent = (enc.agent_of(pred.unembed(p)) - goal_agent).norm(dim=-1)
-                return cfg.latent_weight * seen + weight * agent
-
-            return latent_cost
-        return lambda p: (p[..., : goal.shape[-1]] - goal).pow(2).sum(-1)
+            return costs.latent_cost(enc, unembed, goal, cfg.latent_weight, weight)
+        return costs.squared_distance(goal)
 
     @property
     def pixel_cost(self) -> bool:
@@ -664,7 +644,11 @@ class OrbitWMPolicy(PreTrainedPolicy):
             log.warning(
                 "%s frames are %s, the model was trained on %s frames: in lerobot-eval pass "
                 "--env.observation_height=%d --env.observation_width=%d.",
-                key, "x".join(map(str, got)), "x".join(map(str, want)), want[0], want[1],
+                key,
+                "x".join(map(str, got)),
+                "x".join(map(str, want)),
+                want[0],
+                want[1],
             )
 
     @torch.no_grad()

@@ -1,5 +1,6 @@
 """Closed-loop control pieces: the guarded planner, state-only data, the control preset."""
 
+import pytest
 import torch
 from conftest import REPO, run_cli
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -224,3 +225,41 @@ def test_retrieval_picks_the_bank_windows_whose_effect_fits_the_goal(tiny_datase
     z, goal = policy.predictor.embed(policy.encoder(frames))
     got = policy.retrieved_bank(policy.window_bank[:n], torch.cat([z, torch.zeros(18)]), goal, 3)
     assert torch.equal(got[0], policy.window_bank[7])
+
+
+def test_fixed_goal_cost_is_zero_at_the_goal_pose_and_grows_with_pose_error():
+    """The block's cost, read at the fixed goal pose the simulator renders, and at poses off it."""
+    import math
+
+    import numpy as np
+
+    from lerobot_orbit.envs.pusht.sim import agent_xy, keypoints, make_env, reset_request
+    from lerobot_orbit.latents.encoders import KeypointEncoder
+    from lerobot_orbit.planning.costs import keypoint_cost
+
+    encoder, env = KeypointEncoder(), make_env("state")
+
+    def latent(x, y, theta, agent=(60.0, 60.0)):
+        env.reset(seed=0, options={"reset_to_state": reset_request(np.array([*agent, x, y, theta]))})
+        frames = {
+            "observation.environment_state": torch.from_numpy(keypoints(env))[None].float(),
+            "observation.state": torch.from_numpy(agent_xy(env))[None].float(),
+        }
+        return encoder(frames)
+
+    goal = latent(256.0, 256.0, math.pi / 4)[0]
+    cost = keypoint_cost(encoder, lambda z: z, goal, agent_weight=0.0)
+    assert float(cost(goal[None])) == pytest.approx(0.0, abs=1e-3)
+    shifted = [float(cost(latent(256.0 + d, 256.0, math.pi / 4))) for d in (2.0, 8.0, 32.0)]
+    turned = [float(cost(latent(256.0, 256.0, math.pi / 4 + a))) for a in (0.02, 0.1, 0.4)]
+    assert 0 < shifted[0] < shifted[1] < shifted[2] and 0 < turned[0] < turned[1] < turned[2]
+    assert shifted[1] == pytest.approx(8.0, rel=0.05)  # a translation moves every keypoint by it
+    # The agent does not count for the fixed goal; the approach term prefers it at the block.
+    far, near = (
+        latent(100.0, 100.0, 0.0, agent=(450.0, 450.0)),
+        latent(100.0, 100.0, 0.0, agent=(160.0, 100.0)),
+    )
+    assert float(cost(far)) == pytest.approx(float(cost(near)), abs=1e-3)
+    approach = keypoint_cost(encoder, lambda z: z, goal, agent_weight=0.0, approach_weight=0.1)
+    assert float(approach(near)) < float(approach(far))
+    env.close()

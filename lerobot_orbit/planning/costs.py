@@ -20,15 +20,27 @@ CostFn = Callable[[Tensor], Tensor]
 Unembed = Callable[[Tensor], Tensor]
 
 
-def keypoint_cost(encoder, unembed: Unembed, goal: Tensor, agent_weight: float) -> CostFn:
-    """Mean block keypoint distance + `agent_weight` x agent distance, both in pixels."""
+def keypoint_cost(
+    encoder, unembed: Unembed, goal: Tensor, agent_weight: float, approach_weight: float = 0.0
+) -> CostFn:
+    """Mean block keypoint distance + `agent_weight` x agent distance, both in pixels.
+
+    `approach_weight` x the predicted agent's distance to the predicted block's centre is the
+    fixed goal's tie-breaker: far from the block no candidate moves it within the horizon, every
+    candidate costs the same and the pick is arbitrary; with it, the plans that bring the agent to
+    the block win, and once one pushes, the block's term decides.
+    """
     block, agent = list(encoder.BLOCK_DIMS), list(encoder.AGENT_DIMS)
     goal_px = encoder.to_pixels(unembed(goal))
 
     def cost(p: Tensor) -> Tensor:
         px = encoder.to_pixels(unembed(p[..., : encoder.latent_dim]))
-        kp = (px[:, block] - goal_px[block]).reshape(len(px), -1, 2).norm(dim=-1).mean(-1)
-        return kp + agent_weight * (px[:, agent] - goal_px[agent]).norm(dim=-1)
+        kp = px[:, block].reshape(len(px), -1, 2)
+        c = (kp - goal_px[block].reshape(-1, 2)).norm(dim=-1).mean(-1)
+        c = c + agent_weight * (px[:, agent] - goal_px[agent]).norm(dim=-1)
+        if approach_weight:
+            c = c + approach_weight * (px[:, agent] - kp.mean(1)).norm(dim=-1)
+        return c
 
     return cost
 

@@ -73,6 +73,9 @@ class PlannerConfig:
     wander_reach: float = 80.0
     # Weight of the agent's distance to its goal against the block's in the cost (pixels).
     agent_weight: float = 1.0
+    # Fixed goal, keypoint cost: weight of the predicted agent's distance to the block (pixels), so
+    # that far from the block the plans that reach it win (0: off; goal25 never uses it).
+    approach_weight: float = 0.0
     # Camera encoders with proprioception: weight of the mean squared standardised latent distance
     # over the camera's dims, against the agent's distance in pixels.
     latent_weight: float = 100.0

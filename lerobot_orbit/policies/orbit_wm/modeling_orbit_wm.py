@@ -533,7 +533,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
         # A fixed goal pose says nothing about the agent: only the block counts then.
         weight = cfg.agent_weight if self.goal_latent.numel() else 0.0
         if self.pixel_cost:
-            return costs.keypoint_cost(enc, unembed, goal, weight)
+            approach = 0.0 if self.goal_latent.numel() else cfg.approach_weight
+            return costs.keypoint_cost(enc, unembed, goal, weight, approach)
         if self.reads_agent:
             return costs.latent_cost(enc, unembed, goal, cfg.latent_weight, weight)
         return costs.squared_distance(goal)

@@ -149,6 +149,8 @@ def goal25_pairs(cfg: PlanEvalConfig, checkpoints: dict[str, str]) -> list[Goal2
             key: torch.from_numpy(cols[key][t])[None].float()
             for key in ("observation.state", "observation.environment_state")
         }
+        if ds.meta.camera_keys:
+            start[key] = ds[int(t)][key][None]
         pairs.append(
             Goal25Pair(
                 state_from_frame(cols["observation.state"][t], cols["observation.environment_state"][t]),
@@ -165,31 +167,35 @@ def goal25_pairs(cfg: PlanEvalConfig, checkpoints: dict[str, str]) -> list[Goal2
 
 @torch.no_grad()
 def prediction_error(policy, pairs: list[Goal25Pair], notation: str) -> dict[str, float] | None:
-    """The model's held-out error at the goal: predicted vs true goal state, in pixels.
+    """The model's held-out error at the goal: predicted vs true goal latent.
 
     Each pair's start frame and its dataset actions (held after the goal offset to fill the
-    window) are fed in `notation`; keypoint-latent control models only (others return None).
+    window) are fed in `notation`. Keypoint models: block keypoint and agent error in pixels;
+    camera models with proprioception: the agent's error in pixels and the camera dims' mean
+    squared error in standardised units (the planner's latent term); others return None.
     """
-    if not policy.pixel_cost:
+    if not policy.reads_agent:
         return None
     steps = (int(policy.window_offsets[-1]) + 1) * policy.config.hops
-    z = torch.cat([policy.encode(p.start_frames) for p in pairs])
-    goal = torch.cat([policy.encode({k: p.goal_frames[k] for k in policy.encoder.input_keys}) for p in pairs])
+    keys = policy.encoder.input_keys
+    z = torch.cat([policy.encode({k: p.start_frames[k] for k in keys}) for p in pairs])
+    goal = torch.cat([policy.encode({k: p.goal_frames[k] for k in keys}) for p in pairs])
     windows = torch.stack([torch.from_numpy(p.replay) for p in pairs])
     if windows.shape[1] < steps:
         windows = torch.cat([windows, windows[:, -1:].expand(-1, steps - windows.shape[1], -1)], 1)
     windows = windows[:, :steps] if policy.config.hops > 1 else windows[:, policy.window_offsets.cpu()]
     state = torch.cat([p.start_frames["observation.state"] for p in pairs])
     pred = policy.outcome(policy.model_input(z, z), windows, state, notation)[:, : z.shape[1]]
-    px = policy.encoder.to_pixels(policy.predictor.unembed(pred))
-    true = policy.encoder.to_pixels(policy.predictor.unembed(goal))
-    block, agent = list(policy.encoder.BLOCK_DIMS), list(policy.encoder.AGENT_DIMS)
-    kp = (px[:, block] - true[:, block]).reshape(len(px), -1, 2).norm(dim=-1).mean(-1)
-    return {
-        "horizon_steps": steps,
-        "block_keypoint_err_px": float(kp.mean()),
-        "agent_err_px": float((px[:, agent] - true[:, agent]).norm(dim=-1).mean()),
-    }
+    raw_pred, raw_goal = policy.predictor.unembed(pred), policy.predictor.unembed(goal)
+    agent = (policy.encoder.agent_of(raw_pred) - policy.encoder.agent_of(raw_goal)).norm(dim=-1)
+    out = {"horizon_steps": steps, "agent_err_px": float(agent.mean())}
+    if policy.pixel_cost:
+        px, true = policy.encoder.to_pixels(raw_pred), policy.encoder.to_pixels(raw_goal)
+        block = list(policy.encoder.BLOCK_DIMS)
+        kp = (px[:, block] - true[:, block]).reshape(len(px), -1, 2).norm(dim=-1).mean(-1)
+        return {**out, "block_keypoint_err_px": float(kp.mean())}
+    visual = policy.encoder.visual_dim
+    return {**out, "latent_mse": float((pred[:, :visual] - goal[:, :visual]).pow(2).mean())}
 
 
 def save_gif(frames: list, path: Path) -> None:
@@ -297,6 +303,9 @@ def run(cfg: PlanEvalConfig) -> dict:
     return out
 
 
+ERROR_COLUMNS = (("block_keypoint_err_px", 1), ("latent_mse", 3), ("agent_err_px", 1))
+
+
 def markdown(results: dict) -> str:
     """One table per protocol; goal25 adds the final goal errors, which separate rows at 0 success."""
     parts = []
@@ -322,13 +331,21 @@ def markdown(results: dict) -> str:
         header = ["model", "notation", "success", "95% CI", *[k.removeprefix("avg_") for k in extra]]
         parts += [f"### {protocol}", table([*header, "decision ms", "episodes", "env steps"], rows), ""]
         errors = [
-            [m, nt, str(e["horizon_steps"]), f"{e['block_keypoint_err_px']:.1f}", f"{e['agent_err_px']:.1f}"]
+            [m, nt, str(e["horizon_steps"])]
+            + [f"{e[k]:.{digits}f}" if k in e else "-" for k, digits in ERROR_COLUMNS]
             for m, per in models.items()
             for nt, r in per.items()
             if (e := r.get("model_error"))
         ]
         if errors:
-            header = ["model", "notation", "horizon steps", "block keypoint err px", "agent err px"]
+            header = [
+                "model",
+                "notation",
+                "horizon steps",
+                "block keypoint err px",
+                "latent mse",
+                "agent err px",
+            ]
             parts += ["Held-out prediction error at the goal (dataset actions):", table(header, errors), ""]
         failed = [
             [m, nt, *(f"{f[k]:.2f}" for k in ("block_xy", "angle", "agent_xy"))]

@@ -1,1 +1,13 @@
-"""planning"""
+"""Planners behind one call: `make_planner(cfg).plan(request)`.
+
+- `planner.py`: `select`, the paper's one-shot goal-conditioned selection (N candidates, cosine
+  to the goal latent, optional CEM);
+- `control.py`: `control`, the guarded receding-horizon planner (rounds on the data manifold,
+  local refinement, a cost in the encoder's terms from `costs.py`);
+- `request.py`: `PlanRequest`, what one decision of one batch row hands a planner, and the
+  registry `PLANNERS` (`--policy.planner.mode` picks one).
+"""
+
+from lerobot_orbit.planning.request import PLANNERS, PlanRequest, make_planner
+
+__all__ = ["PLANNERS", "PlanRequest", "make_planner"]

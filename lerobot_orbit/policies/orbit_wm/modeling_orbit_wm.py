@@ -28,9 +28,9 @@ from lerobot_orbit.envs import env_adapter
 from lerobot_orbit.latents.cache import load_cache
 from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
 from lerobot_orbit.models.predictor import OrbitPredictor
-from lerobot_orbit.planning import costs
-from lerobot_orbit.planning.control import plan_control, shift_plan
-from lerobot_orbit.planning.planner import plan, window_to_steps
+from lerobot_orbit.planning import PlanRequest, costs, make_planner
+from lerobot_orbit.planning.control import shift_plan
+from lerobot_orbit.planning.planner import window_to_steps
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig, migrate_legacy
 
 log = logging.getLogger(__name__)
@@ -556,62 +556,52 @@ class OrbitWMPolicy(PreTrainedPolicy):
         return None
 
     def plan_row(self, b: int, z: Tensor, goal: Tensor, state: Tensor, cfg, bank) -> Tensor:
-        """One batch row's decision; returns the chosen absolute window (T, A)."""
-        dev = z.device
-        predict = lambda zz, ww, v: self.predict(zz.to(dev), ww.to(dev), v).cpu()  # noqa: E731
-        offsets = self.window_offsets.cpu()
+        """One batch row's decision: one `PlanRequest`, one call to the planner `cfg.mode` names;
+        returns the chosen absolute window (T, A)."""
+        dev, offsets = z.device, self.window_offsets.cpu()
+        request = PlanRequest(
+            z.cpu(), goal.cpu(), state.cpu(), offsets, self.action_dim, self._generator, bank
+        )
+        request.predict = lambda zz, ww, v: self.predict(zz.to(dev), ww.to(dev), v).cpu()
+        if cfg.mode == "control":
+            self.control_request(request, b, cfg)
+        out = make_planner(cfg).plan(request)
         if cfg.mode == "select":
-            out = plan(
-                predict,
-                z.cpu(),
-                goal.cpu(),
-                state.cpu(),
-                cfg,
-                offsets,
-                self.action_dim,
-                bank,
-                self._generator,
-            )
             self.last_plan = {"score": out["score"]}
-            return out["window_abs"]
-        steps = (int(offsets[-1]) + 1) * self.config.hops
+        else:
+            self.last_plan = {
+                "cost": out["cost"],
+                "prediction": out["prediction"],
+                "remaining": request.remaining,
+            }
+        return out["window_abs"]
+
+    def control_request(self, request: PlanRequest, b: int, cfg) -> None:
+        """The control planner's part of a request: deadline, warm start, outcome and cost."""
+        dev, state, notation = self.predictor.latent_mean.device, request.state, cfg.notation
+        steps = (int(request.offsets[-1]) + 1) * self.config.hops
         # A goal with a deadline (goal25: 25 steps from the reset) shrinks the horizon as it nears;
         # without one (goal_steps 0) the horizon rolls with the plan.
         remaining = int(min(max(cfg.goal_steps - self._t, 1), steps)) if cfg.goal_steps else steps
-        warm = None if self._plan is None else shift_plan(self._plan[b], cfg.n_action_steps)
-        notation = cfg.notation
         # The cost is read at the deadline: roll out only the hops that reach it (a state predicted
         # past the deadline has the agent settled where the real one is still moving).
         hops = min(self.config.hops, -(-remaining // self.config.window_points))
-
         members = len(self.ensemble)
-
+        bank = request.bank_rel
         if cfg.retrieve and bank is not None and bool(self.window_bank_context.abs().sum()):
-            bank = self.retrieved_bank(bank, z, goal, cfg.retrieve)
+            request.bank_rel = self.retrieved_bank(bank, request.z, request.goal, cfg.retrieve)
 
         def outcome(zz: Tensor, cands: Tensor) -> Tensor:
             anchor, zz, cands = state.to(dev).expand(cands.shape[0], -1), zz.to(dev), cands.to(dev)
             preds = [self.outcome(zz, cands, anchor, notation, hops, k) for k in range(members)]
             return (preds[0] if members == 1 else torch.stack(preds, dim=1)).cpu()
 
-        cost = self.cost_fn(goal.cpu())
-        if members > 1:
-            cost = ensemble_cost(cost, cfg.ensemble_std)
-        out = plan_control(
-            outcome,
-            z.cpu(),
-            cost,
-            state.cpu(),
-            cfg,
-            steps,
-            remaining,
-            bank,
-            self._generator,
-            warm,
-            self.goal_agent(goal.cpu()),
-        )
-        self.last_plan = {"cost": out["cost"], "prediction": out["prediction"], "remaining": remaining}
-        return out["window_abs"]
+        cost = self.cost_fn(request.goal)
+        request.outcome = outcome
+        request.cost = cost if members == 1 else ensemble_cost(cost, cfg.ensemble_std)
+        request.steps, request.remaining = steps, remaining
+        request.warm = None if self._plan is None else shift_plan(self._plan[b], cfg.n_action_steps)
+        request.goal_agent = self.goal_agent(request.goal)
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:

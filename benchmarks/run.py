@@ -227,7 +227,7 @@ def bench_closed_loop(root: Path, out: Path) -> dict:
     from lerobot_orbit.envs.pusht.closed_loop import PlannerAgent, RandomAgent, fixed_goal_episode
     from lerobot_orbit.envs.pusht.sim import make_env
     from lerobot_orbit.latents.encoders import EncoderConfig
-    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
+    from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 
     pairs = synthetic_pairs(1200)
     settings = TrainSettings(steps=50)

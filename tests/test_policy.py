@@ -93,9 +93,9 @@ def test_checkpoint_with_the_flat_legacy_config_loads_and_migrates(policy_and_ba
 
     from lerobot.configs.policies import PreTrainedConfig
 
+    from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
     from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import LEGACY_FIELDS
     from lerobot_orbit.policies.orbit_wm.migrate import migrate_checkpoint
-    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
 
     policy, pre, batch = policy_and_batch
     policy.save_pretrained(tmp_path)

@@ -40,7 +40,7 @@ from lerobot_orbit.cli.common import (
 from lerobot_orbit.core.io import atomic_write, atomic_write_json
 from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.encode import encode_dataset
-from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
+from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 from lerobot_orbit.report import tables as report
 
 log = logging.getLogger(__name__)

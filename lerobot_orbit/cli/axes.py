@@ -128,7 +128,7 @@ def run(cfg: AxesConfig) -> dict:
     names = candidate_notations(cfg.notations)
     policy = None
     if cfg.policy_path is not None:
-        from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
+        from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 
         policy = load_orbit_checkpoint(cfg.policy_path)
     encoder = policy.encoder if policy is not None else make_encoder(cfg.encoder)

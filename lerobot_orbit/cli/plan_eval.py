@@ -46,7 +46,7 @@ from lerobot_orbit.envs.pusht.closed_loop import (
     summarise,
 )
 from lerobot_orbit.envs.pusht.sim import make_env, state_from_frame
-from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import load_orbit_checkpoint
+from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 from lerobot_orbit.report.tables import table
 
 log = logging.getLogger(__name__)

@@ -9,7 +9,6 @@ Verbs used by the loss, the metrics and the planner:
 `select_action(batch)` plans with `lerobot_orbit.planning.planner`, so `lerobot-eval` runs it as is.
 """
 
-import json
 import logging
 from collections import deque
 from dataclasses import replace
@@ -31,7 +30,7 @@ from lerobot_orbit.models.predictor import OrbitPredictor
 from lerobot_orbit.planning import PlanRequest, costs, make_planner
 from lerobot_orbit.planning.control import shift_plan
 from lerobot_orbit.planning.planner import window_to_steps
-from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig, migrate_legacy
+from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 
 log = logging.getLogger(__name__)
 
@@ -54,71 +53,6 @@ def ensemble_cost(cost, std_weight: float):
         return c.mean(1) + std_weight * c.std(1)
 
     return combined
-
-
-REEXPORT = (
-    "The checkpoint is damaged or from another model: point the flag at a checkpoint folder a "
-    "training run saved (<output_dir>/checkpoints/last/pretrained_model), or train again."
-)
-
-
-def decode_config(raw: dict) -> OrbitWMConfig:
-    """An orbit_wm `config.json` dict as an `OrbitWMConfig`, as LeRobot decodes it (draccus), with
-    flat fields of older checkpoints moved into their groups first (`migrate_legacy`)."""
-    import tempfile
-
-    import draccus
-
-    body = {k: v for k, v in migrate_legacy(raw).items() if k != "type"}
-    with tempfile.TemporaryDirectory() as tmp:
-        file = Path(tmp) / "config.json"
-        file.write_text(json.dumps(body))
-        with draccus.config_type("json"):
-            return draccus.parse(OrbitWMConfig, str(file), args=[])
-
-
-def load_orbit_checkpoint(path: str | Path, flag: str = "--policy_path") -> "OrbitWMPolicy":
-    """Load an orbit_wm checkpoint folder in eval mode, or fail with one message naming the file.
-
-    Refuses other policy types, a `config.json` that is not JSON or does not decode into
-    `OrbitWMConfig` (a wrong type, an unknown field), and weights that are unreadable or do not
-    match the config's shapes and names (loaded strictly: a partial load is never used).
-    """
-    import draccus
-
-    from lerobot_orbit.core.errors import DamagedInputError, OrbitInputError, first_line
-
-    path = Path(path)
-    config_file = path / "config.json"
-    if not config_file.is_file():
-        raise FileNotFoundError(f"no checkpoint at {flag}={path} (missing {config_file}).")
-    try:
-        raw = json.loads(config_file.read_text())
-    except (ValueError, UnicodeDecodeError) as e:
-        raise DamagedInputError(config_file, f"is not valid JSON ({first_line(e)})", REEXPORT) from e
-    policy_type = raw.get("type") if isinstance(raw, dict) else None
-    if policy_type != "orbit_wm":
-        raise OrbitInputError(
-            f"{flag}={path} is a {policy_type!r} policy; this tool needs an orbit_wm world model "
-            "(train one with lerobot-orbit-train)."
-        )
-    try:
-        config = decode_config(raw)
-    except (draccus.utils.DecodingError, draccus.utils.ParsingError, TypeError, ValueError, KeyError) as e:
-        raise DamagedInputError(
-            config_file, f"does not decode as an orbit_wm config ({first_line(e)})", REEXPORT
-        ) from e
-    weights = path / "model.safetensors"
-    if not weights.is_file():
-        raise FileNotFoundError(f"no weights at {flag}={path} (missing {weights}).")
-    try:
-        return OrbitWMPolicy.from_pretrained(str(path), config=config, strict=True).eval()
-    except OrbitInputError:
-        raise
-    except Exception as e:  # safetensors header errors, size mismatches, missing or unexpected keys
-        raise DamagedInputError(
-            weights, f"does not hold this config's weights ({first_line(e)})", REEXPORT
-        ) from e
 
 
 class OrbitWMPolicy(PreTrainedPolicy):
@@ -184,6 +118,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
                 predictor.set_statistics(*stats)
         self.teacher = None
         if config.orbit.mode == "orbit_mean":
+            from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
+
             self.teacher = [load_orbit_checkpoint(config.orbit.teacher_path, "--policy.orbit.teacher_path")]
         self.reset()
 

@@ -1,0 +1,56 @@
+"""Subgoal search over recorded states: the shortest chain, an unreachable goal, the graph's edges."""
+
+import pytest
+import torch
+
+from lerobot_orbit.planning.subgoals import UnreachableGoalError, shortest_chain, state_graph
+
+INF = float("inf")
+
+
+def toy_graph() -> torch.Tensor:
+    """0 -> 1 -> 3 costs 2 + 2; 0 -> 2 -> 3 costs 1 + 5; 0 -> 4 -> 5 -> 3 costs 1 + 1 + 1; 6 is cut off."""
+    edges = torch.full((7, 7), INF)
+    for i, j, c in ((0, 1, 2), (1, 3, 2), (0, 2, 1), (2, 3, 5), (0, 4, 1), (4, 5, 1), (5, 3, 1), (3, 6, 1)):
+        edges[i, j] = c
+    return edges
+
+
+def test_shortest_chain_on_a_toy_graph():
+    edges = toy_graph()
+    source = torch.tensor([0.0, INF, INF, INF, INF, INF, INF])
+    targets = torch.zeros(7, dtype=torch.bool)
+    targets[3] = True
+    chain, cost = shortest_chain(edges, source, targets)
+    assert chain == [0, 4, 5, 3] and cost == 3.0
+    # A source that costs something to enter competes with the others: 1 is 2 away from 3.
+    source[1] = 0.5
+    assert shortest_chain(edges, source, targets) == ([1, 3], 2.5)
+    # A source that is a target is its own chain.
+    targets[0] = True
+    assert shortest_chain(edges, source, targets) == ([0], 0.0)
+
+
+def test_an_unreachable_goal_is_refused():
+    edges = toy_graph()
+    targets = torch.zeros(7, dtype=torch.bool)
+    targets[0] = True  # nothing leads into 0
+    source = torch.full((7,), INF)
+    source[6] = 0.0
+    with pytest.raises(UnreachableGoalError):
+        shortest_chain(edges, source, targets)
+    with pytest.raises(ValueError, match="need edges"):
+        shortest_chain(edges[:3], source, targets)
+
+
+def test_state_graph_links_episode_steps_and_walks_between_equal_blocks():
+    block = torch.tensor([[[0.0, 0.0]], [[50.0, 0.0]], [[100.0, 0.0]], [[100.0, 2.0]]])
+    agent = torch.tensor([[0.0, 0.0], [10.0, 0.0], [20.0, 0.0], [60.0, 0.0]])
+    episode = torch.tensor([0, 0, 0, 1])
+    edges = state_graph(block, agent, episode, stride=5, link_px=10.0, agent_speed=10.0)
+    assert edges[0, 1] == 5 and edges[1, 2] == 5 and edges[1, 0] == INF  # recorded order only
+    assert edges[2, 3] == edges[3, 2] == pytest.approx(40.0 / 10.0 + 1.0)  # same place: a walk
+    assert edges[0, 3] == INF and torch.isinf(edges.diagonal()).all()
+    targets = torch.tensor([False, False, False, True])
+    source = torch.tensor([0.0, INF, INF, INF])
+    assert shortest_chain(edges, source, targets) == ([0, 1, 2, 3], 15.0)

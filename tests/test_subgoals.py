@@ -54,3 +54,28 @@ def test_state_graph_links_episode_steps_and_walks_between_equal_blocks():
     targets = torch.tensor([False, False, False, True])
     source = torch.tensor([0.0, INF, INF, INF])
     assert shortest_chain(edges, source, targets) == ([0, 1, 2, 3], 15.0)
+
+
+def test_policy_aims_at_a_recorded_state_far_from_the_goal_and_at_the_goal_near_it(tiny_dataset):
+    from test_control import control_policy
+
+    from lerobot_orbit.planning.planner import PlannerConfig, SubgoalConfig
+
+    subgoals = SubgoalConfig(states=64, link_px=5.0, reach_px=5.0)
+    policy = control_policy(tiny_dataset, planner=PlannerConfig(mode="control", subgoals=subgoals))
+    episode = policy.subgoal_episode
+    filled = int((episode >= 0).sum())
+    assert 0 < filled <= 64 and (episode[:filled].diff() >= 0).all()  # whole episodes, in order
+    # From an episode's first recorded state towards its last: the chain follows what was recorded.
+    rows = torch.nonzero(episode == episode[0]).flatten()
+    embedded = policy.predictor.embed(policy.subgoal_bank[:filled])
+    start, goal = embedded[rows[0]], embedded[rows[-1]]
+    sub = policy.subgoal(start, goal, horizon=25)
+    assert sub is not None
+    picked = int((embedded - sub).abs().sum(-1).argmin())
+    assert (embedded[picked] - sub).abs().max() < 1e-5  # a recorded state...
+    assert picked in rows[1:].tolist()  # ...of this episode, on the way
+    # Near the goal there is nothing to chain: plan at the goal itself.
+    assert policy.subgoal(goal, goal, horizon=25) is None
+    # Off by default: no bank, no subgoal.
+    assert control_policy(tiny_dataset).subgoal_bank.shape[0] == 0

@@ -10,7 +10,7 @@ scores them, and the state used for that writing is the state at planning time.
 """
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 import torch.nn.functional as F
@@ -23,6 +23,22 @@ from lerobot_orbit.envs import env_adapter
 PredictFn = Callable[[Tensor, Tensor, str], Tensor]
 SAMPLERS = ("data", "smooth", "mixed")
 MODES = ("select", "control")
+
+
+@dataclass
+class SubgoalConfig:
+    """Fixed goal, keypoint encoders: subgoals chained through recorded states (`subgoals.py`)."""
+
+    # Recorded states kept in the checkpoint for the search; 0 turns subgoals off.
+    states: int = 0
+    # Env steps between consecutive recorded states of an episode.
+    stride: int = 10
+    # Two states whose blocks lie within this mean keypoint distance (pixels) are linked by a walk.
+    link_px: float = 15.0
+    # Targets: states whose block is within this of the goal; nearer than it, plan at the goal itself.
+    reach_px: float = 40.0
+    # The agent's walking speed (pixels per env step) that prices a walk.
+    agent_speed: float = 20.0
 
 
 @dataclass
@@ -76,6 +92,8 @@ class PlannerConfig:
     # Fixed goal, keypoint cost: weight of the predicted agent's distance to the block (pixels), so
     # that far from the block the plans that reach it win (0: off; goal25 never uses it).
     approach_weight: float = 0.0
+    # Fixed goal: subgoals through recorded states (`--policy.planner.subgoals.states=2048`).
+    subgoals: SubgoalConfig = field(default_factory=SubgoalConfig)
     # Camera encoders with proprioception: weight of the mean squared standardised latent distance
     # over the camera's dims, against the agent's distance in pixels.
     latent_weight: float = 100.0

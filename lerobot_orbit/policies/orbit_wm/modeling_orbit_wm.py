@@ -111,6 +111,10 @@ class OrbitWMPolicy(PreTrainedPolicy):
         # to the agent at the window's start and at its end, in pixels (keypoint encoders).
         context_dim = 2 * len(getattr(self.encoder, "BLOCK_DIMS", ()))
         self.register_buffer("window_bank_context", torch.zeros(config.planner.bank_size, context_dim))
+        # Recorded states every `subgoals.stride` steps (raw latents, episode ids) for the subgoal search.
+        subgoals = config.planner.subgoals
+        self.register_buffer("subgoal_bank", torch.zeros(subgoals.states, self.encoder.latent_dim))
+        self.register_buffer("subgoal_episode", torch.full((subgoals.states,), -1, dtype=torch.long))
         self._register_load_state_dict_pre_hook(self._bank_context_default)
         if dataset_stats is not None:
             stats = self.statistics_from_dataset(dataset_stats, dataset_meta)
@@ -128,6 +132,9 @@ class OrbitWMPolicy(PreTrainedPolicy):
         key = prefix + "window_bank_context"
         if key not in state_dict:
             state_dict[key] = torch.zeros_like(self.window_bank_context)
+        for name in ("subgoal_bank", "subgoal_episode"):  # saved before the subgoal search existed
+            if prefix + name not in state_dict:
+                state_dict[prefix + name] = getattr(self, name).clone()
 
     @staticmethod
     def open_cache(path: str | None):
@@ -195,6 +202,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
             windows = from_view(windows, state, orbit.stored, orbit.exclude_dims, orbit.action_to_state)
         if self.config.hops > 1:
             self.fill_bank(cols, last)
+        if self.subgoal_bank.shape[0] and self.pixel_cost:
+            self.fill_subgoal_bank(cols)
         return view_statistics(
             windows,
             state,
@@ -231,6 +240,24 @@ class OrbitWMPolicy(PreTrainedPolicy):
             start, end = self.encoder(frames(anchors)), self.encoder(frames(ends))
             context = [self.block_from_agent(start, start), self.block_from_agent(end, start)]
             self.window_bank_context[: len(rel)] = torch.cat(context, dim=1)
+
+    @torch.no_grad()
+    def fill_subgoal_bank(self, cols: dict) -> None:
+        """Every `stride`-th state of whole episodes, drawn at random, in recording order."""
+        stride, size = self.config.planner.subgoals.stride, self.subgoal_bank.shape[0]
+        episode = cols["episode_index"].reshape(-1)
+        first = np.r_[0, np.flatnonzero(np.diff(episode)) + 1]
+        keep = np.zeros(len(episode), dtype=bool)
+        for e in np.random.default_rng(2).permutation(np.unique(episode)):
+            start = first[np.searchsorted(np.unique(episode), e)]
+            rows = np.arange(start, start + int((episode == e).sum()), stride)
+            if keep.sum() + len(rows) > size:
+                break
+            keep[rows] = True
+        rows = np.flatnonzero(keep)
+        frames = {k: torch.from_numpy(cols[k][rows]).float() for k in self.encoder.input_keys}
+        self.subgoal_bank[: len(rows)] = self.encoder(frames)
+        self.subgoal_episode[: len(rows)] = torch.from_numpy(episode[rows].astype(np.int64))
 
     def block_from_agent(self, raw: Tensor, raw_agent: Tensor) -> Tensor:
         """Block dims of raw latents (N, D) relative to the agent of `raw_agent` (N, D), in pixels."""
@@ -427,6 +454,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
         self._prev_z: Tensor | None = None  # embedded latent of the previous step (velocity)
         self._plan: Tensor | None = None  # last chosen window per batch row (warm start)
         self._t = 0  # env steps since reset
+        self._subgoal_graph = None  # the state graph and distances to the goal, once per episode
+        self.last_subgoal: Tensor | None = None
         self.last_plan: dict[str, Tensor] = {}  # predicted cost and state of the last decision
 
     def set_goal(self, goal_frames: dict[str, Tensor] | None) -> None:
@@ -461,15 +490,19 @@ class OrbitWMPolicy(PreTrainedPolicy):
             cfg = replace(cfg, goal_dims=list(block))
         return cfg
 
-    def cost_fn(self, goal: Tensor):
+    def cost_fn(self, goal: Tensor, with_agent: bool | None = None):
         """The control planner's cost for one goal (D,), in the encoder's terms
         (`lerobot_orbit.planning.costs`): keypoints in pixels, a camera latent with the agent
-        from observation.state, or squared distance in the model's latent space."""
+        from observation.state, or squared distance in the model's latent space.
+
+        `with_agent`: whether the goal says where the agent ends (default: a goal given to
+        `set_goal` does, PushT's fixed goal pose does not; a subgoal, a recorded state, does).
+        """
         cfg, enc, unembed = self.config.planner, self.encoder, self.predictor.unembed
-        # A fixed goal pose says nothing about the agent: only the block counts then.
-        weight = cfg.agent_weight if self.goal_latent.numel() else 0.0
+        with_agent = bool(self.goal_latent.numel()) if with_agent is None else with_agent
+        weight = cfg.agent_weight if with_agent else 0.0
         if self.pixel_cost:
-            approach = 0.0 if self.goal_latent.numel() else cfg.approach_weight
+            approach = 0.0 if with_agent else cfg.approach_weight
             return costs.keypoint_cost(enc, unembed, goal, weight, approach)
         if self.reads_agent:
             return costs.latent_cost(enc, unembed, goal, cfg.latent_weight, weight)
@@ -523,6 +556,9 @@ class OrbitWMPolicy(PreTrainedPolicy):
         # past the deadline has the agent settled where the real one is still moving).
         hops = min(self.config.hops, -(-remaining // self.config.window_points))
         members = len(self.ensemble)
+        subgoal = None if self.goal_latent.numel() else self.subgoal(request.z, request.goal, steps)
+        if subgoal is not None:
+            request.goal = subgoal
         bank = request.bank_rel
         if cfg.retrieve and bank is not None and bool(self.window_bank_context.abs().sum()):
             request.bank_rel = self.retrieved_bank(bank, request.z, request.goal, cfg.retrieve)
@@ -532,12 +568,71 @@ class OrbitWMPolicy(PreTrainedPolicy):
             preds = [self.outcome(zz, cands, anchor, notation, hops, k) for k in range(members)]
             return (preds[0] if members == 1 else torch.stack(preds, dim=1)).cpu()
 
-        cost = self.cost_fn(request.goal)
+        cost = self.cost_fn(request.goal, with_agent=True if subgoal is not None else None)
         request.outcome = outcome
         request.cost = cost if members == 1 else ensemble_cost(cost, cfg.ensemble_std)
         request.steps, request.remaining = steps, remaining
         request.warm = None if self._plan is None else shift_plan(self._plan[b], cfg.n_action_steps)
         request.goal_agent = self.goal_agent(request.goal)
+        if subgoal is not None:
+            request.goal_agent = self.encoder.agent_of(self.predictor.unembed(subgoal))
+        self.last_subgoal = subgoal
+
+    def subgoal(self, z: Tensor, goal: Tensor, horizon: int) -> Tensor | None:
+        """The recorded state (embedded, (D,)) to aim at next on the way to the fixed goal `goal`;
+        None when subgoals are off, the block is within `reach_px` of the goal, or no chain of
+        recorded states leads there (the planner then plans at the goal itself).
+
+        The state graph and every state's distance to the goal are computed once per episode
+        (`subgoals.distances_to`); a decision then finds the best entry state and walks the chain
+        to the first state at least `horizon` env steps along it.
+        """
+        from lerobot_orbit.planning.subgoals import (
+            UnreachableGoalError,
+            block_distance,
+            chain_from,
+            distances_to,
+            state_graph,
+        )
+
+        sg, enc = self.config.planner.subgoals, self.encoder
+        n = int((self.subgoal_episode >= 0).sum())
+        if not n or not self.pixel_cost:
+            return None
+        dev, d = self.predictor.latent_mean.device, enc.latent_dim
+
+        def unembed(x: Tensor) -> Tensor:
+            return self.predictor.unembed(x.to(dev)).cpu()
+
+        block_dims, agent_dims = list(enc.BLOCK_DIMS), list(enc.AGENT_DIMS)
+        raw = self.subgoal_bank[:n].cpu()
+        px = enc.to_pixels(raw)
+        block, agent = px[:, block_dims].reshape(n, -1, 2), px[:, agent_dims]
+        now = enc.to_pixels(unembed(z[None, :d]))
+        now_block, now_agent = now[:, block_dims].reshape(1, -1, 2), now[0, agent_dims]
+        goal_block = enc.to_pixels(unembed(goal[None]))[:, block_dims].reshape(1, -1, 2)
+        if float(block_distance(now_block, goal_block)) < sg.reach_px:
+            return None
+        if self._subgoal_graph is None:
+            episode = self.subgoal_episode[:n].cpu()
+            edges = state_graph(block, agent, episode, sg.stride, sg.link_px, sg.agent_speed)
+            targets = block_distance(block, goal_block)[:, 0] < sg.reach_px
+            self._subgoal_graph = (edges, *distances_to(edges, targets))
+        edges, dist, next_hop = self._subgoal_graph
+        near = block_distance(block, now_block)[:, 0] < sg.link_px
+        walk = (agent - now_agent).norm(dim=-1) / sg.agent_speed + 1.0
+        source = torch.where(near, walk, torch.tensor(float("inf")))
+        try:
+            chain, _ = chain_from(dist, next_hop, source)
+        except UnreachableGoalError:
+            return None
+        spent, pick = float(source[chain[0]]), chain[-1]
+        for a, b in zip(chain, chain[1:], strict=False):
+            if spent >= horizon:
+                pick = a
+                break
+            spent += float(edges[a, b])
+        return self.predictor.embed(raw[pick][None].to(dev)).cpu()[0]
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:

@@ -108,6 +108,39 @@ def test_control_preset_trains_and_runs_in_lerobot_eval(tiny_dataset, tmp_path):
 
     info = json.loads(next((tmp_path / "eval").rglob("eval_info.json")).read_text())
     assert info["overall"]["n_episodes"] == 2
+    # The same planner in both places: one episode on the same env seed, lerobot-eval and
+    # plan-eval (its fixed_goal episode i runs on env seed 1000 x --seed + i), same coverage.
+    steps = "40"
+    run_cli(
+        "lerobot-eval",
+        f"--policy.path={ckpt}",
+        "--env.type=pusht",
+        "--env.obs_type=environment_state_agent_pos",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        "--eval.use_async_envs=false",
+        "--policy.device=cpu",
+        f"--env.episode_length={steps}",
+        "--seed=0",
+        f"--output_dir={tmp_path / 'eval1'}",
+    )
+    stock = json.loads(next((tmp_path / "eval1").rglob("eval_info.json")).read_text())["overall"]
+    run_cli(
+        "lerobot-orbit-plan-eval",
+        f"--checkpoints.lambda_16={ckpt}",
+        "--protocols=[fixed_goal]",
+        "--notations=[abs]",
+        "--episodes=1",
+        f"--max_steps={steps}",
+        "--seed=0",
+        f"--output_dir={tmp_path / 'plan'}",
+    )
+    ours = json.loads((tmp_path / "plan" / "results.json").read_text())["fixed_goal"]["lambda_16"]["abs"]
+    episode = ours["per_episode"][0]
+    assert episode["seed"] == 0 and stock["n_episodes"] == 1  # lerobot-eval --seed=0: env seed 0
+    # gym-pusht's reward is the coverage over the success threshold, clipped at 1.
+    assert stock["avg_max_reward"] == pytest.approx(min(episode["max_coverage"] / 0.95, 1.0), abs=1e-6)
+    assert stock["pc_success"] == 100.0 * episode["success"]
 
 
 def control_policy(root, **overrides):

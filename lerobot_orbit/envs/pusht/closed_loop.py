@@ -161,7 +161,7 @@ def fixed_goal_episode(agent, env, seed: int, max_steps: int, frames: list | Non
         if terminated:
             success = True
             break
-    return {"success": success, "max_coverage": max_cov, "steps": t + 1}
+    return {"success": success, "max_coverage": max_cov, "steps": t + 1, "seed": seed}
 
 
 def goal25_episode(agent, env, start_state, goal_state, goal_frames, replay, budget, frames=None) -> dict:
@@ -207,6 +207,8 @@ def summarise(episodes: list[dict], decision_ms: list[float], seed: int) -> dict
         }
         keys = ("success", "block_err_px", "angle_err_rad", "agent_err_px", "predicted_cost")
         out["per_episode"] = [{k: e[k] for k in keys if k in e} for e in episodes]
+    if all("seed" in e for e in episodes):  # fixed_goal: the env seed, as lerobot-eval reports it
+        out["per_episode"] = [{k: e[k] for k in ("seed", "success", "max_coverage")} for e in episodes]
     return out
 
 

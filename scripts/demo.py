@@ -90,8 +90,9 @@ def train_control(data_root: Path, out: Path, mode: str, steps: int) -> Path:
     return ckpt
 
 
-def control_section(out: Path, episodes: int, steps: int, pairs: int) -> dict:
-    """Closed-loop control on the embedded default: state-only data, teacher and lambda 16."""
+def control_section(out: Path, episodes: int, steps: int, pairs: int, fixed_goal_episodes: int) -> dict:
+    """Closed-loop control on the embedded default: state-only data, teacher and lambda 16, on
+    goal25 and on gym-pusht's own fixed goal."""
     data, held_out = out / "data" / "pusht_ctrl_demo", out / "data" / "pusht_ctrl_eval"
     ensure_state_dataset(data, "local/pusht_ctrl_demo", episodes, seed=1, wander=0.3)
     ensure_state_dataset(held_out, "local/pusht_ctrl_eval", 100, seed=2, wander=0.0)
@@ -106,6 +107,8 @@ def control_section(out: Path, episodes: int, steps: int, pairs: int) -> dict:
             f"--dataset.root={held_out}",
             f"--output_dir={out / 'control' / 'plan_eval'}",
             f"--episodes={pairs}",
+            "--protocols=[goal25,fixed_goal]",  # gym-pusht's own task after goal25 (its digits unchanged)
+            f"--fixed_goal_episodes={fixed_goal_episodes}",
         ],
     )
     cfg.checkpoints = ckpts
@@ -208,6 +211,7 @@ def main() -> None:
     parser.add_argument("--control_episodes", type=int, default=1000)
     parser.add_argument("--control_steps", type=int, default=3000)
     parser.add_argument("--control_pairs", type=int, default=30)
+    parser.add_argument("--control_fixed_goal", type=int, default=10, help="fixed_goal episodes per row")
     parser.add_argument("--aloha_episodes", type=int, default=80, help="0 skips the ALOHA section")
     parser.add_argument("--pixel_episodes", type=int, default=40, help="0 skips the pixel section")
     parser.add_argument("--pixel_steps", type=int, default=400, help="pretraining steps of the encoder")
@@ -248,8 +252,10 @@ def main() -> None:
     pcfg.checkpoints = {name: str(ck[name]) for name in ("teacher", "lambda_0", "lambda_16")}
     planned = step("closed-loop plan-eval", lambda: plan_eval.run(pcfg))
     control = step(
-        "closed-loop control (state-only data, control preset, goal25)",
-        lambda: control_section(out, args.control_episodes, args.control_steps, args.control_pairs),
+        "closed-loop control (state-only data, control preset, goal25 and fixed_goal)",
+        lambda: control_section(
+            out, args.control_episodes, args.control_steps, args.control_pairs, args.control_fixed_goal
+        ),
     )
     aloha = None
     if args.aloha_episodes:
@@ -270,7 +276,8 @@ def main() -> None:
         f.write(plan_eval.markdown({k: v for k, v in planned.items() if k != "meta"}))
         f.write(
             f"\n## Closed-loop control: control preset, {args.control_episodes} state-only episodes, "
-            f"{args.control_steps} steps, {args.control_pairs} held-out goal25 pairs\n"
+            f"{args.control_steps} steps, {args.control_pairs} held-out goal25 pairs, "
+            f"{args.control_fixed_goal} fixed_goal episodes per row\n"
         )
         f.write(plan_eval.markdown({k: v for k, v in control.items() if k != "meta"}))
         f.write(f"\n## Dataset\n```\n{json.dumps(summary, indent=2)}\n```\n")

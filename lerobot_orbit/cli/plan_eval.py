@@ -14,7 +14,7 @@ markdown table; `--videos=N` saves the first N episodes of each row as GIFs.
 import json
 import logging
 import sys
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 
 import draccus
@@ -83,6 +83,8 @@ class PlanEvalConfig:
     protocols: list[str] = field(default_factory=lambda: list(PROTOCOLS))
     notations: list[str] = field(default_factory=lambda: list(VIEWS))
     episodes: int = 50
+    # Episodes of the fixed_goal protocol when they should differ from --episodes (goal25 pairs).
+    fixed_goal_episodes: int | None = None
     # fixed_goal: steps per episode; goal25: dataset steps between start and goal, and the step budget.
     max_steps: int = 300
     goal_offset: int = 25
@@ -206,10 +208,14 @@ def save_gif(frames: list, path: Path) -> None:
     images[0].save(path, save_all=True, append_images=images[1:], duration=200, loop=0)
 
 
+def fixed_goal_count(cfg: PlanEvalConfig) -> int:
+    return cfg.episodes if cfg.fixed_goal_episodes is None else cfg.fixed_goal_episodes
+
+
 def evaluate_row(agent, protocol: str, cfg: PlanEvalConfig, pairs, name: str, bar) -> dict:
     env = make_env(obs_type_for(agent), max_episode_steps=max(cfg.max_steps, cfg.goal_budget) + 1)
     episodes = []
-    n = cfg.episodes if protocol == "fixed_goal" else len(pairs)
+    n = fixed_goal_count(cfg) if protocol == "fixed_goal" else len(pairs)
     for i in range(n):
         frames = [] if i < cfg.videos else None
         if protocol == "fixed_goal":
@@ -230,13 +236,20 @@ def evaluate_row(agent, protocol: str, cfg: PlanEvalConfig, pairs, name: str, ba
 
 def configure(policy, cfg: PlanEvalConfig):
     """The checkpoint's own planner settings with `--planner.FIELD=VALUE` overrides (the one place
-    a planner knob is set from plan-eval), and plan-eval's seed."""
+    a planner knob is set from plan-eval; a nested field is dotted, `--planner.subgoals.states=0`),
+    and plan-eval's seed."""
     p = policy.config.planner
-    types = {f.name: f.type for f in fields(p)}
     for name, value in cfg.planner.items():
-        if name not in types:
+        *groups, leaf = name.split(".")
+        target = p
+        for group in groups:
+            target = getattr(target, group, None)
+            if target is None or not is_dataclass(target):
+                raise ValueError(f"--planner.{name}: no such planner group {group!r}.")
+        types = {f.name: f.type for f in fields(target)}
+        if leaf not in types or is_dataclass(getattr(target, leaf)):
             raise ValueError(f"--planner.{name}: no such planner field; known: {sorted(types)}.")
-        setattr(p, name, draccus.decode(types[name], value))
+        setattr(target, leaf, draccus.decode(types[leaf], value))
     p.seed = cfg.seed
     try:
         p.__post_init__()  # the checkpoint's planner settings with these overrides must still agree
@@ -253,6 +266,7 @@ def validate(cfg: PlanEvalConfig) -> None:
     check_view_names(cfg.notations, flag="--notations")
     for flag, value, low in (
         ("--episodes", cfg.episodes, 1),
+        ("--fixed_goal_episodes", fixed_goal_count(cfg), 1),
         ("--max_steps", cfg.max_steps, 1),
         ("--goal_offset", cfg.goal_offset, 1),
         ("--goal_budget", cfg.goal_budget, 1),
@@ -282,7 +296,7 @@ def run(cfg: PlanEvalConfig) -> dict:
         rows.append(("hold", "abs", HoldAgent()))
         if protocol == "goal25":
             rows.append(("replay", "abs", ReplayAgent()))
-        total = sum(cfg.episodes if protocol == "fixed_goal" else len(pairs) for _ in rows)
+        total = sum(fixed_goal_count(cfg) if protocol == "fixed_goal" else len(pairs) for _ in rows)
         with tqdm(total=total, desc=protocol, unit="ep") as bar:
             for model, notation, agent in rows:
                 bar.set_postfix_str(f"{model}/{notation}")

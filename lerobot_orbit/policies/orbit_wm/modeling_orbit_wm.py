@@ -597,7 +597,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
 
         sg, enc = self.config.planner.subgoals, self.encoder
         n = int((self.subgoal_episode >= 0).sum())
-        if not n or not self.pixel_cost:
+        if not n or not sg.states or not self.pixel_cost:  # states=0 at plan time turns them off
             return None
         dev, d = self.predictor.latent_mean.device, enc.latent_dim
 

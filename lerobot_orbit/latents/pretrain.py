@@ -371,10 +371,16 @@ def load_frame_data(
     )
 
 
-def probe_rows(data: FrameData, train_episodes: set[int]) -> tuple[np.ndarray, np.ndarray]:
-    """(train, test) rows of the probe: the encoder's training episodes and the held-out ones."""
-    inside = np.isin(data.episode, list(train_episodes))
-    return np.flatnonzero(inside), np.flatnonzero(~inside)
+def probe_rows(
+    data: FrameData, train_episodes: set[int], max_rows: int = 20_000
+) -> tuple[np.ndarray, np.ndarray]:
+    """(train, test) rows of the probe: the encoder's training episodes and the held-out ones; at
+    most `max_rows` frames in all, drawn at random (seed 0) on a large dataset."""
+    rows = np.arange(len(data.episode))
+    if len(rows) > max_rows:
+        rows = np.sort(np.random.default_rng(0).choice(rows, max_rows, replace=False))
+    inside = np.isin(data.episode[rows], list(train_episodes))
+    return rows[inside], rows[~inside]
 
 
 def probe_encoder(model: PixelJEPA, data: FrameData, train_episodes: set[int]) -> dict[str, float] | None:
@@ -382,4 +388,9 @@ def probe_encoder(model: PixelJEPA, data: FrameData, train_episodes: set[int]) -
     if data.env_state is None or data.env_state.shape[1] != 16:
         return None
     train, test = probe_rows(data, train_episodes)
-    return probe(latents(model, data.frames), data.env_state, data.state[:, :2], train, test)
+    if len(train) + len(test) == len(data.episode):  # every frame: encode them in order
+        return probe(latents(model, data.frames), data.env_state, data.state[:, :2], train, test)
+    rows = torch.as_tensor(np.concatenate([train, test]))
+    local = np.arange(len(rows))
+    z = latents(model, data.frames[rows])
+    return probe(z, data.env_state[rows], data.state[rows, :2], local[: len(train)], local[len(train) :])

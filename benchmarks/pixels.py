@@ -1,6 +1,6 @@
 """The pixel benchmark: goal25 from camera frames, end to end, each stage timed.
 
-    python benchmarks/pixels.py --out outputs/bench_pixels [--episodes 500 --steps 8000]
+    python benchmarks/pixels.py --out outputs/bench_pixels [--episodes 500 --steps 4000]
 
 Stages (each a CLI run as a user would, skipped when its output is already there, so a rerun
 continues where the last one stopped; every stage's wall time is recorded):
@@ -51,8 +51,8 @@ def main() -> None:
     parser.add_argument("--eval_episodes", type=int, default=100)
     parser.add_argument("--val_episodes", type=int, default=50)
     parser.add_argument("--objective", default="contrast", help="lerobot-orbit-pretrain --train.objective")
-    parser.add_argument("--pretrain_steps", type=int, default=3000)
-    parser.add_argument("--steps", type=int, default=8000, help="world-model training steps")
+    parser.add_argument("--pretrain_steps", type=int, default=2000)
+    parser.add_argument("--steps", type=int, default=4000, help="world-model training steps")
     parser.add_argument("--pairs", type=int, default=50, help="goal25 pairs")
     parser.add_argument("--split", choices=("val", "eval"), default="eval", help="pairs from which set")
     parser.add_argument("--planner", nargs="*", default=[], help="extra --planner.FIELD=VALUE flags")

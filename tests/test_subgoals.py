@@ -79,3 +79,26 @@ def test_policy_aims_at_a_recorded_state_far_from_the_goal_and_at_the_goal_near_
     assert policy.subgoal(goal, goal, horizon=25) is None
     # Off by default: no bank, no subgoal.
     assert control_policy(tiny_dataset).subgoal_bank.shape[0] == 0
+
+
+def test_alignment_reads_the_cost_close_in_only_near_the_goal(tiny_dataset):
+    from test_control import control_policy
+
+    from lerobot_orbit.planning.planner import PlannerConfig, SubgoalConfig
+
+    planner = PlannerConfig(mode="control", rounds=1, refine_rounds=0, subgoals=SubgoalConfig(align_steps=5))
+    policy = control_policy(tiny_dataset, planner=planner)  # 3 hops of 5 steps: a 15-step horizon
+    goal = policy.goal_for({"observation.state": torch.zeros(1, 2)})[0]
+    raw_goal = policy.predictor.unembed(goal)
+
+    def decide(shift_px: float) -> int:
+        raw = raw_goal.clone()
+        raw[:16] += shift_px / policy.encoder.SCALE  # the block moved by shift_px along both axes
+        frames = {"observation.environment_state": policy.encoder.to_pixels(raw)[None, :16]}
+        frames["observation.state"] = torch.tensor([[100.0, 100.0]])
+        policy.reset()
+        policy.select_action(frames)
+        return policy.last_plan["remaining"]
+
+    assert decide(5.0) == 5  # 7 px from the goal: within reach_px, the cost is read 5 steps ahead
+    assert decide(100.0) == 15  # far: the whole horizon

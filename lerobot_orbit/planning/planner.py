@@ -39,6 +39,10 @@ class SubgoalConfig:
     reach_px: float = 40.0
     # The agent's walking speed (pixels per env step) that prices a walk.
     agent_speed: float = 20.0
+    # Alignment near the goal (block within reach_px): read the cost this many env steps ahead
+    # instead of the whole horizon, where the model is most accurate; 0 keeps the horizon.
+    # Applies with or without a subgoal bank.
+    align_steps: int = 0
 
 
 @dataclass

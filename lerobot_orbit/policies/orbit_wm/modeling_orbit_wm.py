@@ -552,6 +552,13 @@ class OrbitWMPolicy(PreTrainedPolicy):
         # A goal with a deadline (goal25: 25 steps from the reset) shrinks the horizon as it nears;
         # without one (goal_steps 0) the horizon rolls with the plan.
         remaining = int(min(max(cfg.goal_steps - self._t, 1), steps)) if cfg.goal_steps else steps
+        align = cfg.subgoals.align_steps
+        if (
+            align
+            and not self.goal_latent.numel()
+            and self.block_to_goal_px(request.z, request.goal) < cfg.subgoals.reach_px
+        ):
+            remaining = min(remaining, align)  # alignment: read the cost close in
         # The cost is read at the deadline: roll out only the hops that reach it (a state predicted
         # past the deadline has the agent settled where the real one is still moving).
         hops = min(self.config.hops, -(-remaining // self.config.window_points))
@@ -577,6 +584,16 @@ class OrbitWMPolicy(PreTrainedPolicy):
         if subgoal is not None:
             request.goal_agent = self.encoder.agent_of(self.predictor.unembed(subgoal))
         self.last_subgoal = subgoal
+
+    def block_to_goal_px(self, z: Tensor, goal: Tensor) -> float:
+        """Mean keypoint distance (pixels) of the block in z (D',) from the goal's; inf when the
+        encoder has no block keypoints."""
+        if not self.pixel_cost:
+            return float("inf")
+        enc, dev, block = self.encoder, self.predictor.latent_mean.device, list(self.encoder.BLOCK_DIMS)
+        both = torch.stack([z[: enc.latent_dim], goal[: enc.latent_dim]]).to(dev)
+        px = enc.to_pixels(self.predictor.unembed(both))[:, block].reshape(2, -1, 2)
+        return float((px[0] - px[1]).norm(dim=-1).mean())
 
     def subgoal(self, z: Tensor, goal: Tensor, horizon: int) -> Tensor | None:
         """The recorded state (embedded, (D,)) to aim at next on the way to the fixed goal `goal`;

@@ -23,6 +23,8 @@ import sys
 import time
 from pathlib import Path
 
+from lerobot_orbit.core.io import atomic_write_json, atomic_write_text
+
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 
@@ -151,12 +153,13 @@ def main() -> None:
         },
         "args": {k: str(v) for k, v in vars(args).items()},
     }
-    (out / "results.json").write_text(json.dumps(results, indent=2))
+    atomic_write_json(out / "results.json", results, sort_keys=False)
     report = (plan_dir / "report.md").read_text()
-    (out / "report.md").write_text(
+    atomic_write_text(
+        out / f"report_{tag}.md",
         f"# Pixel benchmark ({tag})\n\nStage wall times (s): {json.dumps(stage_times)}\n\n"
         f"Encoder probe (held-out episodes): random init {probe['probe_random_init']}, "
-        f"trained {probe['probe']}\n\n{report}\n"
+        f"trained {probe['probe']}\n\n{report}\n",
     )
     print(report)
 

@@ -102,3 +102,20 @@ def test_alignment_reads_the_cost_close_in_only_near_the_goal(tiny_dataset):
 
     assert decide(5.0) == 5  # 7 px from the goal: within reach_px, the cost is read 5 steps ahead
     assert decide(100.0) == 15  # far: the whole horizon
+
+
+def test_a_checkpoint_with_a_bank_loads_with_subgoals_turned_off(tiny_dataset, tmp_path):
+    from test_control import control_policy
+
+    from lerobot_orbit.planning.planner import PlannerConfig, SubgoalConfig
+    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
+
+    planner = PlannerConfig(mode="control", subgoals=SubgoalConfig(states=32))
+    control_policy(tiny_dataset, planner=planner).save_pretrained(tmp_path)
+    policy = OrbitWMPolicy.from_pretrained(str(tmp_path))
+    assert policy.subgoal_bank.shape[0] == 32 and int((policy.subgoal_episode >= 0).sum()) > 0
+    policy.config.planner.subgoals.states = 0  # as --policy.planner.subgoals.states=0 does
+    off = OrbitWMPolicy.from_pretrained(str(tmp_path), config=policy.config)
+    assert off.subgoal_bank.shape[0] == 32  # the checkpoint's bank, loaded
+    goal = off.goal_for({"observation.state": torch.zeros(1, 2)})[0]
+    assert off.subgoal(off.predictor.embed(off.subgoal_bank[:1])[0], goal, horizon=25) is None  # off

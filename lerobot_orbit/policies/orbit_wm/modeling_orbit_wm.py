@@ -132,9 +132,14 @@ class OrbitWMPolicy(PreTrainedPolicy):
         key = prefix + "window_bank_context"
         if key not in state_dict:
             state_dict[key] = torch.zeros_like(self.window_bank_context)
-        for name in ("subgoal_bank", "subgoal_episode"):  # saved before the subgoal search existed
-            if prefix + name not in state_dict:
+        for name in ("subgoal_bank", "subgoal_episode"):
+            saved = state_dict.get(prefix + name)
+            if saved is None:  # saved before the subgoal search existed
                 state_dict[prefix + name] = getattr(self, name).clone()
+            elif saved.shape != getattr(self, name).shape:
+                # The bank is the checkpoint's, whatever --policy.planner.subgoals.states says at
+                # evaluation (0 there turns the search off without refusing the weights).
+                setattr(self, name, torch.empty_like(saved))
 
     @staticmethod
     def open_cache(path: str | None):

@@ -6,7 +6,8 @@ Verbs used by the loss, the metrics and the planner:
 - `rollout(z, windows, view) -> (B, H, D)`: H hops, feeding each prediction back in.
 
 `forward(batch)` is LeRobot's training entry: loss + info (each view's task loss, agreement).
-`select_action(batch)` plans with `lerobot_orbit.planning.planner`, so `lerobot-eval` runs it as is.
+`select_action(batch)` plans with the planner `planner.mode` names (`lerobot_orbit.planning`), so
+`lerobot-eval` runs it as is; the costs are `lerobot_orbit.planning.costs`.
 """
 
 import logging

@@ -102,10 +102,10 @@ def main() -> None:
     cache = json.loads((out / "cache.json").read_text())["cache"]
     ckpts = {}
     for name, mode in (("teacher", "teacher"), ("lambda_16", "repaired")):
-        run = out / "control" / name
+        run = out / "control" / f"{name}_{args.steps}"
         ckpts[name] = run / "checkpoints" / "last" / "pretrained_model"
         stage(
-            f"train_{name}",
+            f"train_{name}_{args.steps}",
             ckpts[name] / "model.safetensors",
             [
                 str(BIN / "lerobot-orbit-train"),
@@ -122,7 +122,7 @@ def main() -> None:
             times,
         )
     held_out = "pusht_pix_eval" if args.split == "eval" else "pusht_pix_val"
-    tag = "_".join([args.split, *[p.split(".")[-1] for p in args.planner]]) or args.split
+    tag = "_".join([args.split, str(args.steps), *[p.split(".")[-1] for p in args.planner]])
     plan_dir = out / f"plan_eval_{tag}"
     stage(
         f"plan_eval_{tag}",

@@ -13,7 +13,8 @@ continues where the last one stopped; every stage's wall time is recorded):
 5. evaluate: `lerobot-orbit-plan-eval` goal25 on 50 held-out pairs, both notations, the goal
    given as a camera frame (plus the goal's observation.state).
 
-Writes results.json (stage times, the encoder's probe, the plan-eval table) and report.md.
+Writes results.json (the wall time of every stage this folder's runs executed, the encoder's
+probe, each evaluation's plan-eval rows) and report_<split>_<steps>.md.
 """
 
 import argparse
@@ -145,7 +146,6 @@ def main() -> None:
     probe = json.loads((encoder_dir / "orbit_encoder.json").read_text())
     results = {
         "stage_seconds": stage_times,
-        "total_seconds": round(sum(stage_times.values()), 1),
         "encoder": {k: probe[k] for k in ("settings", "probe_random_init", "probe", "train_s")},
         "plan_eval": {
             **previous.get("plan_eval", {}),

@@ -160,3 +160,17 @@ def test_pixel_checkpoint_runs_in_stock_lerobot_eval_with_pixels_agent_pos(
     )
     info = json.loads(next((tmp_path / "eval").rglob("eval_info.json")).read_text())
     assert info["overall"]["n_episodes"] == 1, proc.stdout[-2000:]
+
+
+def test_balanced_task_loss_weighs_the_camera_and_the_robot_state_alike(tiny_dataset, tiny_encoder):
+    policy = pixel_policy(tiny_dataset, tiny_encoder, balance_proprio=True)
+    loss = policy.task_loss()
+    d = policy.encoder.latent_dim  # 32 camera dims + 2 state dims, and their velocities
+    target = torch.zeros(4, 2 * d)
+    camera_off, state_off = target.clone(), target.clone()
+    camera_off[:, :32] = 1.0  # every camera dim off by 1
+    state_off[:, 32:34] = 1.0  # both state dims off by 1
+    assert float(loss(camera_off, target)) == pytest.approx(float(loss(state_off, target)))
+    # a quarter: the camera half of the latent, which itself weighs half beside its velocity
+    assert float(loss(camera_off, target)) == pytest.approx(0.25)
+    assert pixel_policy(tiny_dataset, tiny_encoder).task_loss() == "mse"  # off by default

@@ -48,6 +48,11 @@ class OrbitWMConfig(PreTrainedConfig):
     # Also read the latent's one-step change z_t - z_{t-1} (the agent's velocity, for control);
     # the model then predicts the change at the horizon too, so predictions feed back in.
     velocity: bool = False
+    # Task loss mse with a camera encoder and proprioception (`encoder.proprio`): balance the
+    # robot-state dims against the camera's, so each group weighs half the per-dim mean (with the
+    # plain mean 2 agent dims of 130 weigh 2/130, and the disagreement term can buy agreement by
+    # ignoring the action). false: the plain mean.
+    balance_proprio: bool = False
     # Tell the predictor which view a window is written in (a one-hot beside the window).
     view_token: bool = False
     # Hops of Delta the planner rolls the model out over (each hop's rel view anchored at that

@@ -425,7 +425,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
                 orbit.canonical,
                 orbit.mode,
                 orbit.lambda_,
-                orbit.task,
+                self.task_loss(),
                 orbit.temperature,
                 teacher_predict,
                 None if orbit.disagreement == "auto" else orbit.disagreement,
@@ -437,6 +437,21 @@ class OrbitWMPolicy(PreTrainedPolicy):
         if self.training and "rel" in orbit.views:
             self.remember_windows(windows[orbit.views.index("rel")])
         return loss, info
+
+    def task_loss(self):
+        """The orbit task loss: `orbit.task`, or with `balance_proprio` an mse whose camera and
+        robot-state dims weigh half each (the velocity dims alike)."""
+        orbit = self.config.orbit
+        if not (self.config.balance_proprio and orbit.task == "mse" and hasattr(self.encoder, "visual_dim")):
+            return orbit.task
+        d, visual = self.encoder.latent_dim, self.encoder.visual_dim
+        one = torch.cat([torch.full((visual,), 0.5 / visual), torch.full((d - visual,), 0.5 / (d - visual))])
+        weight = (one.repeat(2 if self.config.velocity else 1) * d).to(self.predictor.latent_mean.device)
+
+        def balanced_mse(pred: Tensor, target: Tensor) -> Tensor:
+            return (weight * (pred - target).pow(2)).mean()
+
+        return balanced_mse
 
     @torch.no_grad()
     def remember_windows(self, windows_rel: Tensor) -> None:

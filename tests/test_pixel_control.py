@@ -8,7 +8,6 @@ from conftest import REPO, run_cli
 
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder
 from lerobot_orbit.latents.pretrain import resnet_config
-from lerobot_orbit.models.predictor import PredictorConfig
 
 
 @pytest.fixture(scope="module")
@@ -31,26 +30,16 @@ def encoder_config(folder) -> EncoderConfig:
 
 
 def pixel_policy(dataset_root, encoder_folder, **overrides):
-    from lerobot.policies.factory import make_policy
+    """The tiny control-style policy of test_control on the camera encoder with proprioception."""
+    from test_control import control_policy
 
-    from lerobot_orbit.core.config import OrbitConfig
-    from lerobot_orbit.datasets.reading import open_dataset
-    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
-
-    fields = dict(
-        device="cpu",
-        encoder=encoder_config(encoder_folder),
-        predictor=PredictorConfig(hidden_dim=32),
-        latent_space="standardised",
-        velocity=True,
-        horizon_s=0.5,
-        window_points=5,
-        hops=2,
-        orbit=OrbitConfig(task="mse"),
+    policy = control_policy(dataset_root, encoder=encoder_config(encoder_folder), hops=2, **overrides)
+    policy.config.planner.mode, policy.config.planner.rounds, policy.config.planner.refine_rounds = (
+        "control",
+        2,
+        1,
     )
-    cfg = OrbitWMConfig(**{**fields, **overrides})
-    cfg.planner.mode, cfg.planner.rounds, cfg.planner.refine_rounds = "control", 2, 1
-    return make_policy(cfg, ds_meta=open_dataset("local/pusht_tiny", dataset_root).meta).eval()
+    return policy
 
 
 def test_proprio_encoder_appends_the_robot_state(tiny_encoder):

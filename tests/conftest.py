@@ -36,3 +36,33 @@ def run_cli(name: str, *args: str, timeout: int = 600, check: bool = True) -> su
             f"{name} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
         )
     return proc
+
+
+def run_lerobot_eval(
+    ckpt: Path,
+    out: Path,
+    steps: int,
+    episodes: int = 1,
+    obs_type: str = "environment_state_agent_pos",
+    *extra: str,
+) -> dict:
+    """Stock `lerobot-eval` on gym-pusht with a checkpoint, as a user runs it (synchronous vector
+    env: LeRobot 0.6.1's async envs cannot start gym_pusht); returns eval_info.json's `overall`."""
+    import json
+
+    proc = run_cli(
+        "lerobot-eval",
+        f"--policy.path={ckpt}",
+        "--env.type=pusht",
+        f"--env.obs_type={obs_type}",
+        f"--eval.n_episodes={episodes}",
+        f"--eval.batch_size={episodes}",  # batched: every row of the vector env planned at once
+        "--eval.use_async_envs=false",
+        "--policy.device=cpu",
+        f"--env.episode_length={steps}",
+        f"--output_dir={out}",
+        *extra,
+    )
+    info = json.loads(next(Path(out).rglob("eval_info.json")).read_text())["overall"]
+    assert info["n_episodes"] == episodes, proc.stdout[-2000:]
+    return info

@@ -3,7 +3,7 @@
 import json
 
 import pytest
-from conftest import REPO, run_cli
+from conftest import REPO, run_cli, run_lerobot_eval
 
 TINY = [f"--config_path={REPO / 'configs' / 'ablate_test.yaml'}"]  # the tiny test budget
 
@@ -166,19 +166,5 @@ def test_plan_eval_smoke_and_determinism(ablated, tiny_dataset, tmp_path):
 
 def test_stock_lerobot_eval_runs_the_planner(ablated, tmp_path):
     out, _ = ablated
-    proc = run_cli(
-        "lerobot-eval",
-        f"--policy.path={out / 'a' / 'checkpoints' / 'lambda_16'}",
-        "--env.type=pusht",
-        "--env.obs_type=environment_state_agent_pos",
-        "--eval.n_episodes=1",
-        "--eval.batch_size=1",
-        "--policy.device=cpu",
-        "--env.episode_length=20",
-        f"--output_dir={tmp_path}",
-    )
-    import json
-
-    info = json.loads(next(tmp_path.rglob("eval_info.json")).read_text())["overall"]
-    assert info["n_episodes"] == 1, proc.stdout[-2000:]
+    info = run_lerobot_eval(out / "a" / "checkpoints" / "lambda_16", tmp_path, steps=20)
     assert 0.0 <= info["avg_max_reward"] <= 1.0 and info["pc_success"] in (0.0, 100.0)

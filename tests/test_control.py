@@ -1,8 +1,10 @@
 """Closed-loop control pieces: the guarded planner, state-only data, the control preset."""
 
+import json
+
 import pytest
 import torch
-from conftest import REPO, run_cli
+from conftest import REPO, run_cli, run_lerobot_eval
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_orbit.envs.pusht.collect import collect
@@ -91,40 +93,11 @@ def test_control_preset_trains_and_runs_in_lerobot_eval(tiny_dataset, tmp_path):
     policy = OrbitWMPolicy.from_pretrained(str(ckpt))
     assert policy.config.latent_space == "standardised" and policy.config.planner.mode == "control"
     assert int(policy.window_bank_count) > 0
-    proc = run_cli(
-        "lerobot-eval",
-        f"--policy.path={ckpt}",
-        "--env.type=pusht",
-        "--env.obs_type=environment_state_agent_pos",
-        "--eval.n_episodes=2",
-        "--eval.batch_size=2",  # batched: orbit_wm plans every row of the vector env
-        "--eval.use_async_envs=false",  # LeRobot 0.6.1's async envs cannot start gym_pusht
-        "--policy.device=cpu",
-        "--env.episode_length=10",
-        f"--output_dir={tmp_path / 'eval'}",
-    )
-    assert "pc_success" in proc.stdout + proc.stderr
-    import json
-
-    info = json.loads(next((tmp_path / "eval").rglob("eval_info.json")).read_text())
-    assert info["overall"]["n_episodes"] == 2
+    run_lerobot_eval(ckpt, tmp_path / "eval", steps=10, episodes=2)
     # The same planner in both places: one episode on the same env seed, lerobot-eval and
     # plan-eval (its fixed_goal episode i runs on env seed 1000 x --seed + i), same coverage.
-    steps = "40"
-    run_cli(
-        "lerobot-eval",
-        f"--policy.path={ckpt}",
-        "--env.type=pusht",
-        "--env.obs_type=environment_state_agent_pos",
-        "--eval.n_episodes=1",
-        "--eval.batch_size=1",
-        "--eval.use_async_envs=false",
-        "--policy.device=cpu",
-        f"--env.episode_length={steps}",
-        "--seed=0",
-        f"--output_dir={tmp_path / 'eval1'}",
-    )
-    stock = json.loads(next((tmp_path / "eval1").rglob("eval_info.json")).read_text())["overall"]
+    steps = 40
+    stock = run_lerobot_eval(ckpt, tmp_path / "eval1", steps, 1, "environment_state_agent_pos", "--seed=0")
     run_cli(
         "lerobot-orbit-plan-eval",
         f"--checkpoints.lambda_16={ckpt}",

@@ -4,7 +4,7 @@ import json
 
 import pytest
 import torch
-from conftest import REPO, run_cli
+from conftest import REPO, run_cli, run_lerobot_eval
 
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder
 from lerobot_orbit.latents.pretrain import resnet_config
@@ -133,22 +133,9 @@ def test_pixel_checkpoint_runs_in_stock_lerobot_eval_with_pixels_agent_pos(
     ckpt = run / "checkpoints" / "last" / "pretrained_model"
     saved = json.loads((ckpt / "config.json").read_text())
     assert set(saved["input_features"]) == {"observation.image", "observation.state"}
-    proc = run_cli(
-        "lerobot-eval",
-        f"--policy.path={ckpt}",
-        "--env.type=pusht",
-        "--env.obs_type=pixels_agent_pos",
-        "--env.observation_height=96",  # the collector's frame size (gym-pusht's default is 384)
-        "--env.observation_width=96",
-        "--eval.n_episodes=1",
-        "--eval.batch_size=1",
-        "--eval.use_async_envs=false",
-        "--policy.device=cpu",
-        "--env.episode_length=6",
-        f"--output_dir={tmp_path / 'eval'}",
-    )
-    info = json.loads(next((tmp_path / "eval").rglob("eval_info.json")).read_text())
-    assert info["overall"]["n_episodes"] == 1, proc.stdout[-2000:]
+    # gym-pusht renders at 384 by default; the collector's frames are 96 x 96.
+    size = ("--env.observation_height=96", "--env.observation_width=96")
+    run_lerobot_eval(ckpt, tmp_path / "eval", 6, 1, "pixels_agent_pos", *size)
 
 
 def test_balanced_task_loss_weighs_the_camera_and_the_robot_state_alike(tiny_dataset, tiny_encoder):

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
-from conftest import run_cli
+from conftest import run_cli, run_lerobot_eval
 from lerobot.configs import NormalizationMode
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
@@ -241,20 +241,8 @@ def test_cli_checkpoint_is_a_plain_tdmpc(state_dataset, tmp_path, monkeypatch):
         actions.append(again.select_action(pre(dict(obs))))
     assert torch.equal(actions[0], actions[1])
     # Stock lerobot-eval runs it in gym-pusht like any tdmpc checkpoint.
-    run_cli(
-        "lerobot-eval",
-        f"--policy.path={ckpt}",
-        "--env.type=pusht",
-        "--env.obs_type=environment_state_agent_pos",
-        "--eval.n_episodes=1",
-        "--eval.batch_size=1",
-        "--eval.use_async_envs=false",
-        "--policy.device=cpu",
-        "--env.episode_length=6",
-        f"--output_dir={tmp_path / 'eval'}",
-    )
-    info = json.loads(next((tmp_path / "eval").rglob("eval_info.json")).read_text())
-    assert "pc_success" in json.dumps(info)
+    info = run_lerobot_eval(ckpt, tmp_path / "eval", steps=6)
+    assert 0.0 <= info["avg_max_reward"] <= 1.0
 
 
 def test_audit_reports_per_hop_agreement(state_dataset, tmp_path, monkeypatch):

@@ -117,7 +117,7 @@ def closed_loop(ckpt: Path | None, root: Path, view: str, episodes: int, planner
     from lerobot_orbit.datasets.reading import open_dataset
     from lerobot_orbit.envs.pusht.closed_loop import HoldAgent, fixed_goal_episode, summarise
     from lerobot_orbit.envs.pusht.sim import make_env
-    from lerobot_orbit.planning.tdmpc import TDMPCAgent
+    from lerobot_orbit.envs.pusht.tdmpc_agent import TDMPCAgent
 
     torch.set_num_threads(1)
     if ckpt is None:

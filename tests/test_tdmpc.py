@@ -349,7 +349,7 @@ def test_mppi_acts_in_gym_pusht_in_both_notations(state_dataset):
     """TD-MPC's planner through the agent: abs goes through the postprocessor, rel executes
     each planned action against the state its plan started from (held over the action repeat)."""
     from lerobot_orbit.envs.pusht.sim import agent_xy, make_env
-    from lerobot_orbit.planning.tdmpc import TDMPCAgent
+    from lerobot_orbit.envs.pusht.tdmpc_agent import TDMPCAgent
 
     policy, _, world = make(state_dataset, OrbitConfig(lambda_=16.0))
     policy.eval()

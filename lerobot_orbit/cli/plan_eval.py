@@ -18,11 +18,9 @@ from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from pathlib import Path
 
 import draccus
-import numpy as np
 import torch
 from tqdm import tqdm
 
-from lerobot_orbit.audit.experiments import SPLIT_FILE
 from lerobot_orbit.cli.common import (
     DatasetArgs,
     parse,
@@ -33,9 +31,7 @@ from lerobot_orbit.cli.common import (
 )
 from lerobot_orbit.core.io import atomic_write, atomic_write_json
 from lerobot_orbit.core.views import VIEWS, check_view_names
-from lerobot_orbit.datasets.reading import open_dataset, read_columns
 from lerobot_orbit.envs.pusht.closed_loop import (
-    Goal25Pair,
     HoldAgent,
     PlannerAgent,
     RandomAgent,
@@ -45,7 +41,8 @@ from lerobot_orbit.envs.pusht.closed_loop import (
     obs_type_for,
     summarise,
 )
-from lerobot_orbit.envs.pusht.sim import make_env, state_from_frame
+from lerobot_orbit.envs.pusht.goal25 import goal25_pairs, prediction_error
+from lerobot_orbit.envs.pusht.sim import make_env
 from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 from lerobot_orbit.report.tables import table
 
@@ -91,113 +88,6 @@ class PlanEvalConfig:
     goal_budget: int = 25
     videos: int = 0
     seed: int = 0
-
-
-def trained_episodes(checkpoint: Path, ds) -> set[int]:
-    """Episodes of dataset `ds` that `checkpoint` trained on, read from the checkpoint itself.
-
-    `orbit_split.json` (written by lerobot-orbit-ablate) or LeRobot's `train_config.json`
-    (lerobot-orbit-train / lerobot-train) say which dataset and episodes; another dataset counts
-    as unseen. A checkpoint that says nothing, or trained on every episode of this dataset, is
-    refused: its goal25 pairs could not be held out.
-    """
-    root = str(Path(ds.root).resolve())
-    split = Path(checkpoint) / SPLIT_FILE
-    if split.is_file():
-        info = json.loads(split.read_text())
-        return set(info["train_episodes"]) if info["root"] == root else set()
-    train_cfg = Path(checkpoint) / "train_config.json"
-    if not train_cfg.is_file():
-        raise ValueError(
-            f"{checkpoint} records no training split ({SPLIT_FILE} or train_config.json): goal25 pairs "
-            "cannot be held out from it. Export it with lerobot-orbit-ablate or train it with "
-            "lerobot-orbit-train."
-        )
-    data = json.loads(train_cfg.read_text())["dataset"]
-    if data.get("root") is None or str(Path(data["root"]).resolve()) != root:
-        return set()
-    if data.get("episodes") is None:
-        raise ValueError(
-            f"{checkpoint} trained on every episode of {root}: pass a dataset it never saw with "
-            "--dataset.root (e.g. one collected with another --seed), or train with --dataset.episodes."
-        )
-    return set(data["episodes"])
-
-
-def goal25_pairs(cfg: PlanEvalConfig, checkpoints: dict[str, str]) -> list[Goal25Pair]:
-    """Start/goal pairs from episodes no evaluated checkpoint trained on (DINO-WM's protocol)."""
-    ds = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
-    cols = read_columns(ds, ["observation.state", "observation.environment_state", "action", "episode_index"])
-    ep = cols["episode_index"].reshape(-1)
-    seen = set().union(*(trained_episodes(Path(p), ds) for p in checkpoints.values()))
-    test_eps = set(np.unique(ep).tolist()) - seen
-    if not test_eps:
-        raise ValueError(f"every episode of {ds.root} was trained on by one of the checkpoints.")
-    k = cfg.goal_offset
-    starts = [t for t in range(len(ep) - k) if ep[t] in test_eps and ep[t + k] == ep[t]]
-    rng = np.random.default_rng(cfg.seed)
-    pairs = []
-    for t in rng.choice(starts, min(cfg.episodes, len(starts)), replace=False):
-        frames = {
-            "observation.state": torch.from_numpy(cols["observation.state"][t + k])[None].float(),
-            "observation.environment_state": torch.from_numpy(cols["observation.environment_state"][t + k])[
-                None
-            ].float(),
-        }
-        if ds.meta.camera_keys:
-            key = ds.meta.camera_keys[0]
-            frames[key] = ds[int(t + k)][key][None]
-        start = {
-            key: torch.from_numpy(cols[key][t])[None].float()
-            for key in ("observation.state", "observation.environment_state")
-        }
-        if ds.meta.camera_keys:
-            start[key] = ds[int(t)][key][None]
-        pairs.append(
-            Goal25Pair(
-                state_from_frame(cols["observation.state"][t], cols["observation.environment_state"][t]),
-                state_from_frame(
-                    cols["observation.state"][t + k], cols["observation.environment_state"][t + k]
-                ),
-                frames,
-                cols["action"][t : t + k].astype(np.float32),
-                start,
-            )
-        )
-    return pairs
-
-
-@torch.no_grad()
-def prediction_error(policy, pairs: list[Goal25Pair], notation: str) -> dict[str, float] | None:
-    """The model's held-out error at the goal: predicted vs true goal latent.
-
-    Each pair's start frame and its dataset actions (held after the goal offset to fill the
-    window) are fed in `notation`. Keypoint models: block keypoint and agent error in pixels;
-    camera models with proprioception: the agent's error in pixels and the camera dims' mean
-    squared error in standardised units (the planner's latent term); others return None.
-    """
-    if not policy.reads_agent:
-        return None
-    steps = (int(policy.window_offsets[-1]) + 1) * policy.config.hops
-    keys = policy.encoder.input_keys
-    z = torch.cat([policy.encode({k: p.start_frames[k] for k in keys}) for p in pairs])
-    goal = torch.cat([policy.encode({k: p.goal_frames[k] for k in keys}) for p in pairs])
-    windows = torch.stack([torch.from_numpy(p.replay) for p in pairs])
-    if windows.shape[1] < steps:
-        windows = torch.cat([windows, windows[:, -1:].expand(-1, steps - windows.shape[1], -1)], 1)
-    windows = windows[:, :steps] if policy.config.hops > 1 else windows[:, policy.window_offsets.cpu()]
-    state = torch.cat([p.start_frames["observation.state"] for p in pairs])
-    pred = policy.outcome(policy.model_input(z, z), windows, state, notation)[:, : z.shape[1]]
-    raw_pred, raw_goal = policy.predictor.unembed(pred), policy.predictor.unembed(goal)
-    agent = (policy.encoder.agent_of(raw_pred) - policy.encoder.agent_of(raw_goal)).norm(dim=-1)
-    out = {"horizon_steps": steps, "agent_err_px": float(agent.mean())}
-    if policy.pixel_cost:
-        px, true = policy.encoder.to_pixels(raw_pred), policy.encoder.to_pixels(raw_goal)
-        block = list(policy.encoder.BLOCK_DIMS)
-        kp = (px[:, block] - true[:, block]).reshape(len(px), -1, 2).norm(dim=-1).mean(-1)
-        return {**out, "block_keypoint_err_px": float(kp.mean())}
-    visual = policy.encoder.visual_dim
-    return {**out, "latent_mse": float((pred[:, :visual] - goal[:, :visual]).pow(2).mean())}
 
 
 def save_gif(frames: list, path: Path) -> None:
@@ -288,7 +178,13 @@ def run(cfg: PlanEvalConfig) -> dict:
         name: configure(load_orbit_checkpoint(Path(path), f"--checkpoints.{name}"), cfg)
         for name, path in cfg.checkpoints.items()
     }
-    pairs = goal25_pairs(cfg, cfg.checkpoints) if "goal25" in cfg.protocols else []
+    pairs = (
+        goal25_pairs(
+            cfg.dataset.repo_id, cfg.dataset.root, cfg.checkpoints, cfg.episodes, cfg.goal_offset, cfg.seed
+        )
+        if "goal25" in cfg.protocols
+        else []
+    )
     results: dict = {}
     for protocol in cfg.protocols:
         rows = [(m, nt, PlannerAgent(p, nt)) for m, p in policies.items() for nt in cfg.notations]

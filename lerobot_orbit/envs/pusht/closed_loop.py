@@ -14,7 +14,6 @@ What reaches the env is always an absolute target.
 
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -210,12 +209,3 @@ def summarise(episodes: list[dict], decision_ms: list[float], seed: int) -> dict
     if all("seed" in e for e in episodes):  # fixed_goal: the env seed, as lerobot-eval reports it
         out["per_episode"] = [{k: e[k] for k in ("seed", "success", "max_coverage")} for e in episodes]
     return out
-
-
-@dataclass
-class Goal25Pair:
-    start_state: np.ndarray  # (5,)
-    goal_state: np.ndarray  # (5,)
-    goal_frames: dict  # {key: (1, ...)} what the encoder reads at the goal
-    replay: np.ndarray  # (25, 2) dataset actions from start to goal
-    start_frames: dict  # {key: (1, ...)} the dataset frame at the start (for the model's error)

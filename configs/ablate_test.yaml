@@ -7,7 +7,7 @@ train:
   batch_size: 64
   predictor:
     hidden_dim: 64
-hops: 1
+rollout_hops: 1
 montage_rows: 1
 seeds: [0, 1]
 sweeps: [n]

@@ -88,7 +88,7 @@ def test_ablate_runs_on_aloha(aloha_state, tmp_path):
             "--n_test=32",
             "--train.steps=40",
             "--train.predictor.hidden_dim=64",
-            "--hops=1",
+            "--rollout_hops=1",
         ],
     )
     assert cfg.exclude_dims == [6, 13] and cfg.encoder.name == "aloha_state"

@@ -94,7 +94,7 @@ def test_audit_a_checkpoint_against_the_teacher(ablated, tiny_dataset, tmp_path)
         f"--cache_dir={cache}",
         f"--output_dir={tmp_path}",
         "--n_test=64",
-        "--hops=1",
+        "--rollout_hops=1",
         "--episodes=all",
     )
     res = load(tmp_path / "results.json")

@@ -86,8 +86,9 @@ class AblateConfig:
     # Delta in seconds and points per window; fps comes from the dataset.
     horizon_s: float = HORIZON_S
     window_points: int = WINDOW_POINTS
-    # Rollout hops (PushT episodes are short: 2).
-    hops: int = 2
+    # Hops of the audit's latent rollouts (PushT episodes are short: 2); not the model's own
+    # `--policy.hops`, how many windows one training prediction chains.
+    rollout_hops: int = 2
     # Action dims that stay absolute in every view (ALOHA's grippers: [6, 13]).
     exclude_dims: list[int] = field(default_factory=list)
     # Sweeps to run: n (n sweep and lambda x n), axes (800 vs long_steps, 1024/2 vs 2048/3).
@@ -200,7 +201,7 @@ def run(cfg: AblateConfig) -> dict:
         cache, _ = encode_dataset(dataset, encoder, cfg.cache_dir, progress=bar.update)
     horizon = int(round(cfg.horizon_s * dataset.fps))
     offsets = window_indices(horizon, cfg.window_points)
-    data = load_protocol_data(dataset, cache, horizon, offsets, cfg.hops, cfg.exclude_dims)
+    data = load_protocol_data(dataset, cache, horizon, offsets, cfg.rollout_hops, cfg.exclude_dims)
     settings = cfg.train
     start = time.perf_counter()
     total = len(cfg.models) * len(cfg.seeds)

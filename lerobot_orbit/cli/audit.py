@@ -57,7 +57,7 @@ class AuditConfig:
     output_dir: Path = Path("outputs/audit")
     # Pool size of retrieval and action selection, and rollout hops.
     n_test: int = N_TEST
-    hops: int = 2
+    rollout_hops: int = 2
     # Which episodes form the pool: "test" (the fifth of the episodes held out by --seed's split)
     # or "all".
     episodes: str = "test"
@@ -142,7 +142,7 @@ def run(cfg: AuditConfig) -> dict:
         cache,
         policy.config.horizon_steps,
         policy.config.window_offsets,
-        cfg.hops,
+        cfg.rollout_hops,
         policy.config.orbit.exclude_dims,
     )
     test = data.pairs.take(pool_rows(data.pairs, cfg))

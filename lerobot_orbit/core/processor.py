@@ -29,22 +29,38 @@ def first_frame_state(state):
     return state[:, 0] if state.ndim == 3 else state
 
 
+@dataclass(kw_only=True)
+class ViewGeometry:
+    """How actions and states line up, shared by both steps.
+
+    Attributes:
+        exclude_dims: action dimensions that stay absolute in every view (a gripper).
+        action_to_state: state index for each action dimension when the widths or orders differ.
+    """
+
+    exclude_dims: list[int] = field(default_factory=list)
+    action_to_state: list[int] | None = None
+
+    def geometry_config(self) -> dict[str, Any]:
+        return {
+            "exclude_dims": list(self.exclude_dims),
+            "action_to_state": None if self.action_to_state is None else list(self.action_to_state),
+        }
+
+
 @ProcessorStepRegistry.register("orbit_action_views")
 @dataclass
-class OrbitActionViewsStep(ProcessorStep):
+class OrbitActionViewsStep(ViewGeometry, ProcessorStep):
     """Adds one key per view (`action.<view>`) to the complementary data of a transition.
 
     Attributes:
         views: views to add, e.g. ["abs", "rel"].
         stored: how the dataset writes `action` ("abs", or "rel" for datasets of deltas).
-        exclude_dims: action dimensions that stay absolute in every view (a gripper).
-        action_to_state: state index for each action dimension when the widths or orders differ.
+        (and `ViewGeometry`'s exclude_dims, action_to_state)
     """
 
     views: list[str] = field(default_factory=lambda: list(VIEWS))
     stored: str = "abs"
-    exclude_dims: list[int] = field(default_factory=list)
-    action_to_state: list[int] | None = None
 
     def __post_init__(self) -> None:
         check_view_names(self.views, flag="views")
@@ -69,12 +85,7 @@ class OrbitActionViewsStep(ProcessorStep):
         return new_transition
 
     def get_config(self) -> dict[str, Any]:
-        return {
-            "views": list(self.views),
-            "stored": self.stored,
-            "exclude_dims": list(self.exclude_dims),
-            "action_to_state": None if self.action_to_state is None else list(self.action_to_state),
-        }
+        return {"views": list(self.views), "stored": self.stored, **self.geometry_config()}
 
     def transform_features(
         self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
@@ -88,7 +99,7 @@ class OrbitActionViewsStep(ProcessorStep):
 
 @ProcessorStepRegistry.register("orbit_absolute_actions")
 @dataclass
-class OrbitAbsoluteActionsStep(ProcessorStep):
+class OrbitAbsoluteActionsStep(ViewGeometry, ProcessorStep):
     """Converts an action chunk written in `view` into absolute targets for execution.
 
     The anchor is the state at planning time, read from complementary data `action.anchor_state`
@@ -96,8 +107,6 @@ class OrbitAbsoluteActionsStep(ProcessorStep):
     """
 
     view: str = "rel"
-    exclude_dims: list[int] = field(default_factory=list)
-    action_to_state: list[int] | None = None
 
     def __post_init__(self) -> None:
         check_view_names([self.view], flag="view")
@@ -120,11 +129,7 @@ class OrbitAbsoluteActionsStep(ProcessorStep):
         return new_transition
 
     def get_config(self) -> dict[str, Any]:
-        return {
-            "view": self.view,
-            "exclude_dims": list(self.exclude_dims),
-            "action_to_state": None if self.action_to_state is None else list(self.action_to_state),
-        }
+        return {"view": self.view, **self.geometry_config()}
 
     def transform_features(
         self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]

@@ -154,6 +154,14 @@ def episode_last_index(episode_index: np.ndarray) -> np.ndarray:
     return last
 
 
+def sample_anchors(last: np.ndarray, reach: int, count: int, seed: int) -> np.ndarray:
+    """Up to `count` frames t, in a random order drawn with `seed`, whose frame t + `reach` lies in
+    the same episode (`last`: `episode_last_index`). The one window sampler of the project: the
+    per-view statistics, the planner's window bank and the TD-MPC adapter's statistics."""
+    anchors = np.flatnonzero(np.arange(len(last)) + reach <= last)
+    return np.random.default_rng(seed).permutation(anchors)[:count]
+
+
 def iter_frames(
     dataset: LeRobotDataset, keys: Sequence[str], batch_size: int = 64
 ) -> Iterator[dict[str, Tensor]]:

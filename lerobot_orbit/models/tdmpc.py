@@ -317,13 +317,12 @@ def window_view_statistics(dataset_root: Path, repo_id: str, horizon: int, orbit
     Each window is written against its first state (`--orbit.rel_anchor=start`), or each of its
     actions against the state of its own step (`step`).
     """
-    from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns
+    from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns, sample_anchors
 
     ds = open_dataset(repo_id, dataset_root)
     cols = read_columns(ds, [ACTION, OBS_STATE, "episode_index"])
     last = episode_last_index(cols["episode_index"].reshape(-1))
-    anchors = np.flatnonzero(np.arange(len(last)) + horizon - 1 <= last)
-    anchors = np.random.default_rng(0).permutation(anchors)[:50_000]
+    anchors = sample_anchors(last, horizon - 1, 50_000, seed=0)
     frames = torch.from_numpy(anchors)[:, None] + torch.arange(horizon)[None]  # (N, H)
     windows = torch.from_numpy(cols[ACTION]).float()[frames]
     states = torch.from_numpy(cols[OBS_STATE]).float()

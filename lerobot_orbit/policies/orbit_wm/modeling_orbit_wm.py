@@ -189,7 +189,12 @@ class OrbitWMPolicy(PreTrainedPolicy):
         return (latent_mean, *self.view_stats_from_feature_stats(stats), latent_std)
 
     def view_stats_from_windows(self, dataset_meta, max_windows: int = 50_000):
-        from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns
+        from lerobot_orbit.datasets.reading import (
+            episode_last_index,
+            open_dataset,
+            read_columns,
+            sample_anchors,
+        )
         from lerobot_orbit.models.predictor import view_statistics
 
         orbit = self.config.orbit
@@ -199,8 +204,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
             keys.append(OBS_ENV_STATE)  # the bank's context (what each window did)
         cols = read_columns(ds, keys)
         last = episode_last_index(cols["episode_index"].reshape(-1))
-        anchors = np.flatnonzero(np.arange(len(last)) + self.config.horizon_steps <= last)
-        anchors = np.random.default_rng(0).permutation(anchors)[:max_windows]
+        anchors = sample_anchors(last, self.config.horizon_steps, max_windows, seed=0)
         actions = torch.from_numpy(cols[ACTION]).float()
         windows = actions[torch.from_numpy(anchors)[:, None] + self.window_offsets.cpu()[None]]
         state = torch.from_numpy(cols[OBS_STATE][anchors]).float()
@@ -225,9 +229,10 @@ class OrbitWMPolicy(PreTrainedPolicy):
         A multi-hop plan spans hops x Delta, longer than any training sample, so the bank is cut
         from the dataset's own action sequences rather than remembered from training batches.
         """
+        from lerobot_orbit.datasets.reading import sample_anchors
+
         span = self.window_bank.shape[1]
-        anchors = np.flatnonzero(np.arange(len(last)) + span - 1 <= last)
-        anchors = np.random.default_rng(1).permutation(anchors)[: self.window_bank.shape[0]]
+        anchors = sample_anchors(last, span - 1, self.window_bank.shape[0], seed=1)
         actions = torch.from_numpy(cols[ACTION]).float()
         windows = actions[torch.from_numpy(anchors)[:, None] + torch.arange(span)[None]]
         state = torch.from_numpy(cols[OBS_STATE][anchors]).float()

@@ -16,16 +16,14 @@ drawn again with the next noise draw, and the summary counts these redraws.
 """
 
 import logging
-import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from lerobot_orbit.core.io import replace_dir
+from lerobot_orbit.datasets.writer import atomic_dataset
 from lerobot_orbit.envs.aloha import sim
-from lerobot_orbit.envs.pusht.collect import no_image_embedding
 
 log = logging.getLogger(__name__)
 
@@ -229,25 +227,10 @@ def collect_aloha(
     image_size: tuple[int, int] = (96, 128),
 ) -> list[AlohaEpisodeStats]:
     """Collect `num_episodes` scripted transfers at 50 fps into a LeRobot dataset at `root`, atomically."""
-    from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    root = Path(root)
-    if root.exists() and not overwrite:
-        raise FileExistsError(f"{root} already exists; pass --overwrite=true to replace it.")
-    partial = root.with_name(root.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)
-    ds = LeRobotDataset.create(
-        repo_id,
-        fps=sim.FPS,
-        features=features(*image_size, frames, use_videos),
-        root=partial,
-        use_videos=use_videos and frames,
-        robot_type="aloha",
-        video_backend="pyav",
-    )
     ee_scene, joint_scene = sim.load("ee_transfer_cube"), sim.load("transfer_cube")
     stats = []
-    with no_image_embedding(enabled=not frames):
+    data_features = features(*image_size, frames, use_videos)
+    with atomic_dataset(repo_id, root, sim.FPS, data_features, "aloha", use_videos, overwrite) as ds:
         for ep in range(num_episodes):
             rng = np.random.default_rng([seed, ep])
             length = int(rng.integers(min_steps, max_steps + 1))
@@ -277,8 +260,6 @@ def collect_aloha(
             ds.save_episode()
             if on_episode:
                 on_episode(stats[-1])
-        ds.finalize()
-    replace_dir(partial, root)
     return stats
 
 

@@ -4,17 +4,14 @@ The dataset is built in `<root>.partial/` and renamed to `<root>` only once comp
 interrupted run never leaves a dataset that claims to be complete.
 """
 
-import contextlib
 import logging
-import shutil
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from lerobot_orbit.core.io import replace_dir
+from lerobot_orbit.datasets.writer import atomic_dataset
 from lerobot_orbit.envs.pusht.sim import TASK, ScriptedPusher, agent_xy, block_pose, keypoints, make_env
 
 log = logging.getLogger(__name__)
@@ -99,28 +96,15 @@ def collect(
     camera feature (for state encoders; thousands of episodes in minutes). `wander_prob` mixes in
     smooth random segments around the agent, the kind of window a planner proposes.
     """
-    root = Path(root)
-    if root.exists() and not overwrite:
-        raise FileExistsError(f"{root} already exists; pass --overwrite=true to replace it.")
-    partial = root.with_name(root.name + ".partial")
-    shutil.rmtree(partial, ignore_errors=True)  # leftovers of an interrupted run
     features = dict(FEATURES)
     if not frames:
         del features["observation.image"]
     elif not use_videos:
         features["observation.image"] = {**FEATURES["observation.image"], "dtype": "image"}
-    ds = LeRobotDataset.create(
-        repo_id,
-        fps=10,
-        features=features,
-        root=partial,
-        use_videos=use_videos and frames,
-        robot_type="pusht",
-        video_backend="pyav",
-    )
-    env = make_env("pixels_agent_pos" if frames else "state", image_size=96, max_episode_steps=max_steps + 1)
     stats = []
-    with no_image_embedding(enabled=not frames):
+    with atomic_dataset(repo_id, root, 10, features, "pusht", use_videos, overwrite) as ds:
+        obs_type = "pixels_agent_pos" if frames else "state"
+        env = make_env(obs_type, image_size=96, max_episode_steps=max_steps + 1)
         for ep in range(num_episodes):
             rng = np.random.default_rng([seed, ep])
             length = int(rng.integers(min_steps, max_steps + 1))
@@ -130,28 +114,8 @@ def collect(
             ds.save_episode()
             if on_episode:
                 on_episode(stats[-1])
-        ds.finalize()
-    env.close()
-    replace_dir(partial, root)
+        env.close()
     return stats
-
-
-@contextlib.contextmanager
-def no_image_embedding(enabled: bool):
-    """Skip LeRobot's per-row image embedding while writing a dataset that holds no image.
-
-    `save_episode` runs `embed_images` (a row-by-row `datasets.map`) whatever the features are;
-    with no image feature it has nothing to embed and is over half of a state-only collection.
-    """
-    from lerobot.datasets import dataset_writer
-
-    original = dataset_writer.embed_images
-    if enabled:
-        dataset_writer.embed_images = lambda dataset: dataset
-    try:
-        yield
-    finally:
-        dataset_writer.embed_images = original
 
 
 def summarize(stats: list[EpisodeStats]) -> dict[str, float]:

@@ -1,0 +1,59 @@
+"""Writing a LeRobot dataset atomically: nothing appears at `root` until the collection is complete.
+
+Both collectors (PushT, ALOHA) write through `atomic_dataset`; only their episode loops differ.
+"""
+
+import contextlib
+import shutil
+from collections.abc import Iterator
+from pathlib import Path
+
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_orbit.core.io import replace_dir
+
+
+@contextlib.contextmanager
+def atomic_dataset(
+    repo_id: str, root: Path, fps: int, features: dict, robot_type: str, use_videos: bool, overwrite: bool
+) -> Iterator[LeRobotDataset]:
+    """A new `LeRobotDataset` written in `<root>.partial`, finalised and moved to `root` when the
+    block ends without error (an interrupted run leaves only the partial folder, cleared by the
+    next run). Refuses an existing `root` unless `overwrite`."""
+    root = Path(root)
+    if root.exists() and not overwrite:
+        raise FileExistsError(f"{root} already exists; pass --overwrite=true to replace it.")
+    partial = root.with_name(root.name + ".partial")
+    shutil.rmtree(partial, ignore_errors=True)  # leftovers of an interrupted run
+    has_camera = any(f["dtype"] in ("image", "video") for f in features.values())
+    ds = LeRobotDataset.create(
+        repo_id,
+        fps=fps,
+        features=features,
+        root=partial,
+        use_videos=use_videos and has_camera,
+        robot_type=robot_type,
+        video_backend="pyav",
+    )
+    with no_image_embedding(enabled=not has_camera):
+        yield ds
+        ds.finalize()
+    replace_dir(partial, root)
+
+
+@contextlib.contextmanager
+def no_image_embedding(enabled: bool):
+    """Skip LeRobot's per-row image embedding while writing a dataset that holds no image.
+
+    `save_episode` runs `embed_images` (a row-by-row `datasets.map`) whatever the features are;
+    with no image feature it has nothing to embed and is over half of a state-only collection.
+    """
+    from lerobot.datasets import dataset_writer
+
+    original = dataset_writer.embed_images
+    if enabled:
+        dataset_writer.embed_images = lambda dataset: dataset
+    try:
+        yield
+    finally:
+        dataset_writer.embed_images = original

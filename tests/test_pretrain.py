@@ -20,6 +20,7 @@ from lerobot_orbit.latents.pretrain import (
     PretrainSettings,
     cross_correlation,
     probe,
+    probe_aloha,
     quadratic_features,
     sigreg,
     vicreg,
@@ -68,6 +69,24 @@ def test_probe_recovers_a_linear_code_exactly():
     assert out["block_r2"] > 0.999 and out["agent_r2"] > 0.999 and out["block_px"] < 1.0
     noise = probe(torch.randn(200, 18, generator=g), block, agent, np.arange(150), np.arange(150, 200))
     assert noise["block_r2"] < 0.2 and noise["block_px"] > 100
+
+
+def test_aloha_probe_reads_the_cube_in_centimetres():
+    g = torch.Generator().manual_seed(0)
+    cube, joints = 0.3 * torch.rand(200, 3, generator=g), torch.rand(200, 14, generator=g)
+    mixing, _ = torch.linalg.qr(torch.randn(17, 17, generator=g))
+    z = torch.cat([cube, joints], 1) @ mixing
+    out = probe_aloha(z, cube, joints, np.arange(150), np.arange(150, 200))
+    assert out["cube_r2"] > 0.999 and out["cube_cm"] < 0.1 and out["joints_r2"] > 0.999
+    blind = probe_aloha(
+        torch.cat([joints, torch.randn(200, 3, generator=g)], 1),
+        cube,
+        joints,
+        np.arange(150),
+        np.arange(150, 200),
+    )
+    assert blind["cube_r2"] < 0.2 and blind["cube_cm"] > 5  # joints alone do not say where the cube is
+    assert blind["joints_r2"] > 0.999
 
 
 def test_settings_are_validated():

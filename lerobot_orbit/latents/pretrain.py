@@ -297,17 +297,34 @@ def ridge_predict(x_train: Tensor, y_train: Tensor, x_test: Tensor, alpha: float
     return (b @ w).float()
 
 
+def ridge_scores(
+    z: Tensor, y: Tensor, train: np.ndarray, test: np.ndarray, point_dim: int
+) -> tuple[float, float]:
+    """(R^2, mean Euclidean error of each `point_dim`-D point) of a ridge map z -> y on the test rows."""
+    pred = ridge_predict(z[train], y[train], z[test])
+    truth = y[test]
+    sst = (truth - y[train].mean(0)).pow(2).sum()
+    r2 = float(1 - (pred - truth).pow(2).sum() / sst)
+    return r2, float((pred - truth).view(len(truth), -1, point_dim).norm(dim=-1).mean())
+
+
 def probe(z: Tensor, block: Tensor, agent: Tensor, train: np.ndarray, test: np.ndarray) -> dict[str, float]:
     """How well a linear map of the latent z (N, D) recovers PushT's 8 block keypoints (N, 16) and
     the agent (N, 2) on the test rows: R^2 and mean Euclidean error in workspace pixels."""
     out = {}
     for name, y in (("block", block), ("agent", agent)):
-        pred = ridge_predict(z[train], y[train], z[test])
-        truth = y[test]
-        sst = (truth - y[train].mean(0)).pow(2).sum()
-        out[f"{name}_r2"] = float(1 - (pred - truth).pow(2).sum() / sst)
-        out[f"{name}_px"] = float((pred - truth).view(len(truth), -1, 2).norm(dim=-1).mean())
+        out[f"{name}_r2"], out[f"{name}_px"] = ridge_scores(z, y, train, test, 2)
     return out
+
+
+def probe_aloha(
+    z: Tensor, cube: Tensor, joints: Tensor, train: np.ndarray, test: np.ndarray
+) -> dict[str, float]:
+    """ALOHA's probe: the cube's position (N, 3, metres; error in cm) and the 14 joint positions
+    (N, 14; mean absolute error, the joints' units) from a linear map of z (N, D)."""
+    cube_r2, cube_m = ridge_scores(z, cube, train, test, 3)
+    joints_r2, joints_err = ridge_scores(z, joints, train, test, 1)
+    return {"cube_r2": cube_r2, "cube_cm": 100 * cube_m, "joints_r2": joints_r2, "joints_err": joints_err}
 
 
 def decoded_frames(
@@ -384,13 +401,22 @@ def probe_rows(
 
 
 def probe_encoder(model: PixelJEPA, data: FrameData, train_episodes: set[int]) -> dict[str, float] | None:
-    """`probe` of the model's frozen latent on the held-out episodes; None without simulator state."""
-    if data.env_state is None or data.env_state.shape[1] != 16:
+    """The probe of the model's frozen latent on the held-out episodes: PushT's (block keypoints,
+    agent; simulator state of 16) or ALOHA's (cube position, joints; cube pose of 7); None when
+    the dataset has no simulator state to read."""
+    width = None if data.env_state is None else data.env_state.shape[1]
+    if width not in (16, 7):
         return None
     train, test = probe_rows(data, train_episodes)
-    if len(train) + len(test) == len(data.episode):  # every frame: encode them in order
-        return probe(latents(model, data.frames), data.env_state, data.state[:, :2], train, test)
     rows = torch.as_tensor(np.concatenate([train, test]))
-    local = np.arange(len(rows))
-    z = latents(model, data.frames[rows])
-    return probe(z, data.env_state[rows], data.state[rows, :2], local[: len(train)], local[len(train) :])
+    if len(rows) == len(data.episode):  # every frame: encode them in order
+        rows, local_train, local_test = slice(None), train, test
+        z = latents(model, data.frames)
+    else:
+        local = np.arange(len(rows))
+        local_train, local_test = local[: len(train)], local[len(train) :]
+        z = latents(model, data.frames[rows])
+    env, state = data.env_state[rows], data.state[rows]
+    if width == 16:
+        return probe(z, env, state[:, :2], local_train, local_test)
+    return probe_aloha(z, env[:, :3], state, local_train, local_test)

@@ -175,6 +175,34 @@ def test_retrained_encoder_gets_a_new_fingerprint_and_the_cache_refuses_it(tiny_
         load_cache(cache.path, {**cache.fingerprint, "encoder": second.fingerprint()})
 
 
+def test_pretraining_continues_from_a_saved_encoder(tiny_dataset, tmp_path):
+    first, same, more = tmp_path / "enc", tmp_path / "enc_same", tmp_path / "enc_more"
+    pretrain(tiny_dataset, first)
+    # no further steps: the continued folder holds exactly the weights it started from
+    pretrain(tiny_dataset, same, f"--init_from={first}", "--train.steps=0")
+    enc = [make_encoder(EncoderConfig(name="resnet", name_or_path=str(f))) for f in (first, same)]
+    assert enc[0].fingerprint()["weights_sha256"] == enc[1].fingerprint()["weights_sha256"]
+    pretrain(tiny_dataset, more, f"--init_from={first}", "--train.steps=2")
+    saved = json.loads((more / "orbit_encoder.json").read_text())
+    assert saved["steps_total"] == 5 and saved["init_from"]["path"] == str(first)
+    again = make_encoder(EncoderConfig(name="resnet", name_or_path=str(more)))
+    assert again.fingerprint()["weights_sha256"] != enc[0].fingerprint()["weights_sha256"]
+    # another split would put the probe's held-out episodes into training: refused
+    proc = run_cli(
+        "lerobot-orbit-pretrain",
+        "--dataset.repo_id=local/pusht_tiny",
+        f"--dataset.root={tiny_dataset}",
+        f"--output_dir={tmp_path / 'bad'}",
+        f"--frames_cache_dir={tmp_path / 'frames'}",
+        "--train.hidden_sizes=[8,16]",
+        "--train.embed_dim=8",
+        "--seed=1",
+        f"--init_from={first}",
+        check=False,
+    )
+    assert proc.returncode != 0 and "train episodes" in proc.stderr and not (tmp_path / "bad").exists()
+
+
 def test_every_encoder_has_a_provenance_note():
     from lerobot_orbit.cli.ablate import ENCODER_NOTES
     from lerobot_orbit.latents.encoders import ENCODERS

@@ -12,6 +12,7 @@ the same architecture at random initialisation. The folder holds a `transformers
     lerobot-orbit-encode --encoder.name=resnet --encoder.name_or_path=outputs/encoders/pusht_jepa ...
 
 reads it through the same code path as a hub encoder, and its fingerprint covers the weights.
+`--init_from=<folder>` continues pretraining a saved encoder (same dataset split, new batches).
 """
 
 import json
@@ -23,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from safetensors.torch import save
 from tqdm import tqdm
 
 from lerobot_orbit.cli.common import (
@@ -34,7 +36,7 @@ from lerobot_orbit.cli.common import (
     seed_everything,
     setup_logging,
 )
-from lerobot_orbit.core.io import atomic_write_json, replace_dir
+from lerobot_orbit.core.io import atomic_write, atomic_write_json, replace_dir
 from lerobot_orbit.datasets.reading import dataset_fingerprint, open_dataset
 from lerobot_orbit.latents.encoders import ENCODER_SETTINGS
 from lerobot_orbit.latents.pretrain import (
@@ -46,6 +48,8 @@ from lerobot_orbit.latents.pretrain import (
 )
 
 log = logging.getLogger(__name__)
+# The objective's projector and predictor (not part of the frozen encoder), kept to continue from.
+HEADS_FILE = "pretrain_heads.safetensors"
 
 
 @dataclass
@@ -63,11 +67,20 @@ class PretrainConfig:
     holdout: float = 0.2
     seed: int = 0
     device: str = "cpu"
+    # Continue pretraining from an encoder this command saved (its backbone, and its projector and
+    # predictor when the folder has them): the same dataset split, a fresh stream of batches; the
+    # folder's `steps_total` adds this run's --train.steps.
+    init_from: Path | None = None
     train: PretrainSettings = field(default_factory=PretrainSettings)
     wandb: WandbArgs = field(default_factory=WandbArgs)
 
     def validate(self) -> None:
         self.train.validate()
+        if self.init_from is not None and not (self.init_from / ENCODER_SETTINGS).is_file():
+            raise FileNotFoundError(
+                f"--init_from={self.init_from} is not a folder lerobot-orbit-pretrain wrote (no "
+                f"{ENCODER_SETTINGS}); pass one, or drop the flag to start from random weights."
+            )
         if not 0 < self.holdout < 1:
             raise ValueError(f"--holdout must be in (0, 1), got {self.holdout}.")
         if self.output_dir.exists() and not self.overwrite:
@@ -80,6 +93,32 @@ def split_episodes(episodes: np.ndarray, holdout: float, seed: int) -> tuple[set
     unique = np.random.default_rng(seed).permutation(np.unique(episodes))
     n_test = max(1, int(round(holdout * len(unique))))
     return {int(e) for e in unique[n_test:]}, {int(e) for e in unique[:n_test]}
+
+
+def load_start(model: PixelJEPA, cfg: PretrainConfig, train_eps: set[int]) -> dict:
+    """Load --init_from's weights into `model`; returns its saved summary. Refuses a folder trained
+    on another camera, resize, width or split (its held-out episodes would not be held out)."""
+    from safetensors.torch import load_file
+    from transformers import ResNetModel
+
+    saved = json.loads((cfg.init_from / ENCODER_SETTINGS).read_text())
+    mismatch = {
+        "camera_key": (saved["camera_key"], cfg.camera_key),
+        "image_size": (saved["image_size"], cfg.image_size),
+        "train.hidden_sizes": (list(saved["settings"]["hidden_sizes"]), list(cfg.train.hidden_sizes)),
+        "train episodes": (saved["train_episodes"], sorted(train_eps)),
+    }
+    bad = {k: v for k, v in mismatch.items() if v[0] != v[1]}
+    if bad:
+        raise ValueError(
+            f"--init_from={cfg.init_from} was trained with other settings ({', '.join(bad)}): "
+            "pass the same dataset, --seed, --holdout, --camera_key, --image_size and --train.hidden_sizes."
+        )
+    model.backbone = ResNetModel.from_pretrained(cfg.init_from).to(cfg.device)
+    heads = cfg.init_from / HEADS_FILE
+    if heads.is_file():
+        model.load_state_dict(load_file(str(heads)), strict=False)
+    return saved
 
 
 def log_wandb(cfg: PretrainConfig, history: list[dict], summary: dict) -> None:
@@ -116,6 +155,8 @@ def run(cfg: PretrainConfig) -> dict:
     train_eps, test_eps = split_episodes(data.episode, cfg.holdout, cfg.seed)
     model = PixelJEPA(cfg.train, data.actions.shape[1], cfg.image_size, data.state.shape[1]).to(cfg.device)
     probe_init = probe_encoder(model, data, train_eps)
+    previous = load_start(model, cfg, train_eps) if cfg.init_from is not None else None
+    steps_before = previous.get("steps_total", previous["settings"]["steps"]) if previous else 0
     start = time.perf_counter()
     history = []
     if cfg.train.objective != "none":
@@ -126,7 +167,8 @@ def run(cfg: PretrainConfig) -> dict:
                 if step % 20 == 0:
                     bar.set_postfix({k: f"{v:.4f}" for k, v in info.items() if k != "loss"})
 
-            history = train_encoder(model, data, train_eps, cfg.seed, progress)
+            # a continued run draws batches the first one did not
+            history = train_encoder(model, data, train_eps, cfg.seed + steps_before, progress)
     train_s = time.perf_counter() - start
     probe_trained = probe_encoder(model, data, train_eps)
     frames_per_s = 2 * cfg.train.batch_size * len(history) / train_s if history else None
@@ -136,6 +178,8 @@ def run(cfg: PretrainConfig) -> dict:
         "image_size": cfg.image_size,
         "pooling": "spatial_softmax",
         "settings": asdict(cfg.train),
+        "steps_total": steps_before + len(history),
+        "init_from": None if previous is None else {"path": str(cfg.init_from), "probe": previous["probe"]},
         "seed": cfg.seed,
         "dataset": dataset_fingerprint(dataset),
         "train_episodes": sorted(train_eps),
@@ -151,6 +195,8 @@ def run(cfg: PretrainConfig) -> dict:
     tmp = cfg.output_dir.with_name(cfg.output_dir.name + ".partial")
     shutil.rmtree(tmp, ignore_errors=True)
     model.backbone.save_pretrained(tmp)
+    heads = {k: v for k, v in model.state_dict().items() if not k.startswith("backbone.")}
+    atomic_write(tmp / HEADS_FILE, lambda f: f.write(save(heads)))
     atomic_write_json(tmp / ENCODER_SETTINGS, summary, sort_keys=False)
     atomic_write_json(tmp / "history.json", history, sort_keys=False)
     replace_dir(tmp, cfg.output_dir)

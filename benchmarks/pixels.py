@@ -1,6 +1,7 @@
 """The pixel benchmark: goal25 from camera frames, end to end, each stage timed.
 
     python benchmarks/pixels.py --out outputs/bench_pixels [--episodes 500 --steps 4000]
+        [--policy balance_proprio=true] [--planner latent_weight=100]
 
 Stages (each a CLI run as a user would, skipped when its output is already there, so a rerun
 continues where the last one stopped; every stage's wall time is recorded):
@@ -59,6 +60,9 @@ def main() -> None:
     parser.add_argument("--pairs", type=int, default=50, help="goal25 pairs")
     parser.add_argument("--split", choices=("val", "eval"), default="eval", help="pairs from which set")
     parser.add_argument("--planner", nargs="*", default=[], help="extra --planner.FIELD=VALUE flags")
+    parser.add_argument(
+        "--policy", nargs="*", default=[], help="extra --policy.FIELD=VALUE training flags (both models)"
+    )
     args = parser.parse_args()
     out, logs, times = args.out, args.out / "logs", {}
     data = out / "data"
@@ -103,10 +107,11 @@ def main() -> None:
     cache = json.loads((out / "cache.json").read_text())["cache"]
     ckpts = {}
     for name, mode in (("teacher", "teacher"), ("lambda_16", "repaired")):
-        run = out / "control" / f"{name}_{args.steps}"
+        tag = "_".join([name, str(args.steps), *[p.split("=")[0].split(".")[-1] for p in args.policy]])
+        run = out / "control" / tag
         ckpts[name] = run / "checkpoints" / "last" / "pretrained_model"
         stage(
-            f"train_{name}_{args.steps}",
+            f"train_{tag}",
             ckpts[name] / "model.safetensors",
             [
                 str(BIN / "lerobot-orbit-train"),
@@ -118,12 +123,14 @@ def main() -> None:
                 f"--policy.orbit.mode={mode}",
                 *[f"--policy.{e.removeprefix('--')}" for e in encoder],
                 f"--policy.latent_cache={cache}",
+                *[f"--policy.{p.removeprefix('--policy.')}" for p in args.policy],
             ],
             logs,
             times,
         )
     held_out = "pusht_pix_eval" if args.split == "eval" else "pusht_pix_val"
-    tag = "_".join([args.split, str(args.steps), *[p.split(".")[-1] for p in args.planner]])
+    flags = [p.split("=")[0].split(".")[-1] for p in args.policy] + [p.split(".")[-1] for p in args.planner]
+    tag = "_".join([args.split, str(args.steps), *flags])
     plan_dir = out / f"plan_eval_{tag}"
     stage(
         f"plan_eval_{tag}",

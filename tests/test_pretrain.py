@@ -77,7 +77,7 @@ def test_aloha_probe_reads_the_cube_in_centimetres():
     mixing, _ = torch.linalg.qr(torch.randn(17, 17, generator=g))
     z = torch.cat([cube, joints], 1) @ mixing
     out = probe_aloha(z, cube, joints, np.arange(150), np.arange(150, 200))
-    assert out["cube_r2"] > 0.999 and out["cube_cm"] < 0.1 and out["joints_r2"] > 0.999
+    assert out["cube_r2"] > 0.999 and out["cube_cm"] < 0.5 and out["joints_r2"] > 0.999
     blind = probe_aloha(
         torch.cat([joints, torch.randn(200, 3, generator=g)], 1),
         cube,

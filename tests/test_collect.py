@@ -143,3 +143,25 @@ def test_replay_reproduces_the_recorded_windows(tiny_dataset):
     # Other commands from the same start go elsewhere.
     other = env_adapter("pusht").replay(state[rows], kps[rows], cols["action"][np.roll(frames, 1, 0)])
     assert np.abs(other["observation.state"] - out["observation.state"]).mean() > 5.0
+
+
+def test_video_frames_decode_per_episode_as_the_dataset_gives_them(tmp_path):
+    """iter_frames decodes each episode of an mp4 dataset in one pass; the frames must be the
+    ones `dataset[i]` seeks to, in index order, across episode boundaries and batch edges."""
+    import torch
+
+    from lerobot_orbit.datasets.reading import iter_frames
+
+    root = tmp_path / "video"
+    collect("local/video", root, num_episodes=3, seed=0, min_steps=20, max_steps=30, use_videos=True)
+    ds = open_dataset("local/video", root, videos=True)
+    assert ds.meta.video_keys == ["observation.image"]
+    batches = list(iter_frames(ds, ["observation.image", "observation.state"], batch_size=16))
+    frames = torch.cat([b["observation.image"] for b in batches])
+    state = torch.cat([b["observation.state"] for b in batches])
+    assert len(frames) == ds.num_frames and all(
+        len(b["observation.state"]) == len(b["observation.image"]) for b in batches
+    )
+    expected = torch.stack([ds[i]["observation.image"] for i in range(ds.num_frames)])
+    assert torch.equal(frames, expected)
+    assert torch.equal(state, torch.stack([ds[i]["observation.state"] for i in range(ds.num_frames)]))

@@ -167,19 +167,51 @@ def iter_frames(
 ) -> Iterator[dict[str, Tensor]]:
     """Batches {key: (b, ...)} of the given keys for every frame in index order.
 
-    State-like keys are read from the table; camera keys are decoded through the dataset.
+    State-like keys are read from the table. Video keys are decoded one episode at a time, in one
+    forward pass over its part of the video (`episode_video_frames`), not seeked frame by frame
+    through `dataset[i]`: on a merged dataset whose episodes share one long video file the
+    per-frame path decodes from a distant keyframe for every frame. Image keys (frames stored
+    in the table) are read through the dataset.
     """
-    video_keys = [k for k in keys if k in dataset.meta.camera_keys]
-    table_keys = [k for k in keys if k not in video_keys]
-    columns = read_columns(dataset, table_keys) if table_keys else {}
     n = dataset.num_frames
+    video_keys = [k for k in keys if k in dataset.meta.video_keys]
+    if dataset.episodes is not None:  # a subset of episodes: keep the dataset's own indexing
+        video_keys = []
+    image_keys = [k for k in keys if k in dataset.meta.camera_keys and k not in video_keys]
+    table_keys = [k for k in keys if k not in dataset.meta.camera_keys]
+    columns = read_columns(dataset, table_keys) if table_keys else {}
+    streams = {k: episode_video_frames(dataset, k) for k in video_keys}
+    pending: dict[str, list[Tensor]] = {k: [] for k in video_keys}
     for start in range(0, n, batch_size):
         stop = min(start + batch_size, n)
         batch = {k: torch.from_numpy(v[start:stop]) for k, v in columns.items()}
-        if video_keys:
+        for k in video_keys:
+            while sum(len(t) for t in pending[k]) < stop - start:
+                pending[k].append(next(streams[k]))
+            frames = torch.cat(pending[k])
+            batch[k], pending[k] = frames[: stop - start], [frames[stop - start :]]
+        if image_keys:
             items = [dataset[i] for i in range(start, stop)]
-            batch.update({k: torch.stack([it[k] for it in items]) for k in video_keys})
+            batch.update({k: torch.stack([it[k] for it in items]) for k in image_keys})
         yield batch
+
+
+def episode_video_frames(dataset: LeRobotDataset, key: str) -> Iterator[Tensor]:
+    """Every frame of video `key`, an episode (T, C, H, W) at a time in index order, float in [0, 1]
+    as `dataset[i]` gives them: each episode's timestamps decoded in one call to LeRobot's
+    `decode_video_frames` (one seek, then forward)."""
+    from lerobot.datasets.video_utils import decode_video_frames
+
+    cols = read_columns(dataset, ["timestamp", "episode_index"])
+    episode = cols["episode_index"].reshape(-1).astype(np.int64)
+    stamps = cols["timestamp"].reshape(-1).astype(np.float64)
+    bounds = np.flatnonzero(np.diff(episode)) + 1
+    for rows in np.split(np.arange(len(episode)), bounds):
+        ep = int(episode[rows[0]])
+        meta = dataset.meta.episodes[ep]
+        path = Path(dataset.root) / dataset.meta.get_video_file_path(ep, key)
+        shift = float(meta[f"videos/{key}/from_timestamp"])
+        yield decode_video_frames(path, [shift + float(t) for t in stamps[rows]], dataset.tolerance_s, "pyav")
 
 
 def dataset_fingerprint(dataset: LeRobotDataset) -> dict[str, str]:

@@ -145,17 +145,24 @@ def test_replay_reproduces_the_recorded_windows(tiny_dataset):
     assert np.abs(other["observation.state"] - out["observation.state"]).mean() > 5.0
 
 
-def test_video_frames_decode_per_episode_as_the_dataset_gives_them(tmp_path):
+@pytest.mark.parametrize("file_mb", [None, 0.001], ids=["one_video_file", "a_file_per_episode"])
+def test_video_frames_decode_per_episode_as_the_dataset_gives_them(tmp_path, monkeypatch, file_mb):
     """iter_frames decodes each episode of an mp4 dataset in one pass; the frames must be the
-    ones `dataset[i]` seeks to, in index order, across episode boundaries and batch edges."""
+    ones `dataset[i]` seeks to, in index order, across episode boundaries, batch edges and
+    video files (the collector bounds each file's size)."""
     import torch
 
+    from lerobot_orbit.datasets import writer
     from lerobot_orbit.datasets.reading import iter_frames
 
+    if file_mb is not None:
+        monkeypatch.setattr(writer, "VIDEO_FILE_MB", file_mb)
     root = tmp_path / "video"
     collect("local/video", root, num_episodes=3, seed=0, min_steps=20, max_steps=30, use_videos=True)
     ds = open_dataset("local/video", root, videos=True)
     assert ds.meta.video_keys == ["observation.image"]
+    n_files = len(list((root / "videos").rglob("*.mp4")))
+    assert n_files == (1 if file_mb is None else 3), n_files
     batches = list(iter_frames(ds, ["observation.image", "observation.state"], batch_size=16))
     frames = torch.cat([b["observation.image"] for b in batches])
     state = torch.cat([b["observation.state"] for b in batches])

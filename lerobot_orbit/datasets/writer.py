@@ -12,6 +12,12 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_orbit.core.io import replace_dir
 
+# LeRobot appends each episode's video to the current mp4 by rewriting the whole file, so a
+# collection's cost per episode grows with the file (1.65 s -> 3.9 s an episode over 1,000 PushT
+# episodes at the 200 MB default). A 20 MB bound keeps the rewrite small; readers follow each
+# episode's file index, so nothing downstream sees a difference.
+VIDEO_FILE_MB = 20
+
 
 @contextlib.contextmanager
 def atomic_dataset(
@@ -34,6 +40,7 @@ def atomic_dataset(
         use_videos=use_videos and has_camera,
         robot_type=robot_type,
         video_backend="pyav",
+        video_files_size_in_mb=VIDEO_FILE_MB,
     )
     with no_image_embedding(enabled=not has_camera):
         yield ds

@@ -6,10 +6,9 @@ Writes `results.json` (every table is generated from it), `report.md`, PNG figur
 offline wandb run per grid cell. `--models`, `--seeds` and `--sweeps` choose a subset.
 """
 
-import json
 import logging
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -41,17 +40,19 @@ from lerobot_orbit.audit.protocol import (
 from lerobot_orbit.cli.common import (
     DatasetArgs,
     WandbArgs,
+    config_record,
+    dataset_record,
+    encode_with_progress,
     parse,
     run_metadata,
     run_or_exit,
     seed_everything,
     setup_logging,
     wandb_cell,
+    write_results,
 )
-from lerobot_orbit.core.io import atomic_write, atomic_write_json
 from lerobot_orbit.core.views import window_indices
 from lerobot_orbit.datasets.reading import open_dataset, state_width
-from lerobot_orbit.latents.encode import encode_dataset
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder
 from lerobot_orbit.report import tables as report
 
@@ -186,8 +187,7 @@ def write_outputs(cfg: AblateConfig, results: dict, montage: list) -> list[Path]
     if montage:
         figs.append(report.figure_montage(montage, fig_dir / "retrieval_montage.png"))
     results["figures"] = [str(f.relative_to(out)) for f in figs]
-    atomic_write_json(out / "results.json", results)
-    atomic_write(out / "report.md", lambda f: f.write(report.markdown_report(results)), mode="w")
+    write_results(out, results, report.markdown_report(results))
     return figs
 
 
@@ -197,8 +197,7 @@ def run(cfg: AblateConfig) -> dict:
     torch.set_grad_enabled(True)
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=cfg.encoder.reads_frames)
     encoder = make_encoder(cfg.encoder, state_dim=state_width(dataset))
-    with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
-        cache, _ = encode_dataset(dataset, encoder, cfg.cache_dir, progress=bar.update)
+    cache = encode_with_progress(dataset, encoder, cfg.cache_dir)
     horizon = int(round(cfg.horizon_s * dataset.fps))
     offsets = window_indices(horizon, cfg.window_points)
     data = load_protocol_data(dataset, cache, horizon, offsets, cfg.rollout_hops, cfg.exclude_dims)
@@ -250,9 +249,7 @@ def run(cfg: AblateConfig) -> dict:
         "checkpoints": checkpoints,
         "wall_s": round(time.perf_counter() - start, 2),
         "provenance": {
-            "dataset": cfg.dataset.root or cfg.dataset.repo_id,
-            "frames": dataset.num_frames,
-            "episodes": dataset.num_episodes,
+            **dataset_record(cfg.dataset, dataset),
             "encoder": cfg.encoder.name,
             "encoder_note": ENCODER_NOTES[cfg.encoder.name],
             "encoder_weights": cfg.encoder.name_or_path,
@@ -263,7 +260,7 @@ def run(cfg: AblateConfig) -> dict:
             "horizon_steps": horizon,
             "pairs": len(data.pairs),
         },
-        "config": json.loads(json.dumps(asdict(cfg), default=str)),
+        "config": config_record(cfg),
     }
     figs = write_outputs(cfg, results, montage)
     log_wandb(cfg, results, figs)

@@ -16,13 +16,13 @@ view, its action effect (and with --env=pusht, the simulator's), and make/break 
 
 import json
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from lerobot_orbit.audit.experiments import (
+    aggregate,
     heldout_chains,
     load_protocol_data,
     make_break_table,
@@ -31,15 +31,17 @@ from lerobot_orbit.audit.experiments import (
 from lerobot_orbit.audit.protocol import N_TEST, N_TRAIN, Pairs, evaluate, per_sample, split_episodes
 from lerobot_orbit.cli.common import (
     DatasetArgs,
+    config_record,
+    dataset_record,
+    encode_with_progress,
     parse,
     run_metadata,
     run_or_exit,
     seed_everything,
     setup_logging,
+    write_results,
 )
-from lerobot_orbit.core.io import atomic_write, atomic_write_json
 from lerobot_orbit.datasets.reading import open_dataset
-from lerobot_orbit.latents.encode import encode_dataset
 from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 from lerobot_orbit.report import tables as report
 
@@ -100,12 +102,10 @@ def run_tdmpc(cfg: AuditConfig) -> dict:
             **run_metadata("cpu"),
             "seeds": [cfg.seed],
             "provenance": {
-                "dataset": cfg.dataset.root or cfg.dataset.repo_id,
-                "frames": dataset.num_frames,
-                "episodes": dataset.num_episodes,
+                **dataset_record(cfg.dataset, dataset),
                 "model": f"tdmpc checkpoint {cfg.policy_path}",
             },
-            "config": json.loads(json.dumps(asdict(cfg), default=str)),
+            "config": config_record(cfg),
         }
     )
     models = {
@@ -115,9 +115,7 @@ def run_tdmpc(cfg: AuditConfig) -> dict:
     text = "# TD-MPC audit\n\n" + report.tdmpc_audit_table(models, reference="reference") + "\n"
     if results.get("make_break"):
         text += "\n" + report.make_break_table(results["make_break"]) + "\n"
-    out = Path(cfg.output_dir)
-    atomic_write_json(out / "results.json", results)
-    atomic_write(out / "report.md", lambda f: f.write(text), mode="w")
+    write_results(cfg.output_dir, results, text)
     results["report"] = text
     return results
 
@@ -135,8 +133,7 @@ def run(cfg: AuditConfig) -> dict:
             f"dataset fps {dataset.fps} != policy fps {policy.config.fps}: audit on data at the "
             "frame rate the model was trained on."
         )
-    with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
-        cache, _ = encode_dataset(dataset, policy.encoder, cfg.cache_dir, progress=bar.update)
+    cache = encode_with_progress(dataset, policy.encoder, cfg.cache_dir)
     data = load_protocol_data(
         dataset,
         cache,
@@ -160,24 +157,13 @@ def run(cfg: AuditConfig) -> dict:
         reference = load_orbit_checkpoint(cfg.reference_path, "--reference_path")
         samples["teacher"] = [per_sample(reference.predictor, test)]
     results = {
-        "models": {
-            "model": {
-                k: (
-                    {"mean": v, "std": 0.0}
-                    if not isinstance(v, dict)
-                    else {kk: {"mean": vv, "std": [0.0] * len(vv)} for kk, vv in v.items()}
-                )
-                for k, v in metrics.items()
-            }
-        },
+        "models": {"model": aggregate([metrics])},  # one seed, in the grid's mean/std shape
         "make_break": make_break_table(samples) if "teacher" in samples else {},
         "certificate": run_certificate(data, cfg.seed, N_TRAIN, cfg.n_test),
         **run_metadata(str(policy.config.device)),
         "seeds": [cfg.seed],
         "provenance": {
-            "dataset": cfg.dataset.root or cfg.dataset.repo_id,
-            "frames": dataset.num_frames,
-            "episodes": dataset.num_episodes,
+            **dataset_record(cfg.dataset, dataset),
             "encoder": policy.config.encoder.name,
             "encoder_note": f"checkpoint {cfg.policy_path}",
             "n_train": "n/a (trained checkpoint)",
@@ -186,11 +172,9 @@ def run(cfg: AuditConfig) -> dict:
             "mode": policy.config.orbit.mode,
             "lambda": policy.config.orbit.lambda_,
         },
-        "config": json.loads(json.dumps(asdict(cfg), default=str)),
+        "config": config_record(cfg),
     }
-    out = Path(cfg.output_dir)
-    atomic_write_json(out / "results.json", results)
-    atomic_write(out / "report.md", lambda f: f.write(report.markdown_report(results)), mode="w")
+    write_results(cfg.output_dir, results, report.markdown_report(results))
     return results
 
 

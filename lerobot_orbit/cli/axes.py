@@ -12,9 +12,8 @@ checkpoint is measured on every certified notation (collapse, agreement, selecti
 measured on every certified notation. Writes results.json, report.md and axes.png.
 """
 
-import json
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
@@ -39,17 +38,19 @@ from lerobot_orbit.audit.protocol import (
 )
 from lerobot_orbit.cli.common import (
     DatasetArgs,
+    config_record,
+    encode_with_progress,
     parse,
     run_metadata,
     run_or_exit,
     seed_everything,
     setup_logging,
+    write_results,
 )
-from lerobot_orbit.core.io import atomic_write, atomic_write_json
+from lerobot_orbit.core.io import atomic_write
 from lerobot_orbit.core.loss import PAPER_LAMBDA
 from lerobot_orbit.core.views import window_indices
 from lerobot_orbit.datasets.reading import open_dataset
-from lerobot_orbit.latents.encode import encode_dataset
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder, reads_frames
 from lerobot_orbit.report.tables import table
 
@@ -134,8 +135,7 @@ def run(cfg: AxesConfig) -> dict:
     encoder = policy.encoder if policy is not None else make_encoder(cfg.encoder)
     encoder_name = policy.config.encoder.name if policy is not None else cfg.encoder.name
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=reads_frames(encoder_name))
-    with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
-        cache, _ = encode_dataset(dataset, encoder, cfg.cache_dir, progress=bar.update)
+    cache = encode_with_progress(dataset, encoder, cfg.cache_dir)
     if policy is not None:
         horizon, offsets = policy.config.horizon_steps, policy.config.window_offsets
     else:
@@ -173,10 +173,9 @@ def run(cfg: AxesConfig) -> dict:
         "horizon_steps": horizon,
         "pairs": len(data.pairs),
     }
-    results["config"] = json.loads(json.dumps(asdict(cfg), default=str))
+    results["config"] = config_record(cfg)
     out = Path(cfg.output_dir)
-    atomic_write_json(out / "results.json", results)
-    atomic_write(out / "report.md", lambda f: f.write(markdown(results)), mode="w")
+    write_results(out, results, markdown(results))
     if "model" in results or "transfer" in results:
         atomic_write(out / "axes.png", lambda f: axes_figure(results, f))
     return results

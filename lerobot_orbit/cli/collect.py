@@ -9,12 +9,12 @@ cube transfer, 50 fps, 14-D joint positions; rendering uses `MUJOCO_GL=egl`).
 
 import json
 import os
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from tqdm import tqdm
 
-from lerobot_orbit.cli.common import parse, seed_everything, setup_logging
+from lerobot_orbit.cli.common import config_record, parse, seed_everything, setup_logging
 
 # Per environment: (default repo_id, min_steps, max_steps, shortest allowed episode).
 ENV_DEFAULTS = {"pusht": ("local/pusht_orbit", 100, 160, 50), "aloha": ("local/aloha_orbit", 400, 400, 20)}
@@ -115,7 +115,7 @@ def main(argv=None) -> None:
             raise SystemExit(f"error: {e}") from e
     print(json.dumps({"root": str(cfg.root), **summary}, indent=2))
     (Path(cfg.root) / "meta" / "orbit_collect.json").write_text(
-        json.dumps({"config": json.loads(json.dumps(asdict(cfg), default=str)), "summary": summary}, indent=2)
+        json.dumps({"config": config_record(cfg), "summary": summary}, indent=2)
     )
 
 

@@ -1,10 +1,13 @@
-"""Shared CLI plumbing: draccus parsing, logging, seeding, wandb defaults, results metadata."""
+"""Shared CLI plumbing: draccus parsing, logging, seeding, wandb defaults, results metadata and
+writing, the encode step with its progress bar."""
 
+import json
 import logging
 import platform
 import sys
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import TypeVar
 
 import draccus
@@ -103,6 +106,40 @@ def run_metadata(device: str) -> dict:
             "numpy": np.__version__,
         },
     }
+
+
+def config_record(cfg) -> dict:
+    """A CLI config as JSON-ready data (paths and enums as strings), for results.json."""
+    return json.loads(json.dumps(asdict(cfg), default=str))
+
+
+def dataset_record(args: DatasetArgs, dataset) -> dict:
+    """Where a run's data came from: the folder (or hub id), its frames and episodes."""
+    return {
+        "dataset": str(args.root or args.repo_id),
+        "frames": dataset.num_frames,
+        "episodes": dataset.num_episodes,
+    }
+
+
+def write_results(out_dir, results: dict, report: str) -> None:
+    """results.json and report.md in `out_dir`, each written atomically."""
+    from lerobot_orbit.core.io import atomic_write, atomic_write_json
+
+    out = Path(out_dir)
+    atomic_write_json(out / "results.json", results)
+    atomic_write(out / "report.md", lambda f: f.write(report), mode="w")
+
+
+def encode_with_progress(dataset, encoder, cache_dir):
+    """The dataset's latent cache (built or reused), with a progress bar over its frames."""
+    from tqdm import tqdm
+
+    from lerobot_orbit.latents.encode import encode_dataset
+
+    with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
+        cache, _ = encode_dataset(dataset, encoder, cache_dir, progress=bar.update)
+    return cache
 
 
 @dataclass

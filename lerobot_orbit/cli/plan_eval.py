@@ -11,10 +11,9 @@ dataset actions (the oracle). Writes results.json shaped
 markdown table; `--videos=N` saves the first N episodes of each row as GIFs.
 """
 
-import json
 import logging
 import sys
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from dataclasses import dataclass, field, fields, is_dataclass
 from pathlib import Path
 
 import draccus
@@ -23,13 +22,14 @@ from tqdm import tqdm
 
 from lerobot_orbit.cli.common import (
     DatasetArgs,
+    config_record,
     parse,
     run_metadata,
     run_or_exit,
     seed_everything,
     setup_logging,
+    write_results,
 )
-from lerobot_orbit.core.io import atomic_write, atomic_write_json
 from lerobot_orbit.core.views import VIEWS, check_view_names
 from lerobot_orbit.envs.pusht.closed_loop import (
     HoldAgent,
@@ -205,11 +205,10 @@ def run(cfg: PlanEvalConfig) -> dict:
         "meta": {
             **run_metadata("cpu"),
             "seed": cfg.seed,
-            "config": json.loads(json.dumps(asdict(cfg), default=str)),
+            "config": config_record(cfg),
         },
     }
-    atomic_write_json(Path(cfg.output_dir) / "results.json", out)
-    atomic_write(Path(cfg.output_dir) / "report.md", lambda f: f.write(markdown(results)), mode="w")
+    write_results(cfg.output_dir, out, markdown(results))
     return out
 
 

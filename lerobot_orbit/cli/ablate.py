@@ -191,6 +191,28 @@ def write_outputs(cfg: AblateConfig, results: dict, montage: list) -> list[Path]
     return figs
 
 
+def run_sweeps(cfg: AblateConfig, data: ProtocolData) -> dict:
+    """The sweeps `--sweeps` names: n (n sweep and lambda x n), axes (steps and capacity)."""
+    sweeps = {}
+    if "n" in cfg.sweeps:
+        with tqdm(total=len(cfg.seeds) * len(cfg.ns), desc="n x lambda sweep", unit="n") as bar:
+            sweeps["n"] = run_n_sweep(
+                data, cfg.ns, cfg.lambdas, cfg.seeds, cfg.n_test, cfg.train, progress=lambda s: bar.update(1)
+            )
+    if "axes" in cfg.sweeps:
+        with tqdm(total=3 * len(cfg.seeds), desc="steps/capacity axes", unit="model") as bar:
+            sweeps["axes"] = run_axes(
+                data,
+                cfg.seeds,
+                cfg.n_train,
+                cfg.n_test,
+                cfg.train,
+                cfg.long_steps,
+                progress=lambda s: bar.update(1),
+            )
+    return sweeps
+
+
 def run(cfg: AblateConfig) -> dict:
     cfg.validate()
     seed_everything(cfg.seeds[0])
@@ -214,23 +236,7 @@ def run(cfg: AblateConfig) -> dict:
             settings,
             progress=lambda s: (bar.set_postfix_str(s), bar.update(1)),
         )
-    sweeps = {}
-    if "n" in cfg.sweeps:
-        with tqdm(total=len(cfg.seeds) * len(cfg.ns), desc="n x lambda sweep", unit="n") as bar:
-            sweeps["n"] = run_n_sweep(
-                data, cfg.ns, cfg.lambdas, cfg.seeds, cfg.n_test, settings, progress=lambda s: bar.update(1)
-            )
-    if "axes" in cfg.sweeps:
-        with tqdm(total=3 * len(cfg.seeds), desc="steps/capacity axes", unit="model") as bar:
-            sweeps["axes"] = run_axes(
-                data,
-                cfg.seeds,
-                cfg.n_train,
-                cfg.n_test,
-                settings,
-                cfg.long_steps,
-                progress=lambda s: bar.update(1),
-            )
+    sweeps = run_sweeps(cfg, data)
     checkpoints = export_checkpoints(cfg, dataset, data, run_, settings) if cfg.export_checkpoints else {}
     montage, counts = ([], {})
     if "teacher" in cfg.models:

@@ -12,11 +12,13 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_orbit.core.io import replace_dir
 
-# LeRobot appends each episode's video to the current mp4 by rewriting the whole file, so a
-# collection's cost per episode grows with the file (1.65 s -> 3.9 s an episode over 1,000 PushT
-# episodes at the 200 MB default). A 20 MB bound keeps the rewrite small; readers follow each
-# episode's file index, so nothing downstream sees a difference.
-VIDEO_FILE_MB = 20
+# LeRobot appends each episode's video to the current mp4 by remuxing the whole file, packet by
+# packet, so a collection's cost per episode grows with the frames already in that file: PushT at
+# 96 px went from 1.65 to 3.9 s an episode over 1,000 episodes at the 200 MB default (still 2.4 ->
+# 3.4 s by episode 230 at 20 MB, as small frames pack many into a megabyte). A 4 MB bound (about
+# 80 PushT episodes a file) keeps the remux short; readers follow each episode's file index, so
+# nothing downstream sees a difference.
+VIDEO_FILE_MB = 4
 
 
 @contextlib.contextmanager

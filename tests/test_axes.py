@@ -9,7 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from lerobot_orbit.audit.axes import certify_notations, measure_notations
-from lerobot_orbit.audit.protocol import Pairs, TrainSettings, train_predictor
+from lerobot_orbit.audit.protocol import Budget, Pairs, TrainSettings, train_predictor
 from lerobot_orbit.core.views import NOTATIONS, from_view, make_views, register_notation, to_view
 from lerobot_orbit.models.predictor import PredictorConfig
 
@@ -125,12 +125,9 @@ def test_axes_cli_writes_every_notation(tiny_dataset, tmp_path):
         dataset=DatasetArgs("local/pusht_tiny", str(tiny_dataset)),
         cache_dir=tmp_path / "cache",
         output_dir=tmp_path / "axes",
-        n_test=64,
-        seeds=[0],
+        budget=Budget(seeds=[0], n_test=64, horizon_s=2.0, window_points=8),
         transfer=True,
         train=TrainSettings(steps=10, predictor=PredictorConfig(hidden_dim=32)),
-        horizon_s=2.0,
-        window_points=8,
     )
     run(cfg)
     results = json.loads((tmp_path / "axes" / "results.json").read_text())

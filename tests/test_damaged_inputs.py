@@ -85,7 +85,7 @@ CASES = {
         "meta/info.json",
         lambda p: p.write_text('{"codebase_version": "v3.0", "fps": 1'),
         "lerobot-orbit-ablate",
-        ["--n_train=10", "--n_test=32"],
+        ["--budget.n_train=10", "--budget.n_test=32"],
     ),
     "info_without_features": (
         "dataset",

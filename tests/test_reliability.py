@@ -64,9 +64,9 @@ def bad_datasets(tmp_path_factory):
 @pytest.mark.parametrize(
     "case,args,message",
     [
-        ("nan", ["lerobot-orbit-ablate", "--n_train=10", "--n_test=32"], "contains NaN or inf"),
+        ("nan", ["lerobot-orbit-ablate", "--budget.n_train=10", "--budget.n_test=32"], "contains NaN or inf"),
         ("no_state", ["lerobot-orbit-train", "--steps=1"], "needs 'observation.state'"),
-        ("short", ["lerobot-orbit-ablate", "--n_train=10", "--n_test=32"], "not enough pairs"),
+        ("short", ["lerobot-orbit-ablate", "--budget.n_train=10", "--budget.n_test=32"], "not enough pairs"),
         ("short", ["lerobot-orbit-encode", "--encoder.name=pixels"], "Unknown encoder 'pixels'"),
         (
             "short",

@@ -39,6 +39,36 @@ LONG_STEPS = 8000  # the optimisation axis (800 vs 8000 steps)
 
 
 @dataclass
+class Budget:
+    """The protocol's budget, one group for the CLIs that train protocol models (`--budget.X`):
+    lerobot-orbit-ablate and lerobot-orbit-axes, and the presets that shrink it."""
+
+    # Split, initialisation and batching seeds; every result is a mean over them.
+    seeds: list[int] = field(default_factory=lambda: list(SEEDS))
+    # Training pairs per seed and the retrieval pool (32-candidate selection needs >= 32).
+    n_train: int = N_TRAIN
+    n_test: int = N_TEST
+    # Delta in seconds and points per window; fps comes from the dataset.
+    horizon_s: float = HORIZON_S
+    window_points: int = WINDOW_POINTS
+    # The long arm of the optimisation axis (800 vs long_steps training steps).
+    long_steps: int = LONG_STEPS
+
+    def validate(self) -> None:
+        if not self.seeds:
+            raise ValueError("--budget.seeds must name at least one seed.")
+        if self.n_train < 1:
+            raise ValueError(f"--budget.n_train must be >= 1, got {self.n_train}.")
+        if self.n_test < 32:
+            raise ValueError(f"--budget.n_test must be >= 32 (32-candidate selection), got {self.n_test}.")
+        if self.horizon_s <= 0 or self.window_points < 2:
+            raise ValueError(
+                f"need --budget.horizon_s > 0 and --budget.window_points >= 2, got "
+                f"{self.horizon_s} and {self.window_points}."
+            )
+
+
+@dataclass
 class Pairs:
     """Samples of the protocol; every field has N rows (chains: N x hops)."""
 
@@ -123,7 +153,7 @@ def sample_split(
     if len(tr) < n_train or len(te) < n_test:
         raise ValueError(
             f"not enough pairs for n_train={n_train}, n_test={n_test}: the split has {len(tr)} train and "
-            f"{len(te)} test pairs. Collect more episodes or lower --n_train / --n_test."
+            f"{len(te)} test pairs. Collect more episodes or lower --budget.n_train / --budget.n_test."
         )
     return rng.choice(tr, n_train, replace=False), rng.choice(te, n_test, replace=False)
 

@@ -28,7 +28,7 @@ from torch import Tensor, nn
 
 from lerobot_orbit.audit.certificate import predictive_parity, reconstructibility, verdict
 from lerobot_orbit.audit.metrics import make_break  # noqa: F401  (part of this module's API)
-from lerobot_orbit.core.loss import orbit_consistency_loss
+from lerobot_orbit.core.loss import PAPER_LAMBDA, orbit_consistency_loss
 
 Lift = Callable[[Tensor], Tensor]
 
@@ -260,7 +260,7 @@ def audit_axis(
     seed: int,
     lift: Lift | None = None,
     side: Tensor | None = None,
-    lambda_: float = 16.0,
+    lambda_: float = PAPER_LAMBDA,
     epsilon: float = 0.05,
     **fit,
 ) -> dict:

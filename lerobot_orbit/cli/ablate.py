@@ -3,7 +3,7 @@
     lerobot-orbit-ablate --dataset.root=outputs/data/pusht_orbit --output_dir=outputs/ablate
 
 Writes `results.json` (every table is generated from it), `report.md`, PNG figures, and one
-offline wandb run per grid cell. `--models`, `--seeds` and `--sweeps` choose a subset.
+offline wandb run per grid cell. `--models`, `--budget.seeds` and `--sweeps` choose a subset.
 """
 
 import logging
@@ -27,12 +27,7 @@ from lerobot_orbit.audit.experiments import (
     run_n_sweep,
 )
 from lerobot_orbit.audit.protocol import (
-    HORIZON_S,
-    LONG_STEPS,
-    N_TEST,
-    N_TRAIN,
-    SEEDS,
-    WINDOW_POINTS,
+    Budget,
     TrainSettings,
     retrievals,
     sample_split,
@@ -78,25 +73,20 @@ class AblateConfig:
     output_dir: Path = Path("outputs/ablate")
     # Headline models: teacher, orbit_mean, lambda_<x> (lambda_0 is pooled training).
     models: list[str] = field(default_factory=lambda: list(HEADLINE_MODELS))
-    seeds: list[int] = field(default_factory=lambda: list(SEEDS))
-    n_train: int = N_TRAIN
-    n_test: int = N_TEST
+    # Seeds, pair counts, the window and the long arm of the steps axis (`--budget.n_train=600`).
+    budget: Budget = field(default_factory=Budget)
     # The protocol's training settings (`--train.steps=800 --train.predictor.hidden_dim=1024`), the
     # same dataclass lerobot-orbit-axes and the protocol code use.
     train: TrainSettings = field(default_factory=TrainSettings)
-    # Delta in seconds and points per window; fps comes from the dataset.
-    horizon_s: float = HORIZON_S
-    window_points: int = WINDOW_POINTS
     # Hops of the audit's latent rollouts (PushT episodes are short: 2); not the model's own
     # `--policy.hops`, how many windows one training prediction chains.
     rollout_hops: int = 2
     # Action dims that stay absolute in every view (ALOHA's grippers: [6, 13]).
     exclude_dims: list[int] = field(default_factory=list)
-    # Sweeps to run: n (n sweep and lambda x n), axes (800 vs long_steps, 1024/2 vs 2048/3).
+    # Sweeps to run: n (n sweep and lambda x n), axes (800 vs budget.long_steps, 1024/2 vs 2048/3).
     sweeps: list[str] = field(default_factory=lambda: list(SWEEPS))
     ns: list[int] = field(default_factory=lambda: [150, 300, 600, 1200])
     lambdas: list[float] = field(default_factory=lambda: [0, 1, 4, 16, 256])
-    long_steps: int = LONG_STEPS
     # Rows of the retrieval montage (0 disables it).
     montage_rows: int = 3
     # Save the first seed's teacher / lambda models as orbit_wm checkpoints under output_dir/checkpoints.
@@ -109,10 +99,7 @@ class AblateConfig:
         bad = [s for s in self.sweeps if s not in SWEEPS]
         if bad:
             raise ValueError(f"unknown --sweeps {bad}; expected a subset of {list(SWEEPS)}.")
-        if not self.seeds:
-            raise ValueError("--seeds must name at least one seed.")
-        if self.n_test < 32:
-            raise ValueError(f"--n_test must be >= 32 (32-candidate action selection), got {self.n_test}.")
+        self.budget.validate()
 
 
 def montage_rows(
@@ -158,8 +145,8 @@ def export_checkpoints(
     cfg: AblateConfig, dataset, data: ProtocolData, run_: dict, settings
 ) -> dict[str, str]:
     """The first seed's non-orbit-mean models as orbit_wm checkpoints: {model: folder}."""
-    seed = cfg.seeds[0]
-    tr, _ = sample_split(data.pairs, seed, cfg.n_train, cfg.n_test)
+    seed = cfg.budget.seeds[0]
+    tr, _ = sample_split(data.pairs, seed, cfg.budget.n_train, cfg.budget.n_test)
     train = data.pairs.take(tr)
     out = {}
     for name, predictor in run_["trained"][seed].items():
@@ -195,19 +182,25 @@ def run_sweeps(cfg: AblateConfig, data: ProtocolData) -> dict:
     """The sweeps `--sweeps` names: n (n sweep and lambda x n), axes (steps and capacity)."""
     sweeps = {}
     if "n" in cfg.sweeps:
-        with tqdm(total=len(cfg.seeds) * len(cfg.ns), desc="n x lambda sweep", unit="n") as bar:
+        with tqdm(total=len(cfg.budget.seeds) * len(cfg.ns), desc="n x lambda sweep", unit="n") as bar:
             sweeps["n"] = run_n_sweep(
-                data, cfg.ns, cfg.lambdas, cfg.seeds, cfg.n_test, cfg.train, progress=lambda s: bar.update(1)
+                data,
+                cfg.ns,
+                cfg.lambdas,
+                cfg.budget.seeds,
+                cfg.budget.n_test,
+                cfg.train,
+                progress=lambda s: bar.update(1),
             )
     if "axes" in cfg.sweeps:
-        with tqdm(total=3 * len(cfg.seeds), desc="steps/capacity axes", unit="model") as bar:
+        with tqdm(total=3 * len(cfg.budget.seeds), desc="steps/capacity axes", unit="model") as bar:
             sweeps["axes"] = run_axes(
                 data,
-                cfg.seeds,
-                cfg.n_train,
-                cfg.n_test,
+                cfg.budget.seeds,
+                cfg.budget.n_train,
+                cfg.budget.n_test,
                 cfg.train,
-                cfg.long_steps,
+                cfg.budget.long_steps,
                 progress=lambda s: bar.update(1),
             )
     return sweeps
@@ -215,24 +208,24 @@ def run_sweeps(cfg: AblateConfig, data: ProtocolData) -> dict:
 
 def run(cfg: AblateConfig) -> dict:
     cfg.validate()
-    seed_everything(cfg.seeds[0])
+    seed_everything(cfg.budget.seeds[0])
     torch.set_grad_enabled(True)
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=cfg.encoder.reads_frames)
     encoder = make_encoder(cfg.encoder, state_dim=state_width(dataset))
     cache = encode_with_progress(dataset, encoder, cfg.cache_dir)
-    horizon = int(round(cfg.horizon_s * dataset.fps))
-    offsets = window_indices(horizon, cfg.window_points)
+    horizon = int(round(cfg.budget.horizon_s * dataset.fps))
+    offsets = window_indices(horizon, cfg.budget.window_points)
     data = load_protocol_data(dataset, cache, horizon, offsets, cfg.rollout_hops, cfg.exclude_dims)
     settings = cfg.train
     start = time.perf_counter()
-    total = len(cfg.models) * len(cfg.seeds)
+    total = len(cfg.models) * len(cfg.budget.seeds)
     with tqdm(total=total, desc="headline grid", unit="model") as bar:
         run_ = run_headline(
             data,
             cfg.models,
-            cfg.seeds,
-            cfg.n_train,
-            cfg.n_test,
+            cfg.budget.seeds,
+            cfg.budget.n_train,
+            cfg.budget.n_test,
             settings,
             progress=lambda s: (bar.set_postfix_str(s), bar.update(1)),
         )
@@ -241,16 +234,16 @@ def run(cfg: AblateConfig) -> dict:
     montage, counts = ([], {})
     if "teacher" in cfg.models:
         montage, counts = montage_rows(
-            dataset, data, run_, cfg.montage_rows, cfg.seeds[0], cfg.encoder.camera_key
+            dataset, data, run_, cfg.montage_rows, cfg.budget.seeds[0], cfg.encoder.camera_key
         )
     results = {
         "models": run_["models"],
         "make_break": run_["make_break"],
-        "certificate": run_certificate(data, cfg.seeds[0], cfg.n_train, cfg.n_test),
+        "certificate": run_certificate(data, cfg.budget.seeds[0], cfg.budget.n_train, cfg.budget.n_test),
         "sweeps": sweeps,
         "montage": counts,
         **run_metadata("cpu"),
-        "seeds": list(cfg.seeds),
+        "seeds": list(cfg.budget.seeds),
         "per_seed": run_["per_seed"],
         "checkpoints": checkpoints,
         "wall_s": round(time.perf_counter() - start, 2),
@@ -260,8 +253,8 @@ def run(cfg: AblateConfig) -> dict:
             "encoder_note": ENCODER_NOTES[cfg.encoder.name],
             "encoder_weights": cfg.encoder.name_or_path,
             "cache": str(cache.path),
-            "n_train": cfg.n_train,
-            "n_test": cfg.n_test,
+            "n_train": cfg.budget.n_train,
+            "n_test": cfg.budget.n_test,
             "steps": cfg.train.steps,
             "horizon_steps": horizon,
             "pairs": len(data.pairs),
@@ -278,11 +271,11 @@ def log_wandb(cfg: AblateConfig, results: dict, figs: list[Path]) -> None:
     base = {
         "dataset": results["provenance"]["dataset"],
         "encoder": cfg.encoder.name,
-        "n_train": cfg.n_train,
+        "n_train": cfg.budget.n_train,
         "steps": cfg.train.steps,
     }
     for model, per_seed in results["per_seed"].items():
-        for seed, metrics in zip(cfg.seeds, per_seed, strict=True):
+        for seed, metrics in zip(cfg.budget.seeds, per_seed, strict=True):
             wandb_cell(
                 cfg.wandb,
                 cfg.output_dir,

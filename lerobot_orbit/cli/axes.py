@@ -28,11 +28,7 @@ from lerobot_orbit.audit.axes import (
 )
 from lerobot_orbit.audit.experiments import load_protocol_data
 from lerobot_orbit.audit.protocol import (
-    HORIZON_S,
-    N_TEST,
-    N_TRAIN,
-    SEEDS,
-    WINDOW_POINTS,
+    Budget,
     TrainSettings,
     sample_split,
 )
@@ -62,17 +58,14 @@ class AxesConfig:
     dataset: DatasetArgs = field(default_factory=DatasetArgs)
     # A checkpoint to measure on every certified notation (optional).
     policy_path: Path | None = None
-    # Without a checkpoint: the encoder and window of the protocol data.
+    # Without a checkpoint: the encoder of the protocol data.
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
-    horizon_s: float = HORIZON_S
-    window_points: int = WINDOW_POINTS
     cache_dir: Path = Path("outputs/cache")
     output_dir: Path = Path("outputs/axes")
     # Notations to examine (default: every registered one but abs).
     notations: list[str] | None = None
-    n_train: int = N_TRAIN
-    n_test: int = N_TEST
-    seeds: list[int] = field(default_factory=lambda: list(SEEDS))
+    # Seeds, pair counts and (without a checkpoint) the window, as in lerobot-orbit-ablate.
+    budget: Budget = field(default_factory=Budget)
     # Train and compare protocol models on the certified notations (see the module docstring).
     transfer: bool = False
     heldout: str = "rot90"
@@ -82,10 +75,7 @@ class AxesConfig:
 
     def validate(self) -> None:
         candidate_notations(self.notations)
-        if not self.seeds:
-            raise ValueError("--seeds must name at least one seed.")
-        if self.n_test < 32:
-            raise ValueError(f"--n_test must be >= 32 (32-candidate selection), got {self.n_test}.")
+        self.budget.validate()
         if self.policy_path is None and not self.transfer:
             log.info("no --policy_path and --transfer=false: only the certificates are computed.")
 
@@ -125,7 +115,9 @@ def markdown(results: dict) -> str:
 
 def run(cfg: AxesConfig) -> dict:
     cfg.validate()
-    seed_everything(cfg.seeds[0])
+    budget = cfg.budget
+    seed = budget.seeds[0]
+    seed_everything(seed)
     names = candidate_notations(cfg.notations)
     policy = None
     if cfg.policy_path is not None:
@@ -139,28 +131,28 @@ def run(cfg: AxesConfig) -> dict:
     if policy is not None:
         horizon, offsets = policy.config.horizon_steps, policy.config.window_offsets
     else:
-        horizon = int(round(cfg.horizon_s * dataset.fps))
-        offsets = window_indices(horizon, cfg.window_points)
+        horizon = int(round(budget.horizon_s * dataset.fps))
+        offsets = window_indices(horizon, budget.window_points)
     data = load_protocol_data(dataset, cache, horizon, offsets, 1)
-    certificates = certify_notations(data.pairs, names, cfg.seeds[0], cfg.n_train, cfg.n_test)
+    certificates = certify_notations(data.pairs, names, seed, budget.n_train, budget.n_test)
     certified = [n for n, c in certificates.items() if c["certified"]]
     results: dict = {"certificates": certificates, "certified": certified}
     if policy is not None:
-        tr, te = sample_split(data.pairs, cfg.seeds[0], cfg.n_train, cfg.n_test, clip=True)
+        tr, te = sample_split(data.pairs, seed, budget.n_train, budget.n_test, clip=True)
         measured = measure_notations(
-            policy.predictor, data.pairs.take(tr), data.pairs.take(te), certified, cfg.seeds[0]
+            policy.predictor, data.pairs.take(tr), data.pairs.take(te), certified, seed
         )
         results["model"], results["ranked"] = measured, ranked(measured)
     if cfg.transfer:
         settings = cfg.train
-        with tqdm(total=3 * len(cfg.seeds), desc="transfer", unit="model") as bar:
+        with tqdm(total=3 * len(budget.seeds), desc="transfer", unit="model") as bar:
             results["transfer"] = run_transfer(
                 data.pairs,
                 certified,
                 cfg.heldout,
-                cfg.seeds,
-                cfg.n_train,
-                cfg.n_test,
+                budget.seeds,
+                budget.n_train,
+                budget.n_test,
                 settings,
                 cfg.lambda_,
                 progress=lambda _: bar.update(),

@@ -1,7 +1,7 @@
 """The pixel benchmark: goal25 from camera frames, end to end, each stage timed.
 
     python benchmarks/pixels.py --out outputs/bench_pixels [--episodes 500 --steps 4000]
-        [--policy balance_proprio=true] [--planner latent_weight=100]
+        [--policy balance_proprio=true] [--planner control.latent_weight=100]
 
 Stages (each a CLI run as a user would, skipped when its output is already there, so a rerun
 continues where the last one stopped; every stage's wall time is recorded):

@@ -188,7 +188,8 @@ def bench_training() -> dict:
 def bench_planning() -> dict:
     from lerobot_orbit.audit.protocol import TrainSettings, new_predictor
     from lerobot_orbit.core.views import to_view
-    from lerobot_orbit.planning.planner import PlannerConfig, plan, score_candidates
+    from lerobot_orbit.planning import PlannerConfig
+    from lerobot_orbit.planning.planner import SelectConfig, plan, score_candidates
 
     pairs = synthetic_pairs(1200)
     model = new_predictor(pairs, TrainSettings(), 0).eval()
@@ -205,7 +206,7 @@ def bench_planning() -> dict:
         decision = timeit(
             lambda: plan(model, z, goal, state, PlannerConfig(), offsets, 2, bank, g), repeat=200, warmup=20
         )
-        cem_cfg = PlannerConfig(cem_iterations=10)
+        cem_cfg = PlannerConfig(select=SelectConfig(cem_iterations=10))
         cem = timeit(lambda: plan(model, z, goal, state, cem_cfg, offsets, 2, bank, g), repeat=30, warmup=3)
     out.update(
         {

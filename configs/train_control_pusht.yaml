@@ -35,17 +35,18 @@ policy:
   planner:
     mode: control
     num_candidates: 32
-    rounds: 8
-    refine_rounds: 8
-    refine_elites: 8  # perturb the best 8 so far (validation pairs: 0.85 / 0.83 vs 0.71 / 0.72 for 1)
     n_action_steps: 5
-    goal_steps: 0  # rolling horizon; plan-eval goal25 sets the 25-step deadline
     bank_size: 4096
-    # gym-pusht's fixed goal: engage a far block, then align close in (validation seeds 7000-7019,
-    # 20 episodes, 1,000-episode model: max coverage 0.36 -> 0.50 -> 0.55; goal25 never uses them).
-    approach_weight: 0.1
-    subgoals:
-      align_steps: 10
+    control:
+      rounds: 8
+      refine_rounds: 8
+      refine_elites: 8  # perturb the best 8 so far (validation pairs: 0.85 / 0.83 vs 0.71 / 0.72 for 1)
+      goal_steps: 0  # rolling horizon; plan-eval goal25 sets the 25-step deadline
+      # gym-pusht's fixed goal: engage a far block, then align close in (validation seeds 7000-7019,
+      # 20 episodes, 1,000-episode model: max coverage 0.36 -> 0.50 -> 0.55; goal25 never uses them).
+      approach_weight: 0.1
+      subgoals:
+        align_steps: 10
 dataset:
   video_backend: pyav
 wandb:

@@ -9,8 +9,9 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_orbit.envs.pusht.collect import collect
 from lerobot_orbit.models.predictor import PredictorConfig
-from lerobot_orbit.planning.control import end_on, hold_after, plan_control
-from lerobot_orbit.planning.planner import PlannerConfig, sample_smooth
+from lerobot_orbit.planning import PlannerConfig
+from lerobot_orbit.planning.control import ControlConfig, end_on, hold_after, plan_control
+from lerobot_orbit.planning.planner import sample_smooth
 
 
 def toy_world(window: torch.Tensor) -> torch.Tensor:
@@ -40,7 +41,9 @@ def test_free_search_is_fooled_and_the_guarded_planner_is_not():
     chosen = free[cost(exploitable_model(None, free, "abs")).argmin()]
     free_real = float(cost(toy_world(chosen[None])))
     # Guarded: the data manifold (local wanders) and small smooth refinements only.
-    cfg = PlannerConfig(num_candidates=32, mode="control", rounds=8, refine_rounds=4, wander_reach=60.0)
+    cfg = PlannerConfig(
+        num_candidates=32, mode="control", control=ControlConfig(rounds=8, refine_rounds=4, wander_reach=60.0)
+    )
     outcome = lambda z, w: exploitable_model(z, w, "abs")  # noqa: E731
     res = plan_control(outcome, torch.zeros(2), cost, start, cfg, steps, steps, None)
     guarded_real = float(cost(toy_world(res["window_abs"][None])))
@@ -211,10 +214,13 @@ def test_refinement_around_elites_never_loses_the_best_proposal():
         )
         return float(out["cost"])
 
-    base = PlannerConfig(mode="control", rounds=4, refine_rounds=0)
+    base = PlannerConfig(mode="control", control=ControlConfig(rounds=4, refine_rounds=0))
     proposals_only = decide(base)
     for k in (1, 4):
-        assert decide(replace(base, refine_rounds=6, refine_elites=k)) <= proposals_only
+        assert (
+            decide(replace(base, control=replace(base.control, refine_rounds=6, refine_elites=k)))
+            <= proposals_only
+        )
 
 
 def test_retrieval_picks_the_bank_windows_whose_effect_fits_the_goal(tiny_dataset):

@@ -34,11 +34,8 @@ def pixel_policy(dataset_root, encoder_folder, **overrides):
     from test_control import control_policy
 
     policy = control_policy(dataset_root, encoder=encoder_config(encoder_folder), hops=2, **overrides)
-    policy.config.planner.mode, policy.config.planner.rounds, policy.config.planner.refine_rounds = (
-        "control",
-        2,
-        1,
-    )
+    planner = policy.config.planner
+    planner.mode, planner.control.rounds, planner.control.refine_rounds = "control", 2, 1
     return policy
 
 
@@ -82,7 +79,7 @@ def test_pixel_mode_policy_reads_only_the_camera_and_the_robot_state(tiny_datase
 
 def test_latent_cost_is_zero_at_the_goal_and_counts_both_terms(tiny_dataset, tiny_encoder):
     policy = pixel_policy(tiny_dataset, tiny_encoder)
-    policy.config.planner.latent_weight, policy.config.planner.agent_weight = 10.0, 2.0
+    policy.config.planner.control.latent_weight, policy.config.planner.control.agent_weight = 10.0, 2.0
     frames = {
         "observation.image": torch.rand(1, 3, 96, 96),
         "observation.state": torch.tensor([[300.0, 200.0]]),

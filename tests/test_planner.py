@@ -6,8 +6,9 @@ import torch.nn.functional as F
 from torch.testing import assert_close
 
 from lerobot_orbit.core.views import from_view, to_view
+from lerobot_orbit.planning import PlannerConfig
 from lerobot_orbit.planning.planner import (
-    PlannerConfig,
+    SelectConfig,
     interpolate_window,
     plan,
     score_candidates,
@@ -41,7 +42,9 @@ def test_planner_reaches_goal_on_toy_model_in_both_notations():
     target = torch.tensor([400.0, 300.0])
     goal = F.normalize(torch.cat([target / 256, torch.ones(1)]), dim=0)
     for notation in ("abs", "rel"):
-        cfg = PlannerConfig(notation=notation, sampler="smooth", num_candidates=64, cem_iterations=4)
+        cfg = PlannerConfig(
+            notation=notation, num_candidates=64, select=SelectConfig(sampler="smooth", cem_iterations=4)
+        )
         out = plan(linear_world_model, z, goal, state, cfg, OFFSETS, 2)
         assert torch.linalg.norm(out["window_abs"][-1] - target) < 40
         assert_close(from_view(out["window"][None], state[None], notation)[0], out["window_abs"])
@@ -50,9 +53,17 @@ def test_planner_reaches_goal_on_toy_model_in_both_notations():
 def test_cem_never_makes_the_decision_worse():
     state, z = torch.tensor([128.0, 128.0]), torch.tensor([0.5, 0.5, 1.0])
     goal = F.normalize(torch.tensor([1.2, 0.3, 1.0]), dim=0)
-    base = plan(linear_world_model, z, goal, state, PlannerConfig(sampler="smooth"), OFFSETS, 2)
+    base = plan(
+        linear_world_model, z, goal, state, PlannerConfig(select=SelectConfig(sampler="smooth")), OFFSETS, 2
+    )
     refined = plan(
-        linear_world_model, z, goal, state, PlannerConfig(sampler="smooth", cem_iterations=3), OFFSETS, 2
+        linear_world_model,
+        z,
+        goal,
+        state,
+        PlannerConfig(select=SelectConfig(sampler="smooth", cem_iterations=3)),
+        OFFSETS,
+        2,
     )
     assert float(refined["score"]) >= float(base["score"]) - 1e-6
 
@@ -61,7 +72,7 @@ def test_data_sampler_reanchors_bank_windows_at_the_current_state():
     bank = torch.zeros(4, 16, 2)
     bank[:, :, 0] = torch.arange(16.0)  # rel windows moving +x
     state = torch.tensor([100.0, 50.0])
-    cfg = PlannerConfig(sampler="data", num_candidates=8)
+    cfg = PlannerConfig(num_candidates=8, select=SelectConfig(sampler="data"))
     out = plan(
         linear_world_model,
         torch.tensor([0.4, 0.2, 1.0]),

@@ -87,14 +87,15 @@ def test_save_load_gives_identical_predictions(policy_and_batch, tmp_path):
 
 
 def test_checkpoint_with_the_flat_legacy_config_loads_and_migrates(policy_and_batch, tmp_path):
-    """A config.json from before the encoder / predictor groups: the project's loader reads it as
-    it is, and `migrate` rewrites it (original kept) so stock `from_pretrained` reads it too."""
+    """A config.json from before the encoder / predictor / planner groups: the project's loader
+    reads it as it is, and `migrate` rewrites it (original kept) so stock `from_pretrained` reads
+    it too."""
     import json
 
     from lerobot.configs.policies import PreTrainedConfig
 
     from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
-    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import LEGACY_FIELDS
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import LEGACY_FIELDS, LEGACY_PLANNER_GROUPS
     from lerobot_orbit.policies.orbit_wm.migrate import migrate_checkpoint
 
     policy, pre, batch = policy_and_batch
@@ -104,6 +105,10 @@ def test_checkpoint_with_the_flat_legacy_config_loads_and_migrates(policy_and_ba
     flat["encoder"] = current["encoder"]["name"]
     for old, (group, new) in LEGACY_FIELDS.items():
         flat[old] = current[group][new]
+    planner = {k: v for k, v in current["planner"].items() if k not in LEGACY_PLANNER_GROUPS}
+    for group in LEGACY_PLANNER_GROUPS:
+        planner.update(current["planner"][group])  # the old flat planner: rounds, sampler, ...
+    flat["planner"] = {**planner, "rounds": 3, "sampler": "data"}
     (tmp_path / "config.json").write_text(json.dumps(flat))
     import draccus
 
@@ -113,6 +118,8 @@ def test_checkpoint_with_the_flat_legacy_config_loads_and_migrates(policy_and_ba
     loaded = load_orbit_checkpoint(tmp_path)
     assert loaded.config.predictor == policy.config.predictor
     assert loaded.config.encoder == policy.config.encoder
+    assert (loaded.config.planner.control.rounds, loaded.config.planner.select.sampler) == (3, "data")
+    assert loaded.config.planner.control.subgoals == policy.config.planner.control.subgoals
     processed = pre(batch)
     z, _, _ = policy.eval().training_latents(processed)
     assert_close(
@@ -121,7 +128,8 @@ def test_checkpoint_with_the_flat_legacy_config_loads_and_migrates(policy_and_ba
 
     assert migrate_checkpoint(tmp_path) == ["config.json"]
     assert json.loads((tmp_path / "config.legacy.json").read_text()) == flat
-    assert PreTrainedConfig.from_pretrained(tmp_path).predictor == policy.config.predictor
+    migrated = PreTrainedConfig.from_pretrained(tmp_path)
+    assert migrated.predictor == policy.config.predictor and migrated.planner.control.rounds == 3
     assert migrate_checkpoint(tmp_path) == []  # already current
 
 
@@ -129,7 +137,7 @@ def test_planner_takes_bounds_and_goal_from_the_environment_adapter():
     import math
 
     from lerobot_orbit.envs import EnvAdapter, register_env
-    from lerobot_orbit.planning.planner import PlannerConfig
+    from lerobot_orbit.planning import PlannerConfig
 
     cfg = PlannerConfig()
     assert (cfg.env, cfg.action_low, cfg.action_high) == ("pusht", 0.0, 512.0)

@@ -216,12 +216,15 @@ def orbit_checkpoint(tiny_dataset, tmp_path_factory) -> Path:
     "flags,message",
     [
         (["--notations=[abs,delta]"], "Unknown view(s) ['delta'] in --notations"),
-        (["--planner.sampler=grid"], "Unknown planner sampler 'grid'"),
+        (["--planner.select.sampler=grid"], "Unknown planner sampler 'grid'"),
         (["--episodes=0"], "--episodes must be >= 1, got 0"),
         (["--protocols=[goal50]"], "unknown --protocols ['goal50']"),
         (["--checkpoints.teacher=NOWHERE"], "no checkpoint at --checkpoints.teacher=NOWHERE"),
         (["--checkpoints.teacher=ACT"], "--checkpoints.teacher=ACT is a 'act' policy"),
-        (["--planner.num_candidates=3", "--planner.cem_elites=4"], "1 <= cem_elites <= num_candidates"),
+        (
+            ["--planner.num_candidates=3", "--planner.select.cem_elites=4"],
+            "1 <= cem_elites <= num_candidates",
+        ),
         (["--planner.bogus=1"], "--planner.bogus: no such planner field"),
         (["--protocols=[goal25]", "--dataset.root=NOWHERE"], "--dataset.root=NOWHERE"),
     ],

@@ -59,10 +59,14 @@ def test_state_graph_links_episode_steps_and_walks_between_equal_blocks():
 def test_policy_aims_at_a_recorded_state_far_from_the_goal_and_at_the_goal_near_it(tiny_dataset):
     from test_control import control_policy
 
-    from lerobot_orbit.planning.planner import PlannerConfig, SubgoalConfig
+    from lerobot_orbit.planning import PlannerConfig
+    from lerobot_orbit.planning.control import ControlConfig
+    from lerobot_orbit.planning.subgoals import SubgoalConfig
 
     subgoals = SubgoalConfig(states=64, link_px=5.0, reach_px=5.0)
-    policy = control_policy(tiny_dataset, planner=PlannerConfig(mode="control", subgoals=subgoals))
+    policy = control_policy(
+        tiny_dataset, planner=PlannerConfig(mode="control", control=ControlConfig(subgoals=subgoals))
+    )
     episode = policy.subgoal_episode
     filled = int((episode >= 0).sum())
     assert 0 < filled <= 64 and (episode[:filled].diff() >= 0).all()  # whole episodes, in order
@@ -84,9 +88,14 @@ def test_policy_aims_at_a_recorded_state_far_from_the_goal_and_at_the_goal_near_
 def test_alignment_reads_the_cost_close_in_only_near_the_goal(tiny_dataset):
     from test_control import control_policy
 
-    from lerobot_orbit.planning.planner import PlannerConfig, SubgoalConfig
+    from lerobot_orbit.planning import PlannerConfig
+    from lerobot_orbit.planning.control import ControlConfig
+    from lerobot_orbit.planning.subgoals import SubgoalConfig
 
-    planner = PlannerConfig(mode="control", rounds=1, refine_rounds=0, subgoals=SubgoalConfig(align_steps=5))
+    planner = PlannerConfig(
+        mode="control",
+        control=ControlConfig(rounds=1, refine_rounds=0, subgoals=SubgoalConfig(align_steps=5)),
+    )
     policy = control_policy(tiny_dataset, planner=planner)  # 3 hops of 5 steps: a 15-step horizon
     goal = policy.goal_for({"observation.state": torch.zeros(1, 2)})[0]
     raw_goal = policy.predictor.unembed(goal)
@@ -107,14 +116,16 @@ def test_alignment_reads_the_cost_close_in_only_near_the_goal(tiny_dataset):
 def test_a_checkpoint_with_a_bank_loads_with_subgoals_turned_off(tiny_dataset, tmp_path):
     from test_control import control_policy
 
-    from lerobot_orbit.planning.planner import PlannerConfig, SubgoalConfig
+    from lerobot_orbit.planning import PlannerConfig
+    from lerobot_orbit.planning.control import ControlConfig
+    from lerobot_orbit.planning.subgoals import SubgoalConfig
     from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
-    planner = PlannerConfig(mode="control", subgoals=SubgoalConfig(states=32))
+    planner = PlannerConfig(mode="control", control=ControlConfig(subgoals=SubgoalConfig(states=32)))
     control_policy(tiny_dataset, planner=planner).save_pretrained(tmp_path)
     policy = OrbitWMPolicy.from_pretrained(str(tmp_path))
     assert policy.subgoal_bank.shape[0] == 32 and int((policy.subgoal_episode >= 0).sum()) > 0
-    policy.config.planner.subgoals.states = 0  # as --policy.planner.subgoals.states=0 does
+    policy.config.planner.control.subgoals.states = 0  # as --policy.planner.control.subgoals.states=0 does
     off = OrbitWMPolicy.from_pretrained(str(tmp_path), config=policy.config)
     assert off.subgoal_bank.shape[0] == 32  # the checkpoint's bank, loaded
     goal = off.goal_for({"observation.state": torch.zeros(1, 2)})[0]

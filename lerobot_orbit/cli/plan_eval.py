@@ -72,7 +72,7 @@ def pop_named_flags(argv: list[str], group: str) -> tuple[dict[str, str], list[s
 class PlanEvalConfig:
     # Model name -> checkpoint folder: `--checkpoints.teacher=PATH --checkpoints.lambda_64=PATH`.
     checkpoints: dict[str, str] = field(default_factory=dict)
-    # Any planner field for every checkpoint: `--planner.rounds=4 --planner.agent_weight=2`.
+    # Any planner field for every checkpoint: `--planner.control.rounds=4 --planner.notation=rel`.
     planner: dict[str, str] = field(default_factory=dict)
     # Dataset whose held-out episodes give the goal25 start/goal pairs.
     dataset: DatasetArgs = field(default_factory=DatasetArgs)
@@ -126,7 +126,7 @@ def evaluate_row(agent, protocol: str, cfg: PlanEvalConfig, pairs, name: str, ba
 
 def configure(policy, cfg: PlanEvalConfig):
     """The checkpoint's own planner settings with `--planner.FIELD=VALUE` overrides (the one place
-    a planner knob is set from plan-eval; a nested field is dotted, `--planner.subgoals.states=0`),
+    a planner knob is set from plan-eval; a nested field is dotted, `--planner.control.subgoals.states=0`),
     and plan-eval's seed."""
     p = policy.config.planner
     for name, value in cfg.planner.items():

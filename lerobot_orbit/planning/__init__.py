@@ -4,10 +4,11 @@
   to the goal latent, optional CEM);
 - `control.py`: `control`, the guarded receding-horizon planner (rounds on the data manifold,
   local refinement, a cost in the encoder's terms from `costs.py`);
-- `request.py`: `PlanRequest`, what one decision of one batch row hands a planner, and the
-  registry `PLANNERS` (`--policy.planner.mode` picks one).
+- `request.py`: `PlannerConfig` (the shared knobs, one group per planner: `select`, `control`),
+  `PlanRequest`, what one decision of one batch row hands a planner, and the registry `PLANNERS`
+  (`--policy.planner.mode` picks one).
 """
 
-from lerobot_orbit.planning.request import PLANNERS, PlanRequest, make_planner
+from lerobot_orbit.planning.request import PLANNERS, PlannerConfig, PlanRequest, make_planner
 
-__all__ = ["PLANNERS", "PlanRequest", "make_planner"]
+__all__ = ["PLANNERS", "PlanRequest", "PlannerConfig", "make_planner"]

@@ -18,18 +18,65 @@ the state at the deadline.
 """
 
 from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
 from lerobot_orbit.core.views import from_view
-from lerobot_orbit.planning.planner import PlannerConfig, interpolate_window
+from lerobot_orbit.planning.planner import interpolate_window
+from lerobot_orbit.planning.subgoals import SubgoalConfig
+
+if TYPE_CHECKING:
+    from lerobot_orbit.planning.request import PlannerConfig
 
 # cost(predictions (N, D)) -> (N,); lower is better.
 CostFn = Callable[[Tensor], Tensor]
 # outcome(z (N, D'), absolute windows (N, T, A)) -> predicted state at the horizon (N, D).
 # The world model's view of the windows (abs, rel, one hop or several) lives in this callable.
 OutcomeFn = Callable[[Tensor, Tensor], Tensor]
+
+
+@dataclass
+class ControlConfig:
+    """`control` (`--policy.planner.control.X`): the search rounds and the cost's weights."""
+
+    # Rounds of `num_candidates` drawn from the data manifold, then rounds of local refinement.
+    rounds: int = 8
+    refine_rounds: int = 4
+    # Standard deviation (action units) of the smooth local perturbations, and the reach of the
+    # local wanders around the agent.
+    refine_std: float = 15.0
+    # Windows the refinement rounds perturb: the best 1 (a local search around the best so far)
+    # or the best k so far, num_candidates / k perturbations each (alternatives stay in play).
+    refine_elites: int = 1
+    wander_reach: float = 80.0
+    # Weight of the agent's distance to its goal against the block's in the cost (pixels).
+    agent_weight: float = 1.0
+    # Fixed goal, keypoint cost: weight of the predicted agent's distance to the block (pixels), so
+    # that far from the block the plans that reach it win (0: off; goal25 never uses it).
+    approach_weight: float = 0.0
+    # Fixed goal: subgoals through recorded states (`--policy.planner.control.subgoals.states=2048`).
+    subgoals: SubgoalConfig = field(default_factory=SubgoalConfig)
+    # Camera encoders with proprioception: weight of the mean squared standardised latent distance
+    # over the camera's dims, against the agent's distance in pixels.
+    latent_weight: float = 100.0
+    # With an ensemble world model: cost = mean over members + ensemble_std x their std.
+    ensemble_std: float = 1.0
+    # Env steps from the episode start at which the goal must be reached (0: the model's horizon).
+    goal_steps: int = 0
+    # Draw the bank half of each round from the `retrieve` bank windows whose recorded effect
+    # (block relative to the agent, at the window's start and end) is nearest to the current state
+    # and the goal; 0 draws from the whole bank. Needs a bank with context.
+    retrieve: int = 0
+
+    def validate(self) -> None:
+        if self.rounds < 1 or self.refine_rounds < 0 or self.refine_elites < 1:
+            raise ValueError(
+                f"need control.rounds >= 1, control.refine_rounds >= 0 and control.refine_elites >= 1, "
+                f"got {self.rounds}, {self.refine_rounds} and {self.refine_elites}."
+            )
 
 
 def hold_after(windows: Tensor, remaining: int) -> Tensor:
@@ -71,7 +118,7 @@ def smooth_noise(n: int, steps: int, a: int, std: float, generator: torch.Genera
 
 
 def propose(
-    cfg: PlannerConfig,
+    cfg: "PlannerConfig",
     state: Tensor,
     steps: int,
     bank_rel: Tensor | None,
@@ -84,11 +131,11 @@ def propose(
     if n_bank:
         pick = torch.randint(0, bank_rel.shape[0], (n_bank,), generator=generator)
         parts.append(from_view(bank_rel[pick], state.expand(n_bank, -1), "rel"))
-    parts.append(local_wanders(n - n_bank, state, steps, cfg.wander_reach, generator))
+    parts.append(local_wanders(n - n_bank, state, steps, cfg.control.wander_reach, generator))
     return torch.cat(parts)
 
 
-def finish(candidates: Tensor, cfg: PlannerConfig, remaining: int, goal_agent: Tensor | None) -> Tensor:
+def finish(candidates: Tensor, cfg: "PlannerConfig", remaining: int, goal_agent: Tensor | None) -> Tensor:
     """Clamp to the workspace, hold after the deadline, and end half the candidates on the goal."""
     out = hold_after(candidates.clamp(cfg.action_low, cfg.action_high), remaining)
     if goal_agent is not None:
@@ -102,7 +149,7 @@ def plan_control(
     z: Tensor,
     cost: CostFn,
     state: Tensor,
-    cfg: PlannerConfig,
+    cfg: "PlannerConfig",
     steps: int,
     remaining: int,
     bank_rel: Tensor | None = None,
@@ -122,18 +169,19 @@ def plan_control(
 
     # The proposal rounds do not depend on each other: draw them in order, score them in one pass
     # (the same candidates and the same pick as round by round, in a fraction of the time).
-    rounds = [propose(cfg, state, steps, bank_rel, generator) for _ in range(cfg.rounds)]
+    ctl = cfg.control
+    rounds = [propose(cfg, state, steps, bank_rel, generator) for _ in range(ctl.rounds)]
     if warm is not None:
         rounds[0][0] = warm
     cands = torch.cat([finish(r, cfg, remaining, goal_agent) for r in rounds])
     costs, preds = score(cands)
     i = int(costs.argmin())
     best, best_cost, best_pred = cands[i], costs[i], preds[i]
-    k = max(1, min(cfg.refine_elites, cfg.num_candidates))
+    k = max(1, min(ctl.refine_elites, cfg.num_candidates))
     top = costs.topk(k, largest=False).indices
     elites, elite_costs = cands[top], costs[top]
-    for _ in range(cfg.refine_rounds):  # perturb the best k so far (k = 1: the best alone)
-        noise = smooth_noise(cfg.num_candidates, steps, state.shape[-1], cfg.refine_std, generator)
+    for _ in range(ctl.refine_rounds):  # perturb the best k so far (k = 1: the best alone)
+        noise = smooth_noise(cfg.num_candidates, steps, state.shape[-1], ctl.refine_std, generator)
         parents = elites.repeat_interleave(-(-cfg.num_candidates // k), dim=0)[: cfg.num_candidates]
         cands = parents + noise
         cands[0] = best

@@ -1,15 +1,23 @@
-"""One decision's inputs (`PlanRequest`) and the planners that answer it (`PLANNERS`).
+"""The planner interface: its config (`PlannerConfig`), one decision's inputs (`PlanRequest`) and
+the planners that answer it (`PLANNERS`).
 
 The policy builds one request per batch row and makes one call, `make_planner(cfg).plan(request)`;
 each planner reads the fields it needs: `select` the one-hop `predict`, `control` the `outcome`
-of whole windows and the `cost`.
+of whole windows and the `cost`. `PlannerConfig` holds what every planner reads (candidates,
+notation, receding horizon, bounds, goal, seed, bank) and one group per planner, `select` and
+`control`, each defined beside its planner.
 """
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import Tensor
+
+from lerobot_orbit.core.views import check_view_names
+from lerobot_orbit.envs import env_adapter
+from lerobot_orbit.planning.control import ControlConfig, plan_control
+from lerobot_orbit.planning.planner import SelectConfig, plan
 
 # predict(z (N, D), windows (N, T, A), view) -> (N, D): one hop of the model.
 PredictFn = Callable[[Tensor, Tensor, str], Tensor]
@@ -17,6 +25,50 @@ PredictFn = Callable[[Tensor, Tensor, str], Tensor]
 OutcomeFn = Callable[[Tensor, Tensor], Tensor]
 # cost(predictions (N, D)) -> (N,); lower is better.
 CostFn = Callable[[Tensor], Tensor]
+
+
+@dataclass
+class PlannerConfig:
+    """Knobs of the planner used by `select_action`, lerobot-eval and lerobot-orbit-plan-eval."""
+
+    # select: the paper's one-shot goal-conditioned selection; control: rounds on the data manifold.
+    mode: str = "select"
+    # Candidates per decision (32 is the paper's protocol).
+    num_candidates: int = 32
+    # View the candidates are written in when the model scores them: abs or rel.
+    notation: str = "abs"
+    # Receding horizon: execute the first k env steps of the chosen window, then replan.
+    n_action_steps: int = 8
+    # The environment adapter (lerobot_orbit.envs) that supplies the action bounds and the
+    # fixed goal; the fields below left unset take its values.
+    env: str = "pusht"
+    # Action bounds (pusht: [0, 512] on both axes).
+    action_low: float | None = None
+    action_high: float | None = None
+    # The fixed goal (pusht: the block's pose x, y, theta = 256, 256, pi/4).
+    goal_pose: list[float] | None = None
+    # Latent dimensions the goal is scored on (None = all, or the encoder's BLOCK_DIMS for a
+    # fixed goal: a goal pose says nothing about where the agent should be).
+    goal_dims: list[int] | None = None
+    seed: int = 0
+    # Training windows kept in the checkpoint for the data-manifold samplers.
+    bank_size: int = 1024
+    # Each planner's own settings.
+    select: SelectConfig = field(default_factory=SelectConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+
+    def __post_init__(self) -> None:
+        env = env_adapter(self.env)
+        self.action_low = env.action_low if self.action_low is None else self.action_low
+        self.action_high = env.action_high if self.action_high is None else self.action_high
+        self.goal_pose = list(env.default_goal) if self.goal_pose is None else self.goal_pose
+        check_view_names([self.notation], flag="--policy.planner.notation")
+        if self.mode not in PLANNERS:
+            raise ValueError(f"Unknown planner mode {self.mode!r}; expected one of {list(PLANNERS)}.")
+        if self.num_candidates < 2:
+            raise ValueError(f"need num_candidates >= 2, got {self.num_candidates}.")
+        self.select.validate(self.num_candidates)
+        self.control.validate()
 
 
 @dataclass
@@ -46,8 +98,6 @@ class SelectPlanner:
         self.cfg = cfg
 
     def plan(self, r: PlanRequest) -> dict[str, Tensor]:
-        from lerobot_orbit.planning.planner import plan
-
         return plan(
             r.predict, r.z, r.goal, r.state, self.cfg, r.offsets, r.action_dim, r.bank_rel, r.generator
         )
@@ -60,8 +110,6 @@ class ControlPlanner:
         self.cfg = cfg
 
     def plan(self, r: PlanRequest) -> dict[str, Tensor]:
-        from lerobot_orbit.planning.control import plan_control
-
         return plan_control(
             r.outcome,
             r.z,
@@ -80,6 +128,6 @@ class ControlPlanner:
 PLANNERS = {"select": SelectPlanner, "control": ControlPlanner}
 
 
-def make_planner(cfg):
-    """The planner `cfg.mode` names, configured by `cfg` (a `PlannerConfig`)."""
+def make_planner(cfg: PlannerConfig):
+    """The planner `cfg.mode` names, configured by `cfg`."""
     return PLANNERS[cfg.mode](cfg)

@@ -13,8 +13,31 @@ Plain tensors (the PushT keypoint geometry is the caller's): `state_graph` build
 env steps, `shortest_chain` is Dijkstra from weighted sources to a target set.
 """
 
+from dataclasses import dataclass
+
 import torch
 from torch import Tensor
+
+
+@dataclass
+class SubgoalConfig:
+    """Fixed goal, keypoint encoders: subgoals chained through recorded states
+    (`--policy.planner.control.subgoals.X`)."""
+
+    # Recorded states kept in the checkpoint for the search; 0 turns subgoals off.
+    states: int = 0
+    # Env steps between consecutive recorded states of an episode.
+    stride: int = 10
+    # Two states whose blocks lie within this mean keypoint distance (pixels) are linked by a walk.
+    link_px: float = 15.0
+    # Targets: states whose block is within this of the goal; nearer than it, plan at the goal itself.
+    reach_px: float = 40.0
+    # The agent's walking speed (pixels per env step) that prices a walk.
+    agent_speed: float = 20.0
+    # Alignment near the goal (block within reach_px): read the cost this many env steps ahead
+    # instead of the whole horizon, where the model is most accurate; 0 keeps the horizon.
+    # Applies with or without a subgoal bank.
+    align_steps: int = 0
 
 
 class UnreachableGoalError(ValueError):

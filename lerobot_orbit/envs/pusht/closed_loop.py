@@ -46,7 +46,7 @@ class PlannerAgent:
 
     def reset(self, goal_frames: dict[str, torch.Tensor] | None, goal_steps: int = 0) -> None:
         self.policy.config.planner.notation = self.notation
-        self.policy.config.planner.goal_steps = goal_steps
+        self.policy.config.planner.control.goal_steps = goal_steps
         self.policy.reset()
         self.policy.set_goal(goal_frames)
 

@@ -12,7 +12,7 @@ from lerobot_orbit.core.errors import OrbitInputError
 from lerobot_orbit.core.views import HORIZON_S, WINDOW_POINTS, window_indices
 from lerobot_orbit.latents.encoders import EncoderConfig
 from lerobot_orbit.models.predictor import LATENT_SPACES, LR, PredictorConfig
-from lerobot_orbit.planning.planner import PlannerConfig
+from lerobot_orbit.planning.request import PlannerConfig
 
 
 @PreTrainedConfig.register_subclass("orbit_wm")
@@ -40,7 +40,7 @@ class OrbitWMConfig(PreTrainedConfig):
     # Predictor MLP (`--policy.predictor.hidden_dim=512 --policy.predictor.depth=3`).
     predictor: PredictorConfig = field(default_factory=PredictorConfig)
     # Predictors trained side by side from their own initialisation (a deep ensemble); the
-    # control planner penalises their disagreement (planner.ensemble_std). 1 = one predictor.
+    # control planner penalises their disagreement (planner.control.ensemble_std). 1 = one predictor.
     ensemble: int = 1
     # sphere: centred, l2-normalised latents (the paper's, InfoNCE); standardised: per-dim
     # standardised latents with a residual prediction (control; pair with --orbit.task=mse).
@@ -196,6 +196,26 @@ LEGACY_FIELDS: dict[str, tuple[str, str]] = {
 }
 
 
+# Planner fields that moved from the flat planner into its per-planner groups.
+LEGACY_PLANNER_GROUPS: dict[str, tuple[str, ...]] = {
+    "select": ("sampler", "cem_iterations", "cem_elites", "cem_std_min", "cem_std_max", "smooth_knots"),
+    "control": (
+        "rounds",
+        "refine_rounds",
+        "refine_std",
+        "refine_elites",
+        "wander_reach",
+        "agent_weight",
+        "approach_weight",
+        "subgoals",
+        "latent_weight",
+        "ensemble_std",
+        "goal_steps",
+        "retrieve",
+    ),
+}
+
+
 def migrate_legacy(raw: dict) -> dict:
     """An orbit_wm config dict with any flat legacy field moved into its group (a copy)."""
     if not isinstance(raw, dict):
@@ -206,4 +226,11 @@ def migrate_legacy(raw: dict) -> dict:
     for old, (group, new) in LEGACY_FIELDS.items():
         if old in out:
             out[group] = {**(out.get(group) or {}), new: out.pop(old)}
+    if isinstance(out.get("planner"), dict):
+        planner = dict(out["planner"])
+        for group, names in LEGACY_PLANNER_GROUPS.items():
+            moved = {n: planner.pop(n) for n in names if n in planner}
+            if moved:
+                planner[group] = {**(planner.get(group) or {}), **moved}
+        out["planner"] = planner
     return out

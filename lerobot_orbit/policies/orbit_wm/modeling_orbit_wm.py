@@ -108,12 +108,12 @@ class OrbitWMPolicy(PreTrainedPolicy):
         bank_shape = (config.planner.bank_size, config.hops * config.window_points, self.action_dim)
         self.register_buffer("window_bank", torch.zeros(bank_shape))
         self.register_buffer("window_bank_count", torch.zeros((), dtype=torch.long))
-        # What each bank window did, for retrieval (planner.retrieve): the block's dims relative
+        # What each bank window did, for retrieval (planner.control.retrieve): the block's dims relative
         # to the agent at the window's start and at its end, in pixels (keypoint encoders).
         context_dim = 2 * len(getattr(self.encoder, "BLOCK_DIMS", ()))
         self.register_buffer("window_bank_context", torch.zeros(config.planner.bank_size, context_dim))
         # Recorded states every `subgoals.stride` steps (raw latents, episode ids) for the subgoal search.
-        subgoals = config.planner.subgoals
+        subgoals = config.planner.control.subgoals
         self.register_buffer("subgoal_bank", torch.zeros(subgoals.states, self.encoder.latent_dim))
         self.register_buffer("subgoal_episode", torch.full((subgoals.states,), -1, dtype=torch.long))
         self._register_load_state_dict_pre_hook(self._bank_context_default)
@@ -138,7 +138,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
             if saved is None:  # saved before the subgoal search existed
                 state_dict[prefix + name] = getattr(self, name).clone()
             elif saved.shape != getattr(self, name).shape:
-                # The bank is the checkpoint's, whatever --policy.planner.subgoals.states says at
+                # The bank is the checkpoint's, whatever --policy.planner.control.subgoals.states says at
                 # evaluation (0 there turns the search off without refusing the weights).
                 setattr(self, name, torch.empty_like(saved))
 
@@ -255,7 +255,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def fill_subgoal_bank(self, cols: dict) -> None:
         """Every `stride`-th state of whole episodes, drawn at random, in recording order."""
-        stride, size = self.config.planner.subgoals.stride, self.subgoal_bank.shape[0]
+        stride, size = self.config.planner.control.subgoals.stride, self.subgoal_bank.shape[0]
         episode = cols["episode_index"].reshape(-1)
         first = np.r_[0, np.flatnonzero(np.diff(episode)) + 1]
         keep = np.zeros(len(episode), dtype=bool)
@@ -524,7 +524,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
         `with_agent`: whether the goal says where the agent ends (default: a goal given to
         `set_goal` does, PushT's fixed goal pose does not; a subgoal, a recorded state, does).
         """
-        cfg, enc, unembed = self.config.planner, self.encoder, self.predictor.unembed
+        cfg, enc, unembed = self.config.planner.control, self.encoder, self.predictor.unembed
         with_agent = bool(self.goal_latent.numel()) if with_agent is None else with_agent
         weight = cfg.agent_weight if with_agent else 0.0
         if self.pixel_cost:
@@ -574,15 +574,16 @@ class OrbitWMPolicy(PreTrainedPolicy):
     def control_request(self, request: PlanRequest, b: int, cfg) -> None:
         """The control planner's part of a request: deadline, warm start, outcome and cost."""
         dev, state, notation = self.predictor.latent_mean.device, request.state, cfg.notation
+        ctl = cfg.control
         steps = (int(request.offsets[-1]) + 1) * self.config.hops
         # A goal with a deadline (goal25: 25 steps from the reset) shrinks the horizon as it nears;
         # without one (goal_steps 0) the horizon rolls with the plan.
-        remaining = int(min(max(cfg.goal_steps - self._t, 1), steps)) if cfg.goal_steps else steps
-        align = cfg.subgoals.align_steps
+        remaining = int(min(max(ctl.goal_steps - self._t, 1), steps)) if ctl.goal_steps else steps
+        align = ctl.subgoals.align_steps
         if (
             align
             and not self.goal_latent.numel()
-            and self.block_to_goal_px(request.z, request.goal) < cfg.subgoals.reach_px
+            and self.block_to_goal_px(request.z, request.goal) < ctl.subgoals.reach_px
         ):
             remaining = min(remaining, align)  # alignment: read the cost close in
         # The cost is read at the deadline: roll out only the hops that reach it (a state predicted
@@ -593,8 +594,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
         if subgoal is not None:
             request.goal = subgoal
         bank = request.bank_rel
-        if cfg.retrieve and bank is not None and bool(self.window_bank_context.abs().sum()):
-            request.bank_rel = self.retrieved_bank(bank, request.z, request.goal, cfg.retrieve)
+        if ctl.retrieve and bank is not None and bool(self.window_bank_context.abs().sum()):
+            request.bank_rel = self.retrieved_bank(bank, request.z, request.goal, ctl.retrieve)
 
         def outcome(zz: Tensor, cands: Tensor) -> Tensor:
             anchor, zz, cands = state.to(dev).expand(cands.shape[0], -1), zz.to(dev), cands.to(dev)
@@ -603,7 +604,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
 
         cost = self.cost_fn(request.goal, with_agent=True if subgoal is not None else None)
         request.outcome = outcome
-        request.cost = cost if members == 1 else ensemble_cost(cost, cfg.ensemble_std)
+        request.cost = cost if members == 1 else ensemble_cost(cost, ctl.ensemble_std)
         request.steps, request.remaining = steps, remaining
         request.warm = None if self._plan is None else shift_plan(self._plan[b], cfg.n_action_steps)
         request.goal_agent = self.goal_agent(request.goal)
@@ -638,7 +639,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
             state_graph,
         )
 
-        sg, enc = self.config.planner.subgoals, self.encoder
+        sg, enc = self.config.planner.control.subgoals, self.encoder
         n = int((self.subgoal_episode >= 0).sum())
         if not n or not sg.states or not self.pixel_cost:  # states=0 at plan time turns them off
             return None

@@ -19,6 +19,7 @@ from lerobot_orbit.latents.pretrain import (
     PixelJEPA,
     PretrainSettings,
     cross_correlation,
+    patch_mask,
     probe,
     probe_aloha,
     quadratic_features,
@@ -120,6 +121,32 @@ def test_contrast_objective_pays_for_telling_frames_apart():
     assert next(model.backbone.parameters()).grad.abs().sum() > 0 and 0 <= info["accuracy"] <= 1
     with pytest.raises(ValueError, match="--train.temperature"):
         PretrainSettings(objective="contrast", temperature=0).validate()
+
+
+def test_patch_mask_hides_the_asked_share_of_cells():
+    keep = patch_mask(5, 96, 16, 0.5, None)
+    assert keep.shape == (5, 1, 96, 96) and set(keep.unique().tolist()) == {0.0, 1.0}
+    cells = keep[:, 0, ::16, ::16]  # one value per 16 px cell
+    assert_close(keep, cells.repeat_interleave(16, 1).repeat_interleave(16, 2)[:, None])
+    assert (cells == 0).flatten(1).sum(1).tolist() == [18] * 5  # half of the 36 cells, each image
+    assert not torch.equal(cells[0], cells[1])  # drawn per image
+    edge = patch_mask(2, 20, 16, 0.99, None)  # a partial last cell; never all hidden
+    assert edge.shape == (2, 1, 20, 20) and bool((edge.flatten(1).sum(1) > 0).all())
+
+
+def test_masked_objective_predicts_the_whole_frame_from_a_masked_one():
+    """The predictor reads the masked frame's embedding and is scored against the whole frame's
+    (gradient stopped); the backbone learns through the masked branch and the anti-collapse term."""
+    settings = PretrainSettings(objective="masked", hidden_sizes=(8, 16), embed_dim=8, mask_patch=8)
+    model = PixelJEPA(settings, 2, 32)
+    assert model.predictor[0].in_features == 8  # no actions, no state
+    frames = torch.randint(0, 255, (6, 3, 32, 32), dtype=torch.uint8)
+    loss, info = model.loss(frames, frames.flip(0), torch.randn(6, 2, 2))
+    assert set(info) == {"loss", "predict", "reg"} and info["predict"] > 0
+    loss.backward()
+    assert next(model.backbone.parameters()).grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="--train.mask_ratio"):
+        PretrainSettings(objective="masked", mask_ratio=1.0).validate()
 
 
 def pretrain(tiny_dataset, out, *extra):

@@ -9,6 +9,10 @@ agent) costs the encoder nothing to keep; what the actions move only on contact 
 to be seen. Against collapse, a batch-normalised projector and SIGReg (a characteristic-function
 test that the embeddings, projected on random directions, are standard normal) or VICReg's
 variance and covariance terms.
+Two other objectives share the network: `contrast`, temporal InfoNCE between a frame and the
+frame `horizon` steps on, and `masked`, masked latent prediction (the whole frame's embedding
+predicted from the frame with random patches hidden, as I-JEPA does with patch tokens, here on
+the pooled embedding of a CNN).
 No simulator state enters the loss: the frames, the actions and `observation.state` only.
 
 `probe` is the diagnostic: a ridge map from the frozen latent to PushT's block keypoints and
@@ -30,7 +34,7 @@ from torch import Tensor, nn
 
 from lerobot_orbit.latents.encoders import IMAGENET_MEAN, IMAGENET_STD, spatial_softmax
 
-OBJECTIVES: tuple[str, ...] = ("jepa", "contrast", "none")
+OBJECTIVES: tuple[str, ...] = ("jepa", "contrast", "masked", "none")
 REGULARISERS: tuple[str, ...] = ("sigreg", "vicreg")
 
 
@@ -39,11 +43,17 @@ class PretrainSettings:
     """How the encoder is trained (`--train.*` of lerobot-orbit-pretrain)."""
 
     # jepa: the action-conditioned prediction objective; contrast: temporal InfoNCE (a frame and
-    # the frame `horizon` steps on are positives, the batch's other frames negatives); none: keep
-    # the random initialisation (the baseline every probe is read against).
+    # the frame `horizon` steps on are positives, the batch's other frames negatives); masked:
+    # masked latent prediction (the embedding of the whole frame predicted from the frame with
+    # random patches hidden, against the same anti-collapse term); none: keep the random
+    # initialisation (the baseline every probe is read against).
     objective: str = "jepa"
     # contrast: the InfoNCE temperature.
     temperature: float = 0.1
+    # masked: the fraction of square patches hidden, and their side in pixels of the encoder's
+    # input (96 px frames, 16 px patches: a 6 x 6 grid).
+    mask_ratio: float = 0.5
+    mask_patch: int = 16
     # Anti-collapse term: sigreg (LeWM's) or vicreg (variance + covariance).
     regulariser: str = "sigreg"
     # Weight of the anti-collapse term against the prediction loss.
@@ -77,6 +87,11 @@ class PretrainSettings:
             raise ValueError(f"--train.temperature must be > 0, got {self.temperature}.")
         if self.proprio_weight < 0:
             raise ValueError(f"--train.proprio_weight must be >= 0, got {self.proprio_weight}.")
+        if not 0 < self.mask_ratio < 1 or self.mask_patch < 1:
+            raise ValueError(
+                f"need 0 < --train.mask_ratio < 1 and --train.mask_patch >= 1, got {self.mask_ratio} "
+                f"and {self.mask_patch}."
+            )
         if self.horizon < 1 or self.steps < 0 or self.batch_size < 2:
             raise ValueError(f"need horizon >= 1, steps >= 0, batch_size >= 2; got {self}.")
 
@@ -127,6 +142,8 @@ class PixelJEPA(nn.Module):
         )
         self.state_dim = state_dim if settings.proprio_weight > 0 else 0
         width = settings.embed_dim + settings.horizon * action_dim + self.state_dim
+        if settings.objective == "masked":  # the predictor reads the masked frame's embedding only
+            width = settings.embed_dim
         self.predictor = nn.Sequential(
             nn.Linear(width, 256),
             nn.GELU(),
@@ -137,9 +154,11 @@ class PixelJEPA(nn.Module):
 
     def latent(self, frames: Tensor) -> Tensor:
         """The frozen encoder's latent (B, 2C) of frames (B, 3, H, W)."""
-        return spatial_softmax(
-            self.backbone(pixel_values=to_pixels(frames, self.image_size)).last_hidden_state
-        )
+        return self.latent_of_pixels(to_pixels(frames, self.image_size))
+
+    def latent_of_pixels(self, x: Tensor) -> Tensor:
+        """The latent (B, 2C) of already normalised pixels (B, 3, S, S)."""
+        return spatial_softmax(self.backbone(pixel_values=x).last_hidden_state)
 
     def loss(
         self, frames: Tensor, future: Tensor, actions: Tensor, states: Tensor | None = None
@@ -147,6 +166,8 @@ class PixelJEPA(nn.Module):
         """Prediction + anti-collapse (+ proprioception complement) loss on frames (B, 3, H, W),
         their futures k steps on, the relative action windows (B, k, A) between them and, for the
         complement, the robot states (2B, S) of frames then futures."""
+        if self.settings.objective == "masked":
+            return self.masked_loss(frames)
         e = self.projector(self.latent(torch.cat([frames, future])))
         if self.settings.objective == "contrast":
             return self.contrast_loss(e)
@@ -183,6 +204,39 @@ class PixelJEPA(nn.Module):
             "contrast": float(loss.detach()),
             "accuracy": float(accuracy),
         }
+
+    def masked_loss(self, frames: Tensor) -> tuple[Tensor, dict[str, float]]:
+        """Masked latent prediction: the embedding of each whole frame (B, 3, H, W), its gradient
+        stopped, predicted from the embedding of the same frame with `mask_ratio` of its square
+        patches set to the mean colour; the anti-collapse term on both embeddings.
+
+        What a hidden patch held has to be inferred from the rest of the scene, so the encoder is
+        paid for a summary of the whole layout that survives occlusion, not for any one patch.
+        """
+        x = to_pixels(frames, self.image_size)
+        keep = patch_mask(len(x), x.shape[-1], self.settings.mask_patch, self.settings.mask_ratio, x.device)
+        e = self.projector(self.latent_of_pixels(torch.cat([x * keep, x])))
+        e_masked, e_full = e.chunk(2)
+        predict = F.mse_loss(self.predictor(e_masked), e_full.detach())
+        reg = sigreg(e) if self.settings.regulariser == "sigreg" else vicreg(e)
+        loss = predict + self.settings.reg_weight * reg
+        return loss, {
+            "loss": float(loss.detach()),
+            "predict": float(predict.detach()),
+            "reg": float(reg.detach()),
+        }
+
+
+def patch_mask(n: int, size: int, patch: int, ratio: float, device=None) -> Tensor:
+    """(n, 1, size, size) of 0 on a random `ratio` of the square `patch` cells of each image (at
+    least one cell hidden, at least one kept), 1 elsewhere."""
+    cells = -(-size // patch)
+    hidden = min(max(round(ratio * cells * cells), 1), cells * cells - 1)
+    order = torch.rand(n, cells * cells, device=device).argsort(dim=1)
+    keep = torch.ones(n, cells * cells, device=device)
+    keep.scatter_(1, order[:, :hidden], 0.0)
+    grid = keep.view(n, 1, cells, cells)
+    return grid.repeat_interleave(patch, dim=2).repeat_interleave(patch, dim=3)[..., :size, :size]
 
 
 def sigreg(e: Tensor, directions: int = 64, knots: int = 17) -> Tensor:

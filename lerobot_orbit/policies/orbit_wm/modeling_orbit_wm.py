@@ -28,7 +28,7 @@ from lerobot_orbit.envs import env_adapter
 from lerobot_orbit.latents.cache import load_cache
 from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
 from lerobot_orbit.models.predictor import OrbitPredictor
-from lerobot_orbit.planning import PlanRequest, costs, make_planner
+from lerobot_orbit.planning import PlanRequest, banks, costs, make_planner
 from lerobot_orbit.planning.control import shift_plan
 from lerobot_orbit.planning.planner import window_to_steps
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
@@ -222,73 +222,39 @@ class OrbitWMPolicy(PreTrainedPolicy):
             action_to_state=orbit.action_to_state,
         )
 
-    @torch.no_grad()
     def fill_bank(self, cols: dict, last: np.ndarray) -> None:
-        """Planning-length training windows (rel to their start) for the data-manifold sampler.
-
-        A multi-hop plan spans hops x Delta, longer than any training sample, so the bank is cut
-        from the dataset's own action sequences rather than remembered from training batches.
-        """
-        from lerobot_orbit.datasets.reading import sample_anchors
-
-        span = self.window_bank.shape[1]
-        anchors = sample_anchors(last, span - 1, self.window_bank.shape[0], seed=1)
-        actions = torch.from_numpy(cols[ACTION]).float()
-        windows = actions[torch.from_numpy(anchors)[:, None] + torch.arange(span)[None]]
-        state = torch.from_numpy(cols[OBS_STATE][anchors]).float()
-        orbit = self.config.orbit
-        if orbit.stored == "rel":
-            windows = from_view(windows, state, "rel", orbit.exclude_dims, orbit.action_to_state)
-        rel = to_view(windows, state, "rel", orbit.exclude_dims, orbit.action_to_state)
+        """The window bank (and its context, keypoint encoders) cut from the dataset's columns."""
+        has_context = self.window_bank_context.shape[1] > 0
+        rel, context = banks.cut_window_bank(
+            cols,
+            last,
+            self.window_bank.shape[0],
+            self.window_bank.shape[1],
+            self.config.orbit,
+            self.encoder if has_context else None,
+        )
         self.window_bank[: len(rel)] = rel
         self.window_bank_count.fill_(len(rel))
-        if self.window_bank_context.shape[1] and all(k in cols for k in self.encoder.input_keys):
-            ends = anchors + span - 1
+        if context is not None:
+            self.window_bank_context[: len(rel)] = context
 
-            def frames(rows):
-                return {k: torch.from_numpy(cols[k][rows]).float() for k in self.encoder.input_keys}
-
-            start, end = self.encoder(frames(anchors)), self.encoder(frames(ends))
-            context = [self.block_from_agent(start, start), self.block_from_agent(end, start)]
-            self.window_bank_context[: len(rel)] = torch.cat(context, dim=1)
-
-    @torch.no_grad()
     def fill_subgoal_bank(self, cols: dict) -> None:
-        """Every `stride`-th state of whole episodes, drawn at random, in recording order."""
-        stride, size = self.config.planner.control.subgoals.stride, self.subgoal_bank.shape[0]
-        episode = cols["episode_index"].reshape(-1)
-        first = np.r_[0, np.flatnonzero(np.diff(episode)) + 1]
-        keep = np.zeros(len(episode), dtype=bool)
-        for e in np.random.default_rng(2).permutation(np.unique(episode)):
-            start = first[np.searchsorted(np.unique(episode), e)]
-            rows = np.arange(start, start + int((episode == e).sum()), stride)
-            if keep.sum() + len(rows) > size:
-                break
-            keep[rows] = True
-        rows = np.flatnonzero(keep)
-        frames = {k: torch.from_numpy(cols[k][rows]).float() for k in self.encoder.input_keys}
-        self.subgoal_bank[: len(rows)] = self.encoder(frames)
-        self.subgoal_episode[: len(rows)] = torch.from_numpy(episode[rows].astype(np.int64))
-
-    def block_from_agent(self, raw: Tensor, raw_agent: Tensor) -> Tensor:
-        """Block dims of raw latents (N, D) relative to the agent of `raw_agent` (N, D), in pixels."""
-        enc = self.encoder
-        px, agent_px = enc.to_pixels(raw), enc.to_pixels(raw_agent)[:, list(enc.AGENT_DIMS)]
-        block = px[:, list(enc.BLOCK_DIMS)].reshape(len(px), -1, 2) - agent_px[:, None]
-        return block.reshape(len(px), -1)
+        """The subgoal search's recorded states, cut from the dataset's columns."""
+        stride = self.config.planner.control.subgoals.stride
+        states, episodes = banks.cut_subgoal_bank(cols, self.subgoal_bank.shape[0], stride, self.encoder)
+        self.subgoal_bank[: len(states)] = states
+        self.subgoal_episode[: len(states)] = episodes
 
     def retrieved_bank(self, bank: Tensor, z: Tensor, goal: Tensor, k: int) -> Tensor:
         """The `k` bank windows whose recorded effect is nearest to taking the block from where
         it is now (relative to the agent, from the embedded latent z) to the goal."""
-        d = self.encoder.latent_dim
+        d, enc = self.encoder.latent_dim, self.encoder
         raw_now = self.predictor.unembed(z[None, :d].cpu())
         raw_goal = self.predictor.unembed(goal[None].cpu())
         want = torch.cat(
-            [self.block_from_agent(raw_now, raw_now), self.block_from_agent(raw_goal, raw_now)], 1
+            [banks.block_from_agent(enc, raw_now, raw_now), banks.block_from_agent(enc, raw_goal, raw_now)], 1
         )
-        context = self.window_bank_context[: len(bank)].cpu()
-        dist = (context - want).reshape(len(bank), -1, 2).norm(dim=-1).mean(-1)
-        return bank[dist.topk(min(k, len(bank)), largest=False).indices]
+        return banks.nearest_effect(bank, self.window_bank_context[: len(bank)].cpu(), want, k)
 
     def view_stats_from_feature_stats(self, stats: dict):
         orbit = self.config.orbit

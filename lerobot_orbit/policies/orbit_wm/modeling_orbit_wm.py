@@ -18,12 +18,12 @@ from pathlib import Path
 import numpy as np
 import torch
 from lerobot.policies.pretrained import PreTrainedPolicy
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 from torch import Tensor, nn
 
 from lerobot_orbit.core.loss import orbit_objective
 from lerobot_orbit.core.processor import first_frame_state
-from lerobot_orbit.core.views import VIEWS, anchor_state, from_view, to_view, view_key
+from lerobot_orbit.core.views import to_view, view_key
 from lerobot_orbit.envs import env_adapter
 from lerobot_orbit.latents.cache import load_cache
 from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
@@ -31,15 +31,11 @@ from lerobot_orbit.models.predictor import OrbitPredictor
 from lerobot_orbit.planning import PlanRequest, banks, costs, make_planner
 from lerobot_orbit.planning.control import shift_plan
 from lerobot_orbit.planning.planner import window_to_steps
+from lerobot_orbit.policies.orbit_wm import statistics
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
+from lerobot_orbit.policies.orbit_wm.statistics import model_views
 
 log = logging.getLogger(__name__)
-
-
-def model_views(config: OrbitWMConfig) -> list[str]:
-    """The notations the predictor has statistics (and a token) for: abs and rel, the trained
-    views (`--orbit.views`, K >= 2 allowed) and the planner's notation, in that order."""
-    return list(dict.fromkeys([*VIEWS, *config.orbit.views, config.planner.notation]))
 
 
 def ensemble_cost(cost, std_weight: float):
@@ -176,51 +172,20 @@ class OrbitWMPolicy(PreTrainedPolicy):
 
     # Statistics -------------------------------------------------------------------------------
     def statistics_from_dataset(self, stats: dict, dataset_meta=None) -> tuple:
-        """Latent mean, per-view window mean/std and latent std, from the dataset.
-
-        With the dataset at hand (training), the view statistics come from its windows through
-        `view_statistics`, the function the offline protocol uses; without it, from LeRobot's
-        per-feature statistics (the rel mean is exact by linearity, its scale the action std).
-        """
-        latent_mean, latent_std = self.latent_stats(stats)
-        if dataset_meta is not None and getattr(dataset_meta, "root", None) is not None:
-            means, stds = self.view_stats_from_windows(dataset_meta)
-            return latent_mean, means, stds, latent_std
-        return (latent_mean, *self.view_stats_from_feature_stats(stats), latent_std)
-
-    def view_stats_from_windows(self, dataset_meta, max_windows: int = 50_000):
-        from lerobot_orbit.datasets.reading import (
-            episode_last_index,
-            open_dataset,
-            read_columns,
-            sample_anchors,
-        )
-        from lerobot_orbit.models.predictor import view_statistics
-
-        orbit = self.config.orbit
-        ds = open_dataset(dataset_meta.repo_id, dataset_meta.root)
-        keys = [ACTION, OBS_STATE, "episode_index"]
-        if self.pixel_cost and OBS_ENV_STATE in self.encoder.input_keys:
-            keys.append(OBS_ENV_STATE)  # the bank's context (what each window did)
-        cols = read_columns(ds, keys)
-        last = episode_last_index(cols["episode_index"].reshape(-1))
-        anchors = sample_anchors(last, self.config.horizon_steps, max_windows, seed=0)
-        actions = torch.from_numpy(cols[ACTION]).float()
-        windows = actions[torch.from_numpy(anchors)[:, None] + self.window_offsets.cpu()[None]]
-        state = torch.from_numpy(cols[OBS_STATE][anchors]).float()
-        if orbit.stored != "abs":
-            windows = from_view(windows, state, orbit.stored, orbit.exclude_dims, orbit.action_to_state)
+        """Latent mean, per-view window mean/std and latent std (`statistics.py`); with the
+        dataset's windows at hand, the planner's banks are cut from the same columns."""
+        latent_mean, latent_std = statistics.latent_stats(stats, self.encoder, self.config, self.cache)
+        if dataset_meta is None or getattr(dataset_meta, "root", None) is None:
+            views = statistics.view_stats_from_feature_stats(stats, self.config, self.action_dim)
+            return (latent_mean, *views, latent_std)
+        with_context = self.pixel_cost and OBS_ENV_STATE in self.encoder.input_keys
+        cols, last = statistics.training_columns(dataset_meta, with_context)
+        means, stds = statistics.view_stats_from_windows(cols, last, self.config, self.window_offsets.cpu())
         if self.config.hops > 1:
             self.fill_bank(cols, last)
         if self.subgoal_bank.shape[0] and self.pixel_cost:
             self.fill_subgoal_bank(cols)
-        return view_statistics(
-            windows,
-            state,
-            model_views(self.config),
-            exclude_dims=orbit.exclude_dims,
-            action_to_state=orbit.action_to_state,
-        )
+        return latent_mean, means, stds, latent_std
 
     def fill_bank(self, cols: dict, last: np.ndarray) -> None:
         """The window bank (and its context, keypoint encoders) cut from the dataset's columns."""
@@ -255,35 +220,6 @@ class OrbitWMPolicy(PreTrainedPolicy):
             [banks.block_from_agent(enc, raw_now, raw_now), banks.block_from_agent(enc, raw_goal, raw_now)], 1
         )
         return banks.nearest_effect(bank, self.window_bank_context[: len(bank)].cpu(), want, k)
-
-    def view_stats_from_feature_stats(self, stats: dict):
-        orbit = self.config.orbit
-        if set(model_views(self.config)) - {"abs", "rel"} or orbit.stored not in ("abs", "rel"):
-            raise ValueError(
-                f"views {model_views(self.config)} need statistics from the dataset's windows; pass a "
-                "dataset with a local root (LeRobot's per-feature statistics cover abs and rel only)."
-            )
-        a_mean = torch.as_tensor(stats[ACTION]["mean"]).float()
-        a_std = torch.as_tensor(stats[ACTION]["std"]).float()
-        s_mean = anchor_state(
-            torch.as_tensor(stats[OBS_STATE]["mean"]).float()[None], self.action_dim, orbit.action_to_state
-        )[0]
-        mask = torch.tensor([d not in orbit.exclude_dims for d in range(self.action_dim)]).float()
-        abs_mean = a_mean if orbit.stored == "abs" else a_mean + mask * s_mean
-        means = {"abs": abs_mean, "rel": abs_mean - mask * s_mean}
-        stds = {"abs": a_std, "rel": a_std}
-        return means, stds
-
-    def latent_stats(self, stats: dict) -> tuple[Tensor, Tensor]:
-        """Mean and std (D,) of the raw latents over the training data."""
-        if self.cache is not None:
-            return self.cache.mean, self.cache.std
-        if not self.config.encoder.reads_frames:  # affine encoder: mean and std map through exactly
-            frames = {k: torch.as_tensor(stats[k]["mean"]).float()[None] for k in self.encoder.input_keys}
-            std = torch.cat([torch.as_tensor(stats[k]["std"]).float() for k in self.encoder.input_keys])
-            return self.encoder(frames)[0], std / self.encoder.SCALE
-        log.warning("No latent cache: latents are not centred (pass --policy.latent_cache for centring).")
-        return torch.zeros(self.encoder.latent_dim), torch.ones(self.encoder.latent_dim)
 
     # Verbs ------------------------------------------------------------------------------------
     @torch.no_grad()

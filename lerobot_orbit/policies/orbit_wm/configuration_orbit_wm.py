@@ -4,7 +4,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lerobot.configs import NormalizationMode, PreTrainedConfig
-from lerobot.optim import AdamWConfig
+from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
 from lerobot.utils.constants import OBS_STATE
 
 from lerobot_orbit.core.config import OrbitConfig
@@ -64,6 +64,10 @@ class OrbitWMConfig(PreTrainedConfig):
 
     # Optimizer.
     optimizer_lr: float = LR
+    # Cosine decay of the learning rate from optimizer_lr to optimizer_lr_final over this many
+    # steps (set it to --steps); None keeps the rate constant.
+    optimizer_decay_steps: int | None = None
+    optimizer_lr_final: float = LR / 10
     optimizer_weight_decay: float = 0.0
     grad_clip_norm: float = 10.0
 
@@ -94,6 +98,11 @@ class OrbitWMConfig(PreTrainedConfig):
             )
         self.encoder.validate("--policy.encoder")
         self.predictor.validate("--policy.predictor")
+        if self.optimizer_decay_steps is not None and self.optimizer_decay_steps < 1:
+            raise ValueError(
+                f"--policy.optimizer_decay_steps={self.optimizer_decay_steps}: give the number of "
+                "steps to decay over (usually --steps), or leave it unset for a constant rate."
+            )
         if self.latent_space not in LATENT_SPACES:
             raise ValueError(
                 f"Unknown --policy.latent_space={self.latent_space!r}; expected one of {list(LATENT_SPACES)}."
@@ -151,8 +160,15 @@ class OrbitWMConfig(PreTrainedConfig):
             lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay, grad_clip_norm=self.grad_clip_norm
         )
 
-    def get_scheduler_preset(self) -> None:
-        return None
+    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig | None:
+        if self.optimizer_decay_steps is None:
+            return None
+        return CosineDecayWithWarmupSchedulerConfig(
+            num_warmup_steps=0,
+            num_decay_steps=self.optimizer_decay_steps,
+            peak_lr=self.optimizer_lr,
+            decay_lr=self.optimizer_lr_final,
+        )
 
     def validate_features(self) -> None:
         if self.action_feature is None:

@@ -19,6 +19,7 @@ from lerobot_orbit.latents.pretrain import (
     PixelJEPA,
     PretrainSettings,
     cross_correlation,
+    draw_anchors,
     patch_mask,
     probe,
     probe_aloha,
@@ -95,6 +96,24 @@ def test_settings_are_validated():
         PretrainSettings(objective="mae").validate()
     with pytest.raises(ValueError, match="--train.regulariser"):
         PretrainSettings(regulariser="none").validate()
+    with pytest.raises(ValueError, match="--train.per_episode"):
+        PretrainSettings(batch_size=64, per_episode=5).validate()
+
+
+def test_anchors_drawn_per_episode_share_their_episode():
+    episode = np.repeat(np.arange(10), 30)  # 10 episodes of 30 frames
+    rows = np.arange(len(episode))[np.arange(len(episode)) % 30 < 26]  # 26 anchors an episode
+    rng = np.random.default_rng(0)
+    picked = draw_anchors(rows, episode, 16, 4, rng)
+    assert len(np.unique(picked)) == 16 and np.isin(picked, rows).all()
+    owners, counts = np.unique(episode[picked], return_counts=True)
+    assert len(owners) == 4 and (counts == 4).all()
+    # Fewer episodes than groups: the groups there are, then independent draws for the rest.
+    picked = draw_anchors(rows[:52], episode, 16, 4, rng)
+    assert len(np.unique(picked)) == 16 and set(episode[picked]) == {0, 1}
+    # One per episode is the independent draw.
+    independent = draw_anchors(rows, episode, 16, 1, np.random.default_rng(3))
+    assert (independent == np.random.default_rng(3).choice(rows, 16, replace=False)).all()
 
 
 def test_loss_backpropagates_into_the_backbone():

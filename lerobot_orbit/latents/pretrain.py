@@ -60,6 +60,11 @@ class PretrainSettings:
     reg_weight: float = 1.0
     # Frames between the observed and the predicted frame.
     horizon: int = 4
+    # Anchors drawn from each episode of a batch (batch_size / per_episode episodes). 1 draws
+    # every anchor independently; more makes other moments of the same episode the negatives of
+    # `contrast`, where the background and the scene layout are shared and only what moved (the
+    # block pushed, the agent) tells the frames apart.
+    per_episode: int = 1
     steps: int = 1500
     batch_size: int = 64
     lr: float = 1e-3
@@ -94,6 +99,11 @@ class PretrainSettings:
             )
         if self.horizon < 1 or self.steps < 0 or self.batch_size < 2:
             raise ValueError(f"need horizon >= 1, steps >= 0, batch_size >= 2; got {self}.")
+        if self.per_episode < 1 or self.batch_size % self.per_episode:
+            raise ValueError(
+                f"--train.per_episode={self.per_episode} must be >= 1 and divide "
+                f"--train.batch_size={self.batch_size}."
+            )
 
 
 def resnet_config(hidden_sizes: tuple[int, ...], embedding_size: int | None = None):
@@ -300,6 +310,25 @@ def anchors(episode: np.ndarray, horizon: int, episodes: set[int]) -> np.ndarray
     return rows[keep]
 
 
+def draw_anchors(
+    rows: np.ndarray, episode: np.ndarray, batch_size: int, per_episode: int, rng: np.random.Generator
+) -> np.ndarray:
+    """`batch_size` distinct anchors of `rows`: independent draws, or `per_episode` from each of
+    batch_size / per_episode episodes (an episode with fewer anchors gives what it has, and the
+    rest come from the other rows)."""
+    if per_episode == 1:
+        return rng.choice(rows, batch_size, replace=False)
+    owners = episode[rows]
+    episodes = np.unique(owners)
+    chosen = rng.choice(episodes, min(len(episodes), batch_size // per_episode), replace=False)
+    picked = [rng.permutation(rows[owners == e])[:per_episode] for e in chosen]
+    picked = np.concatenate(picked)
+    short = batch_size - len(picked)
+    if short:
+        picked = np.concatenate([picked, rng.choice(np.setdiff1d(rows, picked), short, replace=False)])
+    return picked
+
+
 def train_encoder(
     model: PixelJEPA,
     data: FrameData,
@@ -320,7 +349,7 @@ def train_encoder(
     model.train()
     torch.set_grad_enabled(True)  # a caller may have turned gradients off (an evaluation CLI does)
     for step in range(s.steps):
-        picked = rng.choice(rows, s.batch_size, replace=False)
+        picked = draw_anchors(rows, data.episode, s.batch_size, s.per_episode, rng)
         frames, future, actions = data.windows(picked, s.horizon)
         states = data.state[np.concatenate([picked, picked + s.horizon])]
         loss, info = model.loss(frames, future, actions, states)

@@ -61,6 +61,9 @@ def main() -> None:
     parser.add_argument("--split", choices=("val", "eval"), default="eval", help="pairs from which set")
     parser.add_argument("--planner", nargs="*", default=[], help="extra --planner.FIELD=VALUE flags")
     parser.add_argument(
+        "--pretrain", nargs="*", default=[], help="extra --train.FIELD=VALUE flags (another encoder)"
+    )
+    parser.add_argument(
         "--policy", nargs="*", default=[], help="extra --policy.FIELD=VALUE training flags (both models)"
     )
     args = parser.parse_args()
@@ -75,9 +78,12 @@ def main() -> None:
         stage(f"collect_{name}", root / "meta" / "info.json", cmd, logs, times)
     train = data / "pusht_pix"
     dataset = ["--dataset.repo_id=local/pusht_pix", f"--dataset.root={train}"]
-    encoder_dir = out / "encoder"
+    # Another encoder (--pretrain flags) gets its own folder, cache and world models.
+    enc_tag = "_".join(p.removeprefix("--train.").replace("=", "") for p in args.pretrain)
+    encoder_dir = out / "_".join(filter(None, ["encoder", enc_tag]))
+    cache_json = out / ("cache.json" if not enc_tag else f"cache_{enc_tag}.json")
     stage(
-        "pretrain",
+        "_".join(filter(None, ["pretrain", enc_tag])),
         encoder_dir / "orbit_encoder.json",
         [
             str(BIN / "lerobot-orbit-pretrain"),
@@ -87,27 +93,30 @@ def main() -> None:
             f"--frames_cache_dir={out / 'cache'}",
             f"--train.objective={args.objective}",
             f"--train.steps={args.pretrain_steps}",
+            *[f"--train.{p.removeprefix('--train.')}" for p in args.pretrain],
             "--overwrite=true",
         ],
         logs,
         times,
     )
     encoder = ["--encoder.name=resnet", f"--encoder.name_or_path={encoder_dir}", "--encoder.proprio=true"]
+    encode = "_".join(filter(None, ["encode", enc_tag]))
     stage(
-        "encode",
-        out / "cache.json",
+        encode,
+        cache_json,
         [str(BIN / "lerobot-orbit-encode"), *dataset, *encoder, f"--cache_dir={out / 'cache'}"],
         logs,
         times,
     )
-    if not (out / "cache.json").exists():
-        log = (logs / "encode.log").read_text()
+    if not cache_json.exists():
+        log = (logs / f"{encode}.log").read_text()
         cache = json.loads(log[log.rindex("\n{") + 1 : log.rindex("}") + 1])["cache"]  # the CLI's summary
-        (out / "cache.json").write_text(json.dumps({"cache": cache}))
-    cache = json.loads((out / "cache.json").read_text())["cache"]
+        cache_json.write_text(json.dumps({"cache": cache}))
+    cache = json.loads(cache_json.read_text())["cache"]
     ckpts = {}
+    policy_flags = [p.split("=")[0].split(".")[-1] for p in args.policy]
     for name, mode in (("teacher", "teacher"), ("lambda_16", "repaired")):
-        tag = "_".join([name, str(args.steps), *[p.split("=")[0].split(".")[-1] for p in args.policy]])
+        tag = "_".join(filter(None, [name, str(args.steps), *policy_flags, enc_tag]))
         run = out / "control" / tag
         ckpts[name] = run / "checkpoints" / "last" / "pretrained_model"
         stage(
@@ -129,8 +138,8 @@ def main() -> None:
             times,
         )
     held_out = "pusht_pix_eval" if args.split == "eval" else "pusht_pix_val"
-    flags = [p.split("=")[0].split(".")[-1] for p in args.policy] + [p.split(".")[-1] for p in args.planner]
-    tag = "_".join([args.split, str(args.steps), *flags])
+    flags = policy_flags + [p.split(".")[-1] for p in args.planner]
+    tag = "_".join(filter(None, [args.split, str(args.steps), *flags, enc_tag]))
     plan_dir = out / f"plan_eval_{tag}"
     stage(
         f"plan_eval_{tag}",
@@ -153,7 +162,10 @@ def main() -> None:
     probe = json.loads((encoder_dir / "orbit_encoder.json").read_text())
     results = {
         "stage_seconds": stage_times,
-        "encoder": {k: probe[k] for k in ("settings", "probe_random_init", "probe", "train_s")},
+        "encoders": {
+            **previous.get("encoders", {}),
+            encoder_dir.name: {k: probe[k] for k in ("settings", "probe_random_init", "probe", "train_s")},
+        },
         "plan_eval": {
             **previous.get("plan_eval", {}),
             tag: json.loads((plan_dir / "results.json").read_text())["goal25"],

@@ -235,3 +235,19 @@ def test_policy_reads_latents_from_the_cache(tiny_dataset, tmp_path, policy_and_
             ),
             ds_meta=open_dataset("local/other", other).meta,
         )
+
+
+def test_learning_rate_decays_when_asked():
+    assert OrbitWMConfig(device="cpu").get_scheduler_preset() is None  # constant by default
+    cfg = OrbitWMConfig(device="cpu", optimizer_lr=1e-3, optimizer_decay_steps=100, optimizer_lr_final=1e-4)
+    opt = torch.optim.AdamW([torch.nn.Parameter(torch.zeros(1))], lr=cfg.optimizer_lr)
+    scheduler = cfg.get_scheduler_preset().build(opt, num_training_steps=100)
+    rates = []
+    for _ in range(100):
+        rates.append(opt.param_groups[0]["lr"])
+        opt.step()
+        scheduler.step()
+    assert rates[0] == pytest.approx(1e-3) and opt.param_groups[0]["lr"] == pytest.approx(1e-4)
+    assert all(a >= b for a, b in zip(rates, rates[1:], strict=False))
+    with pytest.raises(ValueError, match="optimizer_decay_steps"):
+        OrbitWMConfig(device="cpu", optimizer_decay_steps=0)

@@ -48,6 +48,17 @@ def stage(name: str, done: Path, cmd: list[str], log_dir: Path, times: dict) -> 
     print(f"[{name}] {times[name]} s", flush=True)
 
 
+def check_flags(run: Path, flags: list[str]) -> None:
+    """A run folder is named by its --policy flags' names, not their values: refuse to reuse one
+    trained with other values (it would be skipped as done)."""
+    record = run / "benchmark_policy_flags.json"
+    if record.exists() and json.loads(record.read_text()) != flags:
+        sys.exit(
+            f"{run} was trained with --policy {' '.join(json.loads(record.read_text()))}, not "
+            f"{' '.join(flags)}: give this setting its own --out (or remove that folder)."
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--out", type=Path, default=Path("outputs/bench_pixels"))
@@ -119,6 +130,7 @@ def main() -> None:
         tag = "_".join(filter(None, [name, str(args.steps), *policy_flags, enc_tag]))
         run = out / "control" / tag
         ckpts[name] = run / "checkpoints" / "last" / "pretrained_model"
+        check_flags(run, args.policy)
         stage(
             f"train_{tag}",
             ckpts[name] / "model.safetensors",
@@ -137,6 +149,8 @@ def main() -> None:
             logs,
             times,
         )
+        if not (run / "benchmark_policy_flags.json").exists():  # recorded once the run exists
+            atomic_write_json(run / "benchmark_policy_flags.json", args.policy)
     held_out = "pusht_pix_eval" if args.split == "eval" else "pusht_pix_val"
     flags = policy_flags + [p.split(".")[-1] for p in args.planner]
     tag = "_".join(filter(None, [args.split, str(args.steps), *flags, enc_tag]))

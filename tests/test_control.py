@@ -275,3 +275,61 @@ def test_fixed_goal_cost_is_zero_at_the_goal_pose_and_grows_with_pose_error():
     approach = keypoint_cost(encoder, lambda z: z, goal, agent_weight=0.0, approach_weight=0.1)
     assert float(approach(near)) < float(approach(far))
     env.close()
+
+
+def test_coverage_from_keypoints_matches_the_simulators_success_test():
+    """The planner's coverage of the goal's area, read off keypoints, against gym-pusht's own
+    (shapely) coverage at the goal pose and at poses off it."""
+    import math
+
+    import numpy as np
+
+    from lerobot_orbit.envs.pusht.sim import keypoints, make_env, reset_request
+    from lerobot_orbit.latents.encoders import KeypointEncoder
+    from lerobot_orbit.planning.costs import coverage
+
+    env, rng, parts = make_env("state"), np.random.default_rng(0), KeypointEncoder.BLOCK_PARTS
+
+    def settle(x, y, theta):
+        env.reset(seed=0, options={"reset_to_state": reset_request(np.array([30.0, 30.0, x, y, theta]))})
+        _, _, _, _, info = env.step(np.array([30.0, 30.0], dtype=np.float32))  # info carries coverage
+        return torch.from_numpy(keypoints(env)).reshape(1, 8, 2).double(), float(info["coverage"])
+
+    goal, at_goal = settle(256.0, 256.0, math.pi / 4)
+    assert at_goal == pytest.approx(1.0)
+    assert float(coverage(goal, goal[0], parts)) == pytest.approx(1.0, abs=1e-5)
+    ours, theirs = [], []
+    for _ in range(12):
+        kp, cov = settle(*(256.0 + rng.normal(0, 10, 2)), math.pi / 4 + rng.normal(0, 0.2))
+        ours.append(float(coverage(kp, goal[0], parts)))
+        theirs.append(cov)
+    assert np.abs(np.array(ours) - np.array(theirs)).max() < 0.02
+    assert min(theirs) < 0.8  # the poses were off enough for the test to tell
+    far, _ = settle(100.0, 400.0, 0.0)
+    assert float(coverage(far, goal[0], parts)) == 0.0
+    env.close()
+
+
+def test_alignment_coverage_term_is_zero_at_the_goal_and_grows_with_pose_error():
+    import math
+
+    from lerobot_orbit.latents.encoders import KeypointEncoder
+    from lerobot_orbit.planning.costs import keypoint_cost
+
+    encoder = KeypointEncoder()
+    corners = [[-60, 0], [60, 0], [60, 30], [-60, 30], [-15, 30], [15, 30], [15, 120], [-15, 120]]
+    local = torch.tensor(corners, dtype=torch.float32)  # the T's keypoints in its body frame
+
+    def latent(dx: float, dtheta: float) -> torch.Tensor:
+        c, s = math.cos(math.pi / 4 + dtheta), math.sin(math.pi / 4 + dtheta)
+        kp = local @ torch.tensor([[c, s], [-s, c]]) + torch.tensor([256.0 + dx, 256.0])
+        return (torch.cat([kp.flatten(), torch.tensor([60.0, 60.0])]) - encoder.CENTER) / encoder.SCALE
+
+    goal = latent(0.0, 0.0)
+    plain = keypoint_cost(encoder, lambda z: z, goal, agent_weight=0.0)
+    covered = keypoint_cost(encoder, lambda z: z, goal, agent_weight=0.0, coverage_weight=1.0)
+    assert float(covered(goal[None])) == pytest.approx(0.0, abs=1e-4)
+    extra = [float(covered(latent(d, 0.0)[None]) - plain(latent(d, 0.0)[None])) for d in (1.0, 4.0, 16.0)]
+    assert 0 < extra[0] < extra[1] < extra[2] <= 100.0
+    turned = [float(covered(latent(0.0, a)[None]) - plain(latent(0.0, a)[None])) for a in (0.02, 0.1, 0.4)]
+    assert 0 < turned[0] < turned[1] < turned[2]

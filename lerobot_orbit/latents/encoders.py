@@ -104,6 +104,9 @@ class KeypointEncoder(FrozenEncoder):
 
     # Which latent dims are the block's 8 keypoints and the agent's xy (for a planner's cost).
     BLOCK_DIMS, AGENT_DIMS = tuple(range(16)), (16, 17)
+    # The block's rectangles (the T's two bars) by keypoint index, corners in order around each
+    # (gym-pusht's keypoints are its shapes' vertices), for the success test's coverage.
+    BLOCK_PARTS = ((0, 1, 2, 3), (4, 5, 6, 7))
 
     def to_pixels(self, z: Tensor) -> Tensor:
         """Latents (..., 18) back to pixel coordinates (the inverse of the standardisation)."""

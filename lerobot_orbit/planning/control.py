@@ -156,8 +156,10 @@ def plan_control(
     generator: torch.Generator | None = None,
     warm: Tensor | None = None,
     goal_agent: Tensor | None = None,
+    refine_std: float | None = None,
 ) -> dict[str, Tensor]:
-    """One decision. z: (D',) model input at t; state: (A,) agent at t.
+    """One decision. z: (D',) model input at t; state: (A,) agent at t; `refine_std` overrides
+    `control.refine_std` for this decision (a finer search close to the goal).
 
     Returns {"window_abs": (T, A), "cost": () predicted cost of it, "prediction": (D,)}.
     """
@@ -180,8 +182,9 @@ def plan_control(
     k = max(1, min(ctl.refine_elites, cfg.num_candidates))
     top = costs.topk(k, largest=False).indices
     elites, elite_costs = cands[top], costs[top]
+    std = refine_std or ctl.refine_std
     for _ in range(ctl.refine_rounds):  # perturb the best k so far (k = 1: the best alone)
-        noise = smooth_noise(cfg.num_candidates, steps, state.shape[-1], ctl.refine_std, generator)
+        noise = smooth_noise(cfg.num_candidates, steps, state.shape[-1], std, generator)
         parents = elites.repeat_interleave(-(-cfg.num_candidates // k), dim=0)[: cfg.num_candidates]
         cands = parents + noise
         cands[0] = best

@@ -4,7 +4,7 @@ A cost maps predictions (N, D) to (N,), lower is better. Which one applies is th
 say, through what it exposes:
 - `keypoint_cost` (encoders with `to_pixels`, `BLOCK_DIMS`, `AGENT_DIMS`: PushT's keypoints):
   the success test's terms in pixels, the block's mean keypoint distance plus a weighted agent
-  distance;
+  distance, and for a fixed goal optionally the block's `coverage` of the goal's area;
 - `latent_cost` (camera encoders with proprioception: `visual_dim`, `agent_of`): the mean squared
   standardised distance over the camera's dims plus a weighted agent distance in pixels, the
   agent read off observation.state;
@@ -14,6 +14,7 @@ say, through what it exposes:
 
 from collections.abc import Callable
 
+import torch
 from torch import Tensor
 
 CostFn = Callable[[Tensor], Tensor]
@@ -21,7 +22,12 @@ Unembed = Callable[[Tensor], Tensor]
 
 
 def keypoint_cost(
-    encoder, unembed: Unembed, goal: Tensor, agent_weight: float, approach_weight: float = 0.0
+    encoder,
+    unembed: Unembed,
+    goal: Tensor,
+    agent_weight: float,
+    approach_weight: float = 0.0,
+    coverage_weight: float = 0.0,
 ) -> CostFn:
     """Mean block keypoint distance + `agent_weight` x agent distance, both in pixels.
 
@@ -29,17 +35,24 @@ def keypoint_cost(
     fixed goal's tie-breaker: far from the block no candidate moves it within the horizon, every
     candidate costs the same and the pick is arbitrary; with it, the plans that bring the agent to
     the block win, and once one pushes, the block's term decides.
+
+    `coverage_weight` x 100 x (1 - the share of the goal's area the predicted block covers) is the
+    success test's own term (gym-pusht: coverage > 0.95); at weight 1 a point of coverage weighs
+    as a pixel of keypoint distance. It needs the encoder's `BLOCK_PARTS`.
     """
     block, agent = list(encoder.BLOCK_DIMS), list(encoder.AGENT_DIMS)
     goal_px = encoder.to_pixels(unembed(goal))
+    goal_kp = goal_px[block].reshape(-1, 2)
 
     def cost(p: Tensor) -> Tensor:
         px = encoder.to_pixels(unembed(p[..., : encoder.latent_dim]))
         kp = px[:, block].reshape(len(px), -1, 2)
-        c = (kp - goal_px[block].reshape(-1, 2)).norm(dim=-1).mean(-1)
+        c = (kp - goal_kp).norm(dim=-1).mean(-1)
         c = c + agent_weight * (px[:, agent] - goal_px[agent]).norm(dim=-1)
         if approach_weight:
             c = c + approach_weight * (px[:, agent] - kp.mean(1)).norm(dim=-1)
+        if coverage_weight:
+            c = c + coverage_weight * 100.0 * (1.0 - coverage(kp, goal_kp, encoder.BLOCK_PARTS))
         return c
 
     return cost
@@ -60,3 +73,52 @@ def latent_cost(encoder, unembed: Unembed, goal: Tensor, latent_weight: float, a
 
 def squared_distance(goal: Tensor) -> CostFn:
     return lambda p: (p[..., : goal.shape[-1]] - goal).pow(2).sum(-1)
+
+
+def part_samples(corners: Tensor, spacing: float) -> Tensor:
+    """Points (M, 2) on a grid of about `spacing` pixels inside a convex quad's corners (4, 2),
+    given in order around it (one point at the centre of each grid cell)."""
+    u, v = corners[1] - corners[0], corners[3] - corners[0]
+    nu, nv = max(1, round(float(u.norm()) / spacing)), max(1, round(float(v.norm()) / spacing))
+    su = (torch.arange(nu, dtype=corners.dtype) + 0.5) / nu
+    sv = (torch.arange(nv, dtype=corners.dtype) + 0.5) / nv
+    return (corners[0] + su[:, None, None] * u + sv[None, :, None] * v).reshape(-1, 2)
+
+
+def inside_parallelograms(points: Tensor, quads: Tensor, soft: float = 0.0) -> Tensor:
+    """How far inside each parallelogram (N, 4, 2) each point (M, 2) lies: (N, M) in [0, 1].
+
+    A parallelogram is spanned at corner 0 by its neighbours 1 and 3 (corners in order around it;
+    corner 2 is not read). With `soft` = 0 the answer is 0 or 1; with `soft` > 0 it ramps from 0
+    to 1 across a band `soft` pixels wide centred on the edge (the share of a `soft`-pixel cell on
+    the inside), so a sub-cell move changes it.
+    """
+    origin = quads[:, 0]
+    basis = torch.stack([quads[:, 1] - origin, quads[:, 3] - origin], dim=1)  # (N, 2, 2)
+    length = basis.norm(dim=-1, keepdim=True)  # (N, 2, 1)
+    dual = basis / length.pow(2)  # rows u / |u|^2, v / |v|^2 (rectangles)
+    coords = dual @ points.T - (dual @ origin[..., None])  # (N, 2, M) along u and along v, in [0, 1]
+    depth = (torch.minimum(coords, 1 - coords) * length).amin(1)  # (N, M) pixels to the nearest edge
+    if soft <= 0:
+        return (depth >= 0).to(points.dtype)
+    return (depth / soft + 0.5).clamp(0.0, 1.0)
+
+
+def coverage(block: Tensor, goal: Tensor, parts, spacing: float = 3.0) -> Tensor:
+    """The share of the goal's area the block covers (gym-pusht's success test), from keypoints.
+
+    Args:
+        block: (N, K, 2) predicted block keypoints; goal: (K, 2) the goal's, both in pixels.
+        parts: the block's non-overlapping rectangles as lists of 4 keypoint indices in order
+            around each (PushT's T: its two bars). A predicted part is read as the parallelogram
+            its first corner spans with its two neighbours.
+    Returns:
+        (N,) in [0, 1]: the goal's area sampled at the centres of a `spacing`-pixel grid, each
+        sample counting the share of its cell inside the block (so the answer moves smoothly with
+        the block, not in steps of a cell).
+    """
+    points = torch.cat([part_samples(goal[list(p)], spacing) for p in parts])
+    covered = torch.zeros(block.shape[0], len(points), dtype=block.dtype)
+    for p in parts:
+        covered = torch.maximum(covered, inside_parallelograms(points, block[:, list(p)], soft=spacing))
+    return covered.mean(-1)

@@ -89,6 +89,7 @@ class PlanRequest:
     remaining: int = 0  # env steps to the goal's deadline
     warm: Tensor | None = None  # the previous plan, shifted (T, A)
     goal_agent: Tensor | None = None  # where the agent must end, when the goal says
+    refine_std: float | None = None  # the refinement's perturbation, when not control.refine_std
 
 
 class SelectPlanner:
@@ -122,6 +123,7 @@ class ControlPlanner:
             r.generator,
             r.warm,
             r.goal_agent,
+            r.refine_std,
         )
 
 

@@ -38,6 +38,12 @@ class SubgoalConfig:
     # instead of the whole horizon, where the model is most accurate; 0 keeps the horizon.
     # Applies with or without a subgoal bank.
     align_steps: int = 0
+    # Alignment, keypoint cost: weight of the success test's own term, 100 x (1 - the predicted
+    # block's coverage of the goal's area); at 1 a point of coverage weighs as a pixel (0: off).
+    align_coverage: float = 0.0
+    # Alignment: the refinement rounds' perturbation (action units) instead of control.refine_std
+    # (0 keeps it): a finer search close in.
+    align_refine_std: float = 0.0
 
 
 class UnreachableGoalError(ValueError):

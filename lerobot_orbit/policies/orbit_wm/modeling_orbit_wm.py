@@ -418,20 +418,23 @@ class OrbitWMPolicy(PreTrainedPolicy):
             cfg = replace(cfg, goal_dims=list(block))
         return cfg
 
-    def cost_fn(self, goal: Tensor, with_agent: bool | None = None):
+    def cost_fn(self, goal: Tensor, with_agent: bool | None = None, near: bool = False):
         """The control planner's cost for one goal (D,), in the encoder's terms
         (`lerobot_orbit.planning.costs`): keypoints in pixels, a camera latent with the agent
         from observation.state, or squared distance in the model's latent space.
 
         `with_agent`: whether the goal says where the agent ends (default: a goal given to
         `set_goal` does, PushT's fixed goal pose does not; a subgoal, a recorded state, does).
+        `near`: the block is within `subgoals.reach_px` of a fixed goal (alignment: the coverage
+        term `subgoals.align_coverage` applies).
         """
         cfg, enc, unembed = self.config.planner.control, self.encoder, self.predictor.unembed
         with_agent = bool(self.goal_latent.numel()) if with_agent is None else with_agent
         weight = cfg.agent_weight if with_agent else 0.0
         if self.pixel_cost:
             approach = 0.0 if with_agent else cfg.approach_weight
-            return costs.keypoint_cost(enc, unembed, goal, weight, approach)
+            cover = cfg.subgoals.align_coverage if near and not with_agent else 0.0
+            return costs.keypoint_cost(enc, unembed, goal, weight, approach, cover)
         if self.reads_agent:
             return costs.latent_cost(enc, unembed, goal, cfg.latent_weight, weight)
         return costs.squared_distance(goal)
@@ -482,12 +485,14 @@ class OrbitWMPolicy(PreTrainedPolicy):
         # without one (goal_steps 0) the horizon rolls with the plan.
         remaining = int(min(max(ctl.goal_steps - self._t, 1), steps)) if ctl.goal_steps else steps
         align = ctl.subgoals.align_steps
-        if (
-            align
-            and not self.goal_latent.numel()
+        near = (
+            not self.goal_latent.numel()
             and self.block_to_goal_px(request.z, request.goal) < ctl.subgoals.reach_px
-        ):
+        )
+        if align and near:
             remaining = min(remaining, align)  # alignment: read the cost close in
+        if near and ctl.subgoals.align_refine_std:
+            request.refine_std = ctl.subgoals.align_refine_std
         # The cost is read at the deadline: roll out only the hops that reach it (a state predicted
         # past the deadline has the agent settled where the real one is still moving).
         hops = min(self.config.hops, -(-remaining // self.config.window_points))
@@ -504,7 +509,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
             preds = [self.outcome(zz, cands, anchor, notation, hops, k) for k in range(members)]
             return (preds[0] if members == 1 else torch.stack(preds, dim=1)).cpu()
 
-        cost = self.cost_fn(request.goal, with_agent=True if subgoal is not None else None)
+        cost = self.cost_fn(request.goal, with_agent=True if subgoal is not None else None, near=near)
         request.outcome = outcome
         request.cost = cost if members == 1 else ensemble_cost(cost, ctl.ensemble_std)
         request.steps, request.remaining = steps, remaining

@@ -333,3 +333,37 @@ def test_alignment_coverage_term_is_zero_at_the_goal_and_grows_with_pose_error()
     assert 0 < extra[0] < extra[1] < extra[2] <= 100.0
     turned = [float(covered(latent(0.0, a)[None]) - plain(latent(0.0, a)[None])) for a in (0.02, 0.1, 0.4)]
     assert 0 < turned[0] < turned[1] < turned[2]
+
+
+def test_batch_rows_are_searched_in_lockstep_with_the_decisions_each_row_makes_alone(tiny_dataset):
+    """A vector env's rows planned side by side (one model pass per round for all rows) choose
+    what each row chooses planned alone with its own random stream (seed + row)."""
+    from dataclasses import replace
+
+    from lerobot_orbit.planning.subgoals import SubgoalConfig
+
+    control = ControlConfig(rounds=2, refine_rounds=2, subgoals=SubgoalConfig(align_steps=5))
+    policy = control_policy(tiny_dataset, planner=PlannerConfig(mode="control", control=control))
+    raw_goal = policy.predictor.unembed(policy.goal_for({"observation.state": torch.zeros(1, 2)})[0])
+    shifts = torch.tensor([100.0, 5.0, -60.0])  # row 1 is near the goal: its cost is read closer in
+    raw = raw_goal.expand(3, -1).clone()
+    raw[:, :16] += shifts[:, None] / policy.encoder.SCALE
+    pixels = policy.encoder.to_pixels(raw)
+    frames = {
+        "observation.environment_state": pixels[:, :16],
+        "observation.state": torch.tensor([[100.0, 100.0], [300.0, 200.0], [400.0, 420.0]]),
+    }
+
+    def decide(lockstep: bool, rows: slice = slice(None), seed: int = 0) -> torch.Tensor:
+        planner = policy.config.planner
+        policy.config.planner = replace(planner, seed=seed, control=replace(planner.control, lockstep=lockstep))
+        policy.reset()
+        chunk = policy.predict_action_chunk({k: v[rows] for k, v in frames.items()})
+        policy.config.planner = planner
+        return chunk
+
+    together, apart = decide(True), decide(False)
+    torch.testing.assert_close(together, apart, atol=1e-3, rtol=0)
+    torch.testing.assert_close(together[0:1], decide(True, slice(0, 1)), atol=1e-3, rtol=0)
+    torch.testing.assert_close(together[2:3], decide(True, slice(2, 3), seed=2), atol=1e-3, rtol=0)
+    assert not torch.allclose(together[0], together[2])  # rows at other states choose other windows

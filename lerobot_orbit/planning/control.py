@@ -17,7 +17,7 @@ window's steps after the deadline hold its last target, so the state at the mode
 the state at the deadline.
 """
 
-from collections.abc import Callable
+from collections.abc import Callable, Generator
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -66,6 +66,9 @@ class ControlConfig:
     ensemble_std: float = 1.0
     # Env steps from the episode start at which the goal must be reached (0: the model's horizon).
     goal_steps: int = 0
+    # Several batch rows (a vector env): search them side by side, one pass of the model per round
+    # for all rows (false: one row after another; the decisions are the same up to float rounding).
+    lockstep: bool = True
     # Draw the bank half of each round from the `retrieve` bank windows whose recorded effect
     # (block relative to the agent, at the window's start and end) is nearest to the current state
     # and the goal; 0 draws from the whole bank. Needs a bank with context.
@@ -165,10 +168,32 @@ def plan_control(
     """
     generator = generator or torch.Generator().manual_seed(cfg.seed)
 
-    def score(cands: Tensor) -> tuple[Tensor, Tensor]:
-        pred = outcome(z.expand(cands.shape[0], -1), cands)
-        return cost(pred), pred
+    def score(_rows: list[int], cands: list[Tensor]) -> list[tuple[Tensor, Tensor]]:
+        pred = outcome(z.expand(cands[0].shape[0], -1), cands[0])
+        return [(cost(pred), pred)]
 
+    search = control_search(cfg, state, steps, remaining, bank_rel, generator, warm, goal_agent, refine_std)
+    return in_lockstep([search], score)[0]
+
+
+# A search yields the candidates (N, T, A) it wants scored and is sent back their
+# (costs (N,), predictions (N, D)); it returns the decision.
+Search = Generator[Tensor, tuple[Tensor, Tensor], dict[str, Tensor]]
+
+
+def control_search(
+    cfg: "PlannerConfig",
+    state: Tensor,
+    steps: int,
+    remaining: int,
+    bank_rel: Tensor | None,
+    generator: torch.Generator,
+    warm: Tensor | None = None,
+    goal_agent: Tensor | None = None,
+    refine_std: float | None = None,
+) -> Search:
+    """`plan_control`'s search, with the scoring left to whoever drives it (`in_lockstep`), so that
+    the rows of a batch are scored in one pass of the model per round."""
     # The proposal rounds do not depend on each other: draw them in order, score them in one pass
     # (the same candidates and the same pick as round by round, in a fraction of the time).
     ctl = cfg.control
@@ -176,7 +201,7 @@ def plan_control(
     if warm is not None:
         rounds[0][0] = warm
     cands = torch.cat([finish(r, cfg, remaining, goal_agent) for r in rounds])
-    costs, preds = score(cands)
+    costs, preds = yield cands
     i = int(costs.argmin())
     best, best_cost, best_pred = cands[i], costs[i], preds[i]
     k = max(1, min(ctl.refine_elites, cfg.num_candidates))
@@ -189,7 +214,7 @@ def plan_control(
         cands = parents + noise
         cands[0] = best
         cands = finish(cands, cfg, remaining, goal_agent)
-        costs, preds = score(cands)
+        costs, preds = yield cands
         i = int(costs.argmin())
         if costs[i] < best_cost:
             best, best_cost, best_pred = cands[i], costs[i], preds[i]
@@ -200,6 +225,28 @@ def plan_control(
         else:
             elites = best[None]
     return {"window_abs": best, "cost": best_cost, "prediction": best_pred}
+
+
+# score(rows, candidates of each) -> (costs, predictions) of each.
+RowsScoreFn = Callable[[list[int], list[Tensor]], list[tuple[Tensor, Tensor]]]
+
+
+def in_lockstep(searches: list[Search], score: RowsScoreFn) -> list[dict[str, Tensor]]:
+    """Run searches side by side: at each round, `score` gets the indices of the unfinished
+    searches and their candidates, and answers (costs, predictions) for each; returns each
+    search's decision. Each search draws from its own generator, so its decision is the one it
+    makes alone, whatever runs beside it."""
+    pending = {i: next(s) for i, s in enumerate(searches)}
+    decisions: dict[int, dict[str, Tensor]] = {}
+    while pending:
+        rows = list(pending)
+        for i, answer in zip(rows, score(rows, [pending[i] for i in rows]), strict=True):
+            try:
+                pending[i] = searches[i].send(answer)
+            except StopIteration as done:
+                decisions[i] = done.value
+                del pending[i]
+    return [decisions[i] for i in range(len(searches))]
 
 
 def shift_plan(window_abs: Tensor, executed: int) -> Tensor:

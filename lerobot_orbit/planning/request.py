@@ -16,7 +16,7 @@ from torch import Tensor
 
 from lerobot_orbit.core.views import check_view_names
 from lerobot_orbit.envs import env_adapter
-from lerobot_orbit.planning.control import ControlConfig, plan_control
+from lerobot_orbit.planning.control import ControlConfig, control_search, in_lockstep, plan_control
 from lerobot_orbit.planning.planner import SelectConfig, plan
 
 # predict(z (N, D), windows (N, T, A), view) -> (N, D): one hop of the model.
@@ -25,6 +25,9 @@ PredictFn = Callable[[Tensor, Tensor, str], Tensor]
 OutcomeFn = Callable[[Tensor, Tensor], Tensor]
 # cost(predictions (N, D)) -> (N,); lower is better.
 CostFn = Callable[[Tensor], Tensor]
+# outcome_rows(z (N, D'), absolute windows (N, T, A), states (N, A), hops) -> (N, D): the outcome
+# of candidates from several batch rows in one pass, each with its own row's z and state.
+RowsOutcomeFn = Callable[[Tensor, Tensor, Tensor, int], Tensor]
 
 
 @dataclass
@@ -90,6 +93,7 @@ class PlanRequest:
     warm: Tensor | None = None  # the previous plan, shifted (T, A)
     goal_agent: Tensor | None = None  # where the agent must end, when the goal says
     refine_std: float | None = None  # the refinement's perturbation, when not control.refine_std
+    hops: int = 0  # hops of the model `outcome` rolls out (to the deadline)
 
 
 class SelectPlanner:
@@ -125,6 +129,39 @@ class ControlPlanner:
             r.goal_agent,
             r.refine_std,
         )
+
+    def plan_rows(self, requests: list[PlanRequest], outcome_rows: RowsOutcomeFn) -> list[dict[str, Tensor]]:
+        """Every batch row's decision, the rows searched side by side (`control.in_lockstep`): each
+        round's candidates of all rows go through the model in one pass per hop count, and each
+        row's candidates are scored by its own cost. Each row draws from its own generator, so its
+        decision is the one `plan` makes for it alone, up to the model's float rounding."""
+        searches = [
+            control_search(
+                self.cfg,
+                r.state,
+                r.steps,
+                r.remaining,
+                r.bank_rel,
+                r.generator,
+                r.warm,
+                r.goal_agent,
+                r.refine_std,
+            )
+            for r in requests
+        ]
+
+        def score(rows: list[int], cands: list[Tensor]) -> list[tuple[Tensor, Tensor]]:
+            preds: dict[int, Tensor] = {}
+            for hops in sorted({requests[i].hops for i in rows}):
+                group = [j for j, i in enumerate(rows) if requests[i].hops == hops]
+                z = torch.cat([requests[rows[j]].z.expand(len(cands[j]), -1) for j in group])
+                state = torch.cat([requests[rows[j]].state.expand(len(cands[j]), -1) for j in group])
+                out = outcome_rows(z, torch.cat([cands[j] for j in group]), state, hops)
+                for j, pred in zip(group, out.split([len(cands[j]) for j in group]), strict=True):
+                    preds[j] = pred
+            return [(requests[i].cost(preds[j]), preds[j]) for j, i in enumerate(rows)]
+
+        return in_lockstep(searches, score)
 
 
 PLANNERS = {"select": SelectPlanner, "control": ControlPlanner}

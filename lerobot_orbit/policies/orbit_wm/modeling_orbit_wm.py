@@ -377,7 +377,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
     # Planning ---------------------------------------------------------------------------------
     def reset(self) -> None:
         self._queue: deque[Tensor] = deque()
-        self._generator = torch.Generator().manual_seed(self.config.planner.seed)
+        self._generators: list[torch.Generator] = []  # one random stream per batch row
         self._fixed_goal: Tensor | None = None
         self._prev_z: Tensor | None = None  # embedded latent of the previous step (velocity)
         self._plan: Tensor | None = None  # last chosen window per batch row (warm start)
@@ -455,17 +455,28 @@ class OrbitWMPolicy(PreTrainedPolicy):
             return self.encoder.agent_of(self.predictor.unembed(goal))
         return None
 
-    def plan_row(self, b: int, z: Tensor, goal: Tensor, state: Tensor, cfg, bank) -> Tensor:
-        """One batch row's decision: one `PlanRequest`, one call to the planner `cfg.mode` names;
-        returns the chosen absolute window (T, A)."""
+    def row_generator(self, b: int) -> torch.Generator:
+        """Batch row b's own random stream, seeded `planner.seed + b` at reset (row 0's is the one
+        a batch of one uses), so a row's decisions do not depend on the rows beside it."""
+        while len(self._generators) <= b:
+            self._generators.append(
+                torch.Generator().manual_seed(self.config.planner.seed + len(self._generators))
+            )
+        return self._generators[b]
+
+    def row_request(self, b: int, z: Tensor, goal: Tensor, state: Tensor, cfg, bank) -> PlanRequest:
+        """One batch row's `PlanRequest`, with the parts the planner `cfg.mode` reads."""
         dev, offsets = z.device, self.window_offsets.cpu()
         request = PlanRequest(
-            z.cpu(), goal.cpu(), state.cpu(), offsets, self.action_dim, self._generator, bank
+            z.cpu(), goal.cpu(), state.cpu(), offsets, self.action_dim, self.row_generator(b), bank
         )
         request.predict = lambda zz, ww, v: self.predict(zz.to(dev), ww.to(dev), v).cpu()
         if cfg.mode == "control":
             self.control_request(request, b, cfg)
-        out = make_planner(cfg).plan(request)
+        return request
+
+    def remember(self, request: PlanRequest, out: dict[str, Tensor], cfg) -> None:
+        """What the last decision predicted (`last_plan`), for plan-eval's exploitation check."""
         if cfg.mode == "select":
             self.last_plan = {"score": out["score"]}
         else:
@@ -474,11 +485,42 @@ class OrbitWMPolicy(PreTrainedPolicy):
                 "prediction": out["prediction"],
                 "remaining": request.remaining,
             }
+
+    def plan_row(self, b: int, z: Tensor, goal: Tensor, state: Tensor, cfg, bank) -> Tensor:
+        """One batch row's decision: one `PlanRequest`, one call to the planner `cfg.mode` names;
+        returns the chosen absolute window (T, A)."""
+        request = self.row_request(b, z, goal, state, cfg, bank)
+        out = make_planner(cfg).plan(request)
+        self.remember(request, out, cfg)
         return out["window_abs"]
+
+    def plan_rows(self, z: Tensor, goal: Tensor, state: Tensor, cfg, bank) -> list[Tensor]:
+        """Every batch row's chosen window (T, A). The control planner searches the rows side by
+        side, one pass of the model per round for all of them (`control.lockstep`); otherwise the
+        rows are planned one after another."""
+        n = z.shape[0]
+        if cfg.mode != "control" or n == 1 or not cfg.control.lockstep:
+            return [self.plan_row(b, z[b], goal[b], state[b], cfg, bank) for b in range(n)]
+        requests = [self.row_request(b, z[b], goal[b], state[b], cfg, bank) for b in range(n)]
+        outs = make_planner(cfg).plan_rows(requests, self.outcome_rows(cfg.notation))
+        self.remember(requests[-1], outs[-1], cfg)
+        return [o["window_abs"] for o in outs]
+
+    def outcome_rows(self, notation: str):
+        """outcome(z (N, D'), absolute windows (N, T, A), states (N, A), hops) -> predictions: (N, D),
+        or (N, members, D) with an ensemble; on the model's device, answered on the CPU."""
+        dev, members = self.predictor.latent_mean.device, len(self.ensemble)
+
+        def outcome(zz: Tensor, cands: Tensor, anchor: Tensor, hops: int) -> Tensor:
+            zz, cands, anchor = zz.to(dev), cands.to(dev), anchor.to(dev)
+            preds = [self.outcome(zz, cands, anchor, notation, hops, k) for k in range(members)]
+            return (preds[0] if members == 1 else torch.stack(preds, dim=1)).cpu()
+
+        return outcome
 
     def control_request(self, request: PlanRequest, b: int, cfg) -> None:
         """The control planner's part of a request: deadline, warm start, outcome and cost."""
-        dev, state, notation = self.predictor.latent_mean.device, request.state, cfg.notation
+        state, notation = request.state, cfg.notation
         ctl = cfg.control
         steps = (int(request.offsets[-1]) + 1) * self.config.hops
         # A goal with a deadline (goal25: 25 steps from the reset) shrinks the horizon as it nears;
@@ -504,15 +546,15 @@ class OrbitWMPolicy(PreTrainedPolicy):
         if ctl.retrieve and bank is not None and bool(self.window_bank_context.abs().sum()):
             request.bank_rel = self.retrieved_bank(bank, request.z, request.goal, ctl.retrieve)
 
+        rows_outcome = self.outcome_rows(notation)
+
         def outcome(zz: Tensor, cands: Tensor) -> Tensor:
-            anchor, zz, cands = state.to(dev).expand(cands.shape[0], -1), zz.to(dev), cands.to(dev)
-            preds = [self.outcome(zz, cands, anchor, notation, hops, k) for k in range(members)]
-            return (preds[0] if members == 1 else torch.stack(preds, dim=1)).cpu()
+            return rows_outcome(zz, cands, state.expand(cands.shape[0], -1), hops)
 
         cost = self.cost_fn(request.goal, with_agent=True if subgoal is not None else None, near=near)
         request.outcome = outcome
         request.cost = cost if members == 1 else ensemble_cost(cost, ctl.ensemble_std)
-        request.steps, request.remaining = steps, remaining
+        request.steps, request.remaining, request.hops = steps, remaining, hops
         request.warm = None if self._plan is None else shift_plan(self._plan[b], cfg.n_action_steps)
         request.goal_agent = self.goal_agent(request.goal)
         if subgoal is not None:
@@ -598,7 +640,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
         control = cfg.mode == "control"
         if control and self.window_offsets[-1] + 1 != len(self.window_offsets):
             raise ValueError("planner mode 'control' needs a dense window (window_points = horizon steps).")
-        windows = [self.plan_row(b, z_in[b], goal[b], state[b], cfg, bank) for b in range(z.shape[0])]
+        windows = self.plan_rows(z_in, goal, state, cfg, bank)
         self._plan = torch.stack(windows)
         offsets = torch.arange(windows[0].shape[0]) if control else self.window_offsets.cpu()
         chunks = [window_to_steps(w, offsets, cfg.n_action_steps) for w in windows]

@@ -97,26 +97,33 @@ def test_control_preset_trains_and_runs_in_lerobot_eval(tiny_dataset, tmp_path):
     assert policy.config.latent_space == "standardised" and policy.config.planner.mode == "control"
     assert int(policy.window_bank_count) > 0
     run_lerobot_eval(ckpt, tmp_path / "eval", steps=10, episodes=2)
-    # The same planner in both places: one episode on the same env seed, lerobot-eval and
-    # plan-eval (its fixed_goal episode i runs on env seed 1000 x --seed + i), same coverage.
+    # The same planner in both places: two episodes on the same env seeds, lerobot-eval's vector
+    # env planning both rows side by side and plan-eval one at a time with each row's random
+    # stream (its fixed_goal episode i runs on env seed 1000 x --seed + i), the same coverage.
+    # A 20-step model barely moves the block in 40 steps, so this checks the plumbing; that a row
+    # decides alone as it does in the batch is test_batch_rows_are_searched_in_lockstep_...'s.
     steps = 40
-    stock = run_lerobot_eval(ckpt, tmp_path / "eval1", steps, 1, "environment_state_agent_pos", "--seed=0")
+    stock = run_lerobot_eval(ckpt, tmp_path / "eval1", steps, 2, "environment_state_agent_pos", "--seed=0")
     run_cli(
         "lerobot-orbit-plan-eval",
         f"--checkpoints.lambda_16={ckpt}",
         "--protocols=[fixed_goal]",
         "--notations=[abs]",
-        "--episodes=1",
+        "--episodes=2",
+        "--batch_size=2",
         f"--max_steps={steps}",
         "--seed=0",
         f"--output_dir={tmp_path / 'plan'}",
     )
     ours = json.loads((tmp_path / "plan" / "results.json").read_text())["fixed_goal"]["lambda_16"]["abs"]
-    episode = ours["per_episode"][0]
-    assert episode["seed"] == 0 and stock["n_episodes"] == 1  # lerobot-eval --seed=0: env seed 0
+    episodes = ours["per_episode"]
+    assert [e["seed"] for e in episodes] == [0, 1] and stock["n_episodes"] == 2  # --seed=0: env seeds 0, 1
     # gym-pusht's reward is the coverage over the success threshold, clipped at 1.
-    assert stock["avg_max_reward"] == pytest.approx(min(episode["max_coverage"] / 0.95, 1.0), abs=1e-6)
-    assert stock["pc_success"] == 100.0 * episode["success"]
+    info = json.loads(next((tmp_path / "eval1").rglob("eval_info.json")).read_text())
+    got = info["per_task"][0]["metrics"]["max_rewards"]  # in episode order: env seeds 0, 1
+    assert got == pytest.approx([min(e["max_coverage"] / 0.95, 1.0) for e in episodes], abs=1e-6)
+    assert episodes[0]["max_coverage"] != episodes[1]["max_coverage"]  # two different episodes
+    assert stock["pc_success"] == 100.0 * sum(e["success"] for e in episodes) / 2
 
 
 def control_policy(root, **overrides):
@@ -356,7 +363,9 @@ def test_batch_rows_are_searched_in_lockstep_with_the_decisions_each_row_makes_a
 
     def decide(lockstep: bool, rows: slice = slice(None), seed: int = 0) -> torch.Tensor:
         planner = policy.config.planner
-        policy.config.planner = replace(planner, seed=seed, control=replace(planner.control, lockstep=lockstep))
+        policy.config.planner = replace(
+            planner, seed=seed, control=replace(planner.control, lockstep=lockstep)
+        )
         policy.reset()
         chunk = policy.predict_action_chunk({k: v[rows] for k, v in frames.items()})
         policy.config.planner = planner
@@ -366,4 +375,8 @@ def test_batch_rows_are_searched_in_lockstep_with_the_decisions_each_row_makes_a
     torch.testing.assert_close(together, apart, atol=1e-3, rtol=0)
     torch.testing.assert_close(together[0:1], decide(True, slice(0, 1)), atol=1e-3, rtol=0)
     torch.testing.assert_close(together[2:3], decide(True, slice(2, 3), seed=2), atol=1e-3, rtol=0)
+    policy.reset()
+    policy.use_row_stream(2)  # plan-eval --batch_size: row 2's stream for an episode planned alone
+    alone = policy.predict_action_chunk({k: v[2:3] for k, v in frames.items()})
+    torch.testing.assert_close(together[2:3], alone, atol=1e-3, rtol=0)
     assert not torch.allclose(together[0], together[2])  # rows at other states choose other windows

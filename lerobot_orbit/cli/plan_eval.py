@@ -88,6 +88,10 @@ class PlanEvalConfig:
     goal_budget: int = 25
     videos: int = 0
     seed: int = 0
+    # fixed_goal: plan episode i with the random stream of vector-env row i mod batch_size, as
+    # stock lerobot-eval --eval.batch_size=N plans its rows (with --seed=0 in both, the same
+    # episodes decision for decision).
+    batch_size: int = 1
 
 
 def save_gif(frames: list, path: Path) -> None:
@@ -109,7 +113,8 @@ def evaluate_row(agent, protocol: str, cfg: PlanEvalConfig, pairs, name: str, ba
     for i in range(n):
         frames = [] if i < cfg.videos else None
         if protocol == "fixed_goal":
-            episodes.append(fixed_goal_episode(agent, env, cfg.seed * 1000 + i, cfg.max_steps, frames))
+            seed, row = cfg.seed * 1000 + i, i % cfg.batch_size
+            episodes.append(fixed_goal_episode(agent, env, seed, cfg.max_steps, frames, row))
         else:
             p = pairs[i]
             episodes.append(
@@ -161,6 +166,7 @@ def validate(cfg: PlanEvalConfig) -> None:
         ("--goal_offset", cfg.goal_offset, 1),
         ("--goal_budget", cfg.goal_budget, 1),
         ("--videos", cfg.videos, 0),
+        ("--batch_size", cfg.batch_size, 1),
     ):
         if value < low:
             raise ValueError(f"{flag} must be >= {low}, got {value}.")

@@ -44,10 +44,13 @@ class PlannerAgent:
         self.camera_key = policy.config.encoder.camera_key if policy.config.encoder.reads_frames else None
         self.decision_ms: list[float] = []
 
-    def reset(self, goal_frames: dict[str, torch.Tensor] | None, goal_steps: int = 0) -> None:
+    def reset(self, goal_frames: dict[str, torch.Tensor] | None, goal_steps: int = 0, row: int = 0) -> None:
+        """A new episode; `row`: plan it with that vector-env row's random stream."""
         self.policy.config.planner.notation = self.notation
         self.policy.config.planner.control.goal_steps = goal_steps
         self.policy.reset()
+        if row:
+            self.policy.use_row_stream(row)
         self.policy.set_goal(goal_frames)
 
     def exploitation(self, env, obs) -> dict[str, float]:
@@ -148,9 +151,11 @@ def reached(errors: dict[str, float]) -> bool:
     )
 
 
-def fixed_goal_episode(agent, env, seed: int, max_steps: int, frames: list | None = None) -> dict:
+def fixed_goal_episode(
+    agent, env, seed: int, max_steps: int, frames: list | None = None, row: int = 0
+) -> dict:
     obs, _ = env.reset(seed=seed)
-    agent.reset(None)
+    agent.reset(None, row=row) if isinstance(agent, PlannerAgent) else agent.reset(None)
     max_cov, success, t = 0.0, False, 0
     for t in range(max_steps):  # noqa: B007
         obs, _, terminated, _, info = env.step(agent.act(env, obs))

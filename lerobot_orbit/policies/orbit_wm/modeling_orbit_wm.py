@@ -464,6 +464,11 @@ class OrbitWMPolicy(PreTrainedPolicy):
             )
         return self._generators[b]
 
+    def use_row_stream(self, b: int) -> None:
+        """Plan a batch of one, until the next reset, with the random stream of row b of a batch
+        (plan-eval's `--batch_size`: an episode decided as lerobot-eval's vector env decides it)."""
+        self._generators = [torch.Generator().manual_seed(self.config.planner.seed + b)]
+
     def row_request(self, b: int, z: Tensor, goal: Tensor, state: Tensor, cfg, bank) -> PlanRequest:
         """One batch row's `PlanRequest`, with the parts the planner `cfg.mode` reads."""
         dev, offsets = z.device, self.window_offsets.cpu()

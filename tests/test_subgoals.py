@@ -113,6 +113,31 @@ def test_alignment_reads_the_cost_close_in_only_near_the_goal(tiny_dataset):
     assert decide(100.0) == 15  # far: the whole horizon
 
 
+def test_alignment_replans_sooner_only_near_the_goal(tiny_dataset):
+    from test_control import control_policy
+
+    from lerobot_orbit.planning import PlannerConfig
+    from lerobot_orbit.planning.control import ControlConfig
+    from lerobot_orbit.planning.subgoals import SubgoalConfig
+
+    control = ControlConfig(rounds=1, refine_rounds=0, subgoals=SubgoalConfig(align_action_steps=2))
+    policy = control_policy(
+        tiny_dataset, planner=PlannerConfig(mode="control", n_action_steps=5, control=control)
+    )
+    raw_goal = policy.predictor.unembed(policy.goal_for({"observation.state": torch.zeros(1, 2)})[0])
+
+    def chunk_steps(shift_px: float) -> int:
+        raw = raw_goal.clone()
+        raw[:16] += shift_px / policy.encoder.SCALE
+        frames = {"observation.environment_state": policy.encoder.to_pixels(raw)[None, :16]}
+        frames["observation.state"] = torch.tensor([[100.0, 100.0]])
+        policy.reset()
+        return policy.predict_action_chunk(frames).shape[1]
+
+    assert chunk_steps(5.0) == 2  # near: 2 steps of the plan, then a new decision
+    assert chunk_steps(100.0) == 5  # far: planner.n_action_steps
+
+
 def test_a_checkpoint_with_a_bank_loads_with_subgoals_turned_off(tiny_dataset, tmp_path):
     from test_control import control_policy
 

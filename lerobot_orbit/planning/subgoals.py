@@ -44,6 +44,9 @@ class SubgoalConfig:
     # Alignment: the refinement rounds' perturbation (action units) instead of control.refine_std
     # (0 keeps it): a finer search close in.
     align_refine_std: float = 0.0
+    # Alignment: execute this many env steps of a plan before replanning instead of
+    # planner.n_action_steps (0 keeps it): more feedback close in. In a batch, while any row aligns.
+    align_action_steps: int = 0
 
 
 class UnreachableGoalError(ValueError):

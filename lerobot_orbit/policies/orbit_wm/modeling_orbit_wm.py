@@ -381,6 +381,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
         self._fixed_goal: Tensor | None = None
         self._prev_z: Tensor | None = None  # embedded latent of the previous step (velocity)
         self._plan: Tensor | None = None  # last chosen window per batch row (warm start)
+        self._executed = self.config.planner.n_action_steps  # env steps of it executed since
+        self._near = False  # whether some row's block is near the fixed goal (alignment)
         self._t = 0  # env steps since reset
         self._subgoal_graph = None  # the state graph and distances to the goal, once per episode
         self.last_subgoal: Tensor | None = None
@@ -536,6 +538,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
             not self.goal_latent.numel()
             and self.block_to_goal_px(request.z, request.goal) < ctl.subgoals.reach_px
         )
+        self._near = self._near or near
         if align and near:
             remaining = min(remaining, align)  # alignment: read the cost close in
         if near and ctl.subgoals.align_refine_std:
@@ -560,7 +563,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
         request.outcome = outcome
         request.cost = cost if members == 1 else ensemble_cost(cost, ctl.ensemble_std)
         request.steps, request.remaining, request.hops = steps, remaining, hops
-        request.warm = None if self._plan is None else shift_plan(self._plan[b], cfg.n_action_steps)
+        request.warm = None if self._plan is None else shift_plan(self._plan[b], self._executed)
         request.goal_agent = self.goal_agent(request.goal)
         if subgoal is not None:
             request.goal_agent = self.encoder.agent_of(self.predictor.unembed(subgoal))
@@ -634,7 +637,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
-        """Plan one window per batch row; returns absolute per-step targets (B, n_action_steps, A)."""
+        """Plan one window per batch row; returns absolute per-step targets (B, n_action_steps, A),
+        or fewer steps while aligning a block near the fixed goal (`subgoals.align_action_steps`)."""
         cfg = self.planner_config()
         self.check_frame_size(batch)
         z = self.encode({k: batch[k] for k in self.encoder.input_keys})
@@ -645,10 +649,15 @@ class OrbitWMPolicy(PreTrainedPolicy):
         control = cfg.mode == "control"
         if control and self.window_offsets[-1] + 1 != len(self.window_offsets):
             raise ValueError("planner mode 'control' needs a dense window (window_points = horizon steps).")
+        self._near = False
         windows = self.plan_rows(z_in, goal, state, cfg, bank)
         self._plan = torch.stack(windows)
         offsets = torch.arange(windows[0].shape[0]) if control else self.window_offsets.cpu()
-        chunks = [window_to_steps(w, offsets, cfg.n_action_steps) for w in windows]
+        steps = cfg.n_action_steps
+        if control and self._near and cfg.control.subgoals.align_action_steps:
+            steps = min(steps, cfg.control.subgoals.align_action_steps)  # replan sooner close in
+        self._executed = steps
+        chunks = [window_to_steps(w, offsets, steps) for w in windows]
         return torch.stack(chunks).to(state.device)
 
     def check_frame_size(self, batch: dict[str, Tensor]) -> None:

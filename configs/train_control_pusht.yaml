@@ -47,6 +47,9 @@ policy:
       approach_weight: 0.1
       subgoals:
         align_steps: 10
+        # Close in, score the success test's own coverage beside the keypoint distance (validation
+        # seeds 7000-7019, the 10,000-episode model: max coverage 0.749 -> 0.827).
+        align_coverage: 3.0
 dataset:
   video_backend: pyav
 wandb:

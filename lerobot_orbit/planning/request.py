@@ -16,7 +16,7 @@ from torch import Tensor
 
 from lerobot_orbit.core.views import check_view_names
 from lerobot_orbit.envs import env_adapter
-from lerobot_orbit.planning.control import ControlConfig, control_search, in_lockstep, plan_control
+from lerobot_orbit.planning.control import ControlConfig, control_search, in_lockstep
 from lerobot_orbit.planning.planner import SelectConfig, plan
 
 # predict(z (N, D), windows (N, T, A), view) -> (N, D): one hop of the model.
@@ -114,13 +114,11 @@ class ControlPlanner:
     def __init__(self, cfg):
         self.cfg = cfg
 
-    def plan(self, r: PlanRequest) -> dict[str, Tensor]:
-        return plan_control(
-            r.outcome,
-            r.z,
-            r.cost,
-            r.state,
+    def search(self, r: PlanRequest):
+        """The request's search (`control.control_search`), its scoring left to the caller."""
+        return control_search(
             self.cfg,
+            r.state,
             r.steps,
             r.remaining,
             r.bank_rel,
@@ -130,25 +128,21 @@ class ControlPlanner:
             r.refine_std,
         )
 
+    def plan(self, r: PlanRequest) -> dict[str, Tensor]:
+        """One row's decision (`control.plan_control`): its candidates scored by its own outcome and cost."""
+
+        def score(_rows: list[int], cands: list[Tensor]) -> list[tuple[Tensor, Tensor]]:
+            pred = r.outcome(r.z.expand(cands[0].shape[0], -1), cands[0])
+            return [(r.cost(pred), pred)]
+
+        return in_lockstep([self.search(r)], score)[0]
+
     def plan_rows(self, requests: list[PlanRequest], outcome_rows: RowsOutcomeFn) -> list[dict[str, Tensor]]:
         """Every batch row's decision, the rows searched side by side (`control.in_lockstep`): each
         round's candidates of all rows go through the model in one pass per hop count, and each
         row's candidates are scored by its own cost. Each row draws from its own generator, so its
         decision is the one `plan` makes for it alone, up to the model's float rounding."""
-        searches = [
-            control_search(
-                self.cfg,
-                r.state,
-                r.steps,
-                r.remaining,
-                r.bank_rel,
-                r.generator,
-                r.warm,
-                r.goal_agent,
-                r.refine_std,
-            )
-            for r in requests
-        ]
+        searches = [self.search(r) for r in requests]
 
         def score(rows: list[int], cands: list[Tensor]) -> list[tuple[Tensor, Tensor]]:
             preds: dict[int, Tensor] = {}

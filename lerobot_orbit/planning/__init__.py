@@ -1,4 +1,5 @@
-"""Planners behind one call: `make_planner(cfg).plan(request)`.
+"""Planners behind one call: `make_planner(cfg).plan(request)` (the control planner also takes a
+vector env's rows at once, `plan_rows`).
 
 - `planner.py`: `select`, the paper's one-shot goal-conditioned selection (N candidates, cosine
   to the goal latent, optional CEM);

@@ -3,9 +3,10 @@ the planners that answer it (`PLANNERS`).
 
 The policy builds one request per batch row and makes one call, `make_planner(cfg).plan(request)`;
 each planner reads the fields it needs: `select` the one-hop `predict`, `control` the `outcome`
-of whole windows and the `cost`. `PlannerConfig` holds what every planner reads (candidates,
-notation, receding horizon, bounds, goal, seed, bank) and one group per planner, `select` and
-`control`, each defined beside its planner.
+of whole windows and the `cost`. The control planner also answers a whole batch at once,
+`plan_rows(requests, outcome_rows)`, searching the rows side by side. `PlannerConfig` holds what
+every planner reads (candidates, notation, receding horizon, bounds, goal, seed, bank) and one
+group per planner, `select` and `control`, each defined beside its planner.
 """
 
 from collections.abc import Callable

@@ -106,8 +106,12 @@ def test_checkpoint_with_the_flat_legacy_config_loads_and_migrates(policy_and_ba
     for old, (group, new) in LEGACY_FIELDS.items():
         flat[old] = current[group][new]
     planner = {k: v for k, v in current["planner"].items() if k not in LEGACY_PLANNER_GROUPS}
-    for group in LEGACY_PLANNER_GROUPS:
-        planner.update(current["planner"][group])  # the old flat planner: rounds, sampler, ...
+    for group, names in LEGACY_PLANNER_GROUPS.items():
+        fields = current["planner"][group]
+        planner.update({k: v for k, v in fields.items() if k in names})  # the old flat planner
+        newer = {k: v for k, v in fields.items() if k not in names}
+        if newer:  # fields added after the groups were: a flat config never had them
+            planner[group] = newer
     flat["planner"] = {**planner, "rounds": 3, "sampler": "data"}
     (tmp_path / "config.json").write_text(json.dumps(flat))
     import draccus

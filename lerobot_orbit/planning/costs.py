@@ -43,6 +43,8 @@ def keypoint_cost(
     block, agent = list(encoder.BLOCK_DIMS), list(encoder.AGENT_DIMS)
     goal_px = encoder.to_pixels(unembed(goal))
     goal_kp = goal_px[block].reshape(-1, 2)
+    parts = getattr(encoder, "BLOCK_PARTS", None)
+    samples = goal_samples(goal_kp, parts) if coverage_weight else None
 
     def cost(p: Tensor) -> Tensor:
         px = encoder.to_pixels(unembed(p[..., : encoder.latent_dim]))
@@ -52,7 +54,7 @@ def keypoint_cost(
         if approach_weight:
             c = c + approach_weight * (px[:, agent] - kp.mean(1)).norm(dim=-1)
         if coverage_weight:
-            c = c + coverage_weight * 100.0 * (1.0 - coverage(kp, goal_kp, encoder.BLOCK_PARTS))
+            c = c + coverage_weight * 100.0 * (1.0 - coverage(kp, goal_kp, parts, samples=samples))
         return c
 
     return cost
@@ -85,13 +87,12 @@ def part_samples(corners: Tensor, spacing: float) -> Tensor:
     return (corners[0] + su[:, None, None] * u + sv[None, :, None] * v).reshape(-1, 2)
 
 
-def inside_parallelograms(points: Tensor, quads: Tensor, soft: float = 0.0) -> Tensor:
+def inside_parallelograms(points: Tensor, quads: Tensor, soft: float) -> Tensor:
     """How far inside each parallelogram (N, 4, 2) each point (M, 2) lies: (N, M) in [0, 1].
 
     A parallelogram is spanned at corner 0 by its neighbours 1 and 3 (corners in order around it;
-    corner 2 is not read). With `soft` = 0 the answer is 0 or 1; with `soft` > 0 it ramps from 0
-    to 1 across a band `soft` pixels wide centred on the edge (the share of a `soft`-pixel cell on
-    the inside), so a sub-cell move changes it.
+    corner 2 is not read). The answer ramps from 0 to 1 across a band `soft` pixels wide centred
+    on the edge (the share of a `soft`-pixel cell on the inside), so a sub-cell move changes it.
     """
     origin = quads[:, 0]
     basis = torch.stack([quads[:, 1] - origin, quads[:, 3] - origin], dim=1)  # (N, 2, 2)
@@ -99,12 +100,18 @@ def inside_parallelograms(points: Tensor, quads: Tensor, soft: float = 0.0) -> T
     dual = basis / length.pow(2)  # rows u / |u|^2, v / |v|^2 (rectangles)
     coords = dual @ points.T - (dual @ origin[..., None])  # (N, 2, M) along u and along v, in [0, 1]
     depth = (torch.minimum(coords, 1 - coords) * length).amin(1)  # (N, M) pixels to the nearest edge
-    if soft <= 0:
-        return (depth >= 0).to(points.dtype)
     return (depth / soft + 0.5).clamp(0.0, 1.0)
 
 
-def coverage(block: Tensor, goal: Tensor, parts, spacing: float = 3.0) -> Tensor:
+def goal_samples(goal: Tensor, parts, spacing: float = 3.0) -> Tensor:
+    """The goal's area (K keypoints (K, 2), pixels) as the centres of a `spacing`-pixel grid over
+    its parts (M, 2): computed once per goal, read by every `coverage` of it."""
+    return torch.cat([part_samples(goal[list(p)], spacing) for p in parts])
+
+
+def coverage(
+    block: Tensor, goal: Tensor, parts, spacing: float = 3.0, samples: Tensor | None = None
+) -> Tensor:
     """The share of the goal's area the block covers (gym-pusht's success test), from keypoints.
 
     Args:
@@ -112,12 +119,13 @@ def coverage(block: Tensor, goal: Tensor, parts, spacing: float = 3.0) -> Tensor
         parts: the block's non-overlapping rectangles as lists of 4 keypoint indices in order
             around each (PushT's T: its two bars). A predicted part is read as the parallelogram
             its first corner spans with its two neighbours.
+        samples: `goal_samples(goal, parts, spacing)`, when the caller keeps them.
     Returns:
         (N,) in [0, 1]: the goal's area sampled at the centres of a `spacing`-pixel grid, each
         sample counting the share of its cell inside the block (so the answer moves smoothly with
         the block, not in steps of a cell).
     """
-    points = torch.cat([part_samples(goal[list(p)], spacing) for p in parts])
+    points = goal_samples(goal, parts, spacing) if samples is None else samples
     covered = torch.zeros(block.shape[0], len(points), dtype=block.dtype)
     for p in parts:
         covered = torch.maximum(covered, inside_parallelograms(points, block[:, list(p)], soft=spacing))

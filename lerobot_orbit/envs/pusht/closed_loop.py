@@ -155,7 +155,10 @@ def fixed_goal_episode(
     agent, env, seed: int, max_steps: int, frames: list | None = None, row: int = 0
 ) -> dict:
     obs, _ = env.reset(seed=seed)
-    agent.reset(None, row=row) if isinstance(agent, PlannerAgent) else agent.reset(None)
+    if isinstance(agent, PlannerAgent):
+        agent.reset(None, row=row)  # the baselines draw no planner stream
+    else:
+        agent.reset(None)
     max_cov, success, t = 0.0, False, 0
     for t in range(max_steps):  # noqa: B007
         obs, _, terminated, _, info = env.step(agent.act(env, obs))

@@ -1,3 +1,4 @@
+import math
 import signal
 import subprocess
 import time
@@ -9,7 +10,19 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_orbit.datasets.reading import open_dataset, read_columns
 from lerobot_orbit.envs.pusht.collect import collect, summarize
-from lerobot_orbit.envs.pusht.sim import keypoints, make_env, pose_from_keypoints, sim_state
+from lerobot_orbit.envs.pusht.sim import (
+    BLOCK_COG,
+    GOAL_POSE,
+    ScriptedPusher,
+    block_pose,
+    keypoints,
+    make_env,
+    outline_points,
+    pose_from_keypoints,
+    reset_request,
+    rotation,
+    sim_state,
+)
 
 
 def test_dataset_loads_with_stock_lerobot(tiny_dataset):
@@ -172,3 +185,83 @@ def test_video_frames_decode_per_episode_as_the_dataset_gives_them(tmp_path, mon
     expected = torch.stack([ds[i]["observation.image"] for i in range(ds.num_frames)])
     assert torch.equal(frames, expected)
     assert torch.equal(state, torch.stack([ds[i]["observation.state"] for i in range(ds.num_frames)]))
+
+
+def body_inside_t(p: np.ndarray) -> bool:
+    """Whether a body-frame point lies inside gym-pusht's T (the 120 x 30 bar and the 30 x 90 stem)."""
+    return bool((abs(p[0]) < 60 and 0 < p[1] < 30) or (abs(p[0]) < 15 and 30 <= p[1] < 120))
+
+
+def test_outline_points_lie_on_the_t_with_inward_normals():
+    points, normals = outline_points()
+    assert len(points) > 20
+    for p, n in zip(points, normals, strict=True):
+        assert body_inside_t(p + n) and not body_inside_t(p - n), (p, n)
+
+
+def test_pose_pushes_bring_the_block_to_a_target_pose():
+    """Chained pose pushes towards one fixed target shrink the pose error to a few pixels."""
+    env = make_env("state", max_episode_steps=5000)
+    target = np.array([230.0, 280.0, 0.6])
+    pusher = ScriptedPusher(np.random.default_rng(0), pose_push_prob=1.0, random_segment_prob=0.0)
+    pusher.draw_target = lambda block: target
+    env.reset(seed=0, options={"reset_to_state": reset_request(np.array([60.0, 60.0, 280.0, 250.0, 1.2]))})
+
+    def error() -> tuple[float, float]:
+        b = block_pose(env)
+        return float(np.linalg.norm(b[:2] - target[:2])), abs(math.remainder(b[2] - target[2], 2 * math.pi))
+
+    start = error()
+    for _ in range(25):
+        pusher._plan = []
+        pusher(env)
+        for _ in range(80):
+            if not pusher._plan:
+                break
+            env.step(pusher(env))
+    env.close()
+    end = error()
+    assert start[0] > 40 and start[1] > 0.5
+    assert end[0] < 6 and end[1] < 0.06, (start, end)
+
+
+def test_near_starts_put_the_block_near_the_target_and_the_agent_clear():
+    pusher = ScriptedPusher(np.random.default_rng(1), goal_pose_share=1.0)
+    for _ in range(50):
+        state = pusher.near_start()
+        np.testing.assert_array_equal(pusher._target, GOAL_POSE)
+        assert np.linalg.norm(state[2:4] - GOAL_POSE[:2]) < 4 * pusher.pose_offset_px / 2
+        centre = state[2:4] + rotation(state[4]) @ BLOCK_COG
+        assert np.linalg.norm(state[:2] - centre) >= 100
+
+
+def test_pose_push_collection_records_its_mix_and_defaults_replay(tmp_path):
+    """The new behaviours are off by default, so an older seed's dataset is unchanged by them."""
+    kwargs = dict(num_episodes=2, seed=7, min_steps=60, max_steps=70, use_videos=False, frames=False)
+    collect("local/t", tmp_path / "old", **kwargs)
+    collect("local/t", tmp_path / "zero", **kwargs, pose_push_prob=0.0, near_start_prob=0.0)
+    collect(
+        "local/t", tmp_path / "mix", **kwargs, pose_push_prob=0.6, near_start_prob=1.0, goal_pose_share=1.0
+    )
+    cols = {
+        k: read_columns(LeRobotDataset("local/t", root=tmp_path / k), ["action"])
+        for k in ("old", "zero", "mix")
+    }
+    np.testing.assert_array_equal(cols["old"]["action"], cols["zero"]["action"])
+    mix = read_columns(LeRobotDataset("local/t", root=tmp_path / "mix"), ["observation.environment_state"])
+    first = pose_from_keypoints(mix["observation.environment_state"][0])
+    assert np.linalg.norm(first[:2] - GOAL_POSE[:2]) < 50  # a near start: the block begins by the goal
+
+
+def test_collect_cli_refuses_pose_pushes_out_of_range(tmp_path):
+    for flag in ("--pose_push_prob=1.5", "--near_start_prob=-0.1"):
+        proc = run_cli(
+            "lerobot-orbit-collect",
+            f"--root={tmp_path / 'd'}",
+            flag,
+            "--num_episodes=1",
+            check=False,
+            timeout=120,
+        )
+        assert proc.returncode != 0 and flag.split("=")[0] in proc.stderr, proc.stderr
+    assert not (tmp_path / "d").exists()

@@ -50,6 +50,15 @@ class CollectConfig:
     frames: bool = True
     # Share of segments that are smooth random wanders around the agent (planner-like windows).
     wander_prob: float = 0.0
+    # PushT: share of segments that are short slow pushes towards random target poses (the small
+    # contacts a precise placement needs; see envs/pusht/sim.py ScriptedPusher).
+    pose_push_prob: float = 0.0
+    # PushT: share of episodes whose block starts near a random target pose (instead of at
+    # gym-pusht's reset), which the pose pushes then aim at.
+    near_start_prob: float = 0.0
+    # PushT: share of those target poses that is gym-pusht's goal pose (256, 256, pi/4); 0 keeps
+    # the fixed goal out of the targets.
+    goal_pose_share: float = 0.0
     overwrite: bool = False
 
 
@@ -66,6 +75,21 @@ def resolve(cfg: CollectConfig) -> CollectConfig:
             "error: pass --root=<folder> for the new dataset (hub datasets are read with "
             "--dataset.repo_id by lerobot-orbit-encode/train/audit, not collected)."
         )
+    if not 0.0 <= cfg.wander_prob + cfg.pose_push_prob <= 0.92:
+        raise SystemExit(
+            f"error: --wander_prob + --pose_push_prob must lie in [0, 0.92] (random segments take "
+            f"0.08), got {cfg.wander_prob} + {cfg.pose_push_prob}."
+        )
+    pusht_only = {
+        "pose_push_prob": cfg.pose_push_prob,
+        "near_start_prob": cfg.near_start_prob,
+        "goal_pose_share": cfg.goal_pose_share,
+    }
+    for name, value in pusht_only.items():
+        if not 0.0 <= value <= 1.0:
+            raise SystemExit(f"error: --{name} is a probability in [0, 1], got {value}.")
+        if cfg.env.type == "aloha" and value:
+            raise SystemExit(f"error: --{name} is a PushT behaviour; leave it at 0 with --env.type=aloha.")
     if cfg.num_episodes < 1 or cfg.min_steps < shortest or cfg.max_steps < cfg.min_steps:
         raise SystemExit(
             f"error: need --num_episodes >= 1 and {shortest} <= --min_steps <= --max_steps, got "
@@ -100,7 +124,18 @@ def run_collect(cfg: CollectConfig, on_episode) -> tuple[list, dict]:
         return stats, summarize_aloha(stats)
     from lerobot_orbit.envs.pusht.collect import collect, summarize
 
-    stats = collect(cfg.repo_id, cfg.root, cfg.num_episodes, cfg.seed, cfg.min_steps, cfg.max_steps, **common)
+    stats = collect(
+        cfg.repo_id,
+        cfg.root,
+        cfg.num_episodes,
+        cfg.seed,
+        cfg.min_steps,
+        cfg.max_steps,
+        pose_push_prob=cfg.pose_push_prob,
+        near_start_prob=cfg.near_start_prob,
+        goal_pose_share=cfg.goal_pose_share,
+        **common,
+    )
     return stats, summarize(stats)
 
 

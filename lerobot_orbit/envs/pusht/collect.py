@@ -12,7 +12,15 @@ from pathlib import Path
 import numpy as np
 
 from lerobot_orbit.datasets.writer import atomic_dataset
-from lerobot_orbit.envs.pusht.sim import TASK, ScriptedPusher, agent_xy, block_pose, keypoints, make_env
+from lerobot_orbit.envs.pusht.sim import (
+    TASK,
+    ScriptedPusher,
+    agent_xy,
+    block_pose,
+    keypoints,
+    make_env,
+    reset_request,
+)
 
 log = logging.getLogger(__name__)
 
@@ -44,10 +52,20 @@ def rollout_episode(
     add_frame: Callable[[dict], None],
     frames: bool = True,
     wander_prob: float = 0.0,
+    pose_push_prob: float = 0.0,
+    near_start_prob: float = 0.0,
+    **pusher,
 ) -> EpisodeStats:
-    """Run the scripted pusher for `length` steps (or to success), handing each frame to `add_frame`."""
+    """Run the scripted pusher for `length` steps (or to success), handing each frame to `add_frame`.
+
+    With chance `near_start_prob` the block starts near a random target pose instead of at
+    gym-pusht's reset, and the pusher's pose pushes aim there first (`ScriptedPusher.near_start`);
+    `pusher` holds further `ScriptedPusher` fields (`goal_pose_share`).
+    """
     obs, _ = env.reset(seed=seed)
-    policy = ScriptedPusher(rng, wander_prob=wander_prob)
+    policy = ScriptedPusher(rng, wander_prob=wander_prob, pose_push_prob=pose_push_prob, **pusher)
+    if near_start_prob and rng.random() < near_start_prob:  # no draw at 0: older seeds replay
+        obs, _ = env.reset(seed=seed, options={"reset_to_state": reset_request(policy.near_start())})
     start = block_pose(env)
     contacts, success, t = 0, False, 0
     for t in range(length):
@@ -89,12 +107,17 @@ def collect(
     on_episode: Callable[[EpisodeStats], None] | None = None,
     frames: bool = True,
     wander_prob: float = 0.0,
+    pose_push_prob: float = 0.0,
+    near_start_prob: float = 0.0,
+    goal_pose_share: float = 0.0,
 ) -> list[EpisodeStats]:
     """Collect `num_episodes` scripted episodes into a LeRobot dataset at `root`, atomically.
 
     `frames=False` is the state-only mode: the simulator never renders and the dataset has no
     camera feature (for state encoders; thousands of episodes in minutes). `wander_prob` mixes in
-    smooth random segments around the agent, the kind of window a planner proposes.
+    smooth random segments around the agent, the kind of window a planner proposes;
+    `pose_push_prob` short slow pushes towards random target poses (`ScriptedPusher`), and
+    `near_start_prob` starts a share of episodes with the block near such a pose.
     """
     features = dict(FEATURES)
     if not frames:
@@ -109,7 +132,18 @@ def collect(
             rng = np.random.default_rng([seed, ep])
             length = int(rng.integers(min_steps, max_steps + 1))
             stats.append(
-                rollout_episode(env, seed * 100_003 + ep, rng, length, ds.add_frame, frames, wander_prob)
+                rollout_episode(
+                    env,
+                    seed * 100_003 + ep,
+                    rng,
+                    length,
+                    ds.add_frame,
+                    frames,
+                    wander_prob,
+                    pose_push_prob,
+                    near_start_prob,
+                    goal_pose_share=goal_pose_share,
+                )
             )
             ds.save_episode()
             if on_episode:

@@ -4,6 +4,13 @@ The data policy makes the block move: it picks a side of the T, walks around the
 pre-push point on that side, pushes through it, and repeats, with Gaussian exploration noise on
 every target and occasional random segments. A purely random agent mostly misses the block, and
 world models trained on such data see almost no contact dynamics.
+
+Those pushes are long (60-160 px at up to 45 px a step): the data holds few of the small, slow
+contacts that place a block within the few pixels a strict success test asks for. With
+`pose_push_prob`, a share of segments are short pushes towards a target pose instead (a random
+pose near the block, or gym-pusht's goal pose): the pusher picks the point of the T's outline
+that has the most to move along its inward normal, walks around the block to just outside it,
+and pushes it that far, slowly. Nothing is filtered for success.
 """
 
 import math
@@ -18,6 +25,50 @@ ENV_ID = "gym_pusht/PushT-v0"
 WORKSPACE = 512.0
 TASK = "Push the T-shaped block onto the T-shaped target."
 GOAL_AGENT_XY = (30.0, 30.0)
+GOAL_POSE = (256.0, 256.0, math.pi / 4)  # gym-pusht's fixed goal: block x, y, angle
+AGENT_RADIUS = 15.0
+
+# The T's outline in its body frame (gym-pusht add_tee: a 120 x 30 bar over a 30 x 90 stem), as
+# edges (start, end, inward normal).
+_T_CORNERS = [(-60, 0), (60, 0), (60, 30), (15, 30), (15, 120), (-15, 120), (-15, 30), (-60, 30)]
+T_EDGES = [
+    (np.array(a, float), np.array(b, float), np.array([a[1] - b[1], b[0] - a[0]], float) / math.dist(a, b))
+    for a, b in zip(_T_CORNERS, _T_CORNERS[1:] + _T_CORNERS[:1], strict=True)
+]
+
+
+def outline_points(spacing: float = 10.0, margin: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
+    """(P, 2) points along the T's outline in its body frame and their (P, 2) inward normals.
+
+    Points within `margin` of a corner are left out: there the pusher would slide off the edge.
+    """
+    points, normals = [], []
+    for a, b, n in T_EDGES:
+        length = float(np.linalg.norm(b - a))
+        for s in np.arange(margin, length - margin + 1e-9, spacing):
+            points.append(a + (b - a) * s / length)
+            normals.append(n)
+    return np.array(points), np.array(normals)
+
+
+def rotation(theta: float) -> np.ndarray:
+    return np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+
+
+def around(block: np.ndarray, agent: np.ndarray, point: np.ndarray, radius: float = 130.0) -> list:
+    """ "go" waypoints from the agent to `point` that keep clear of the block.
+
+    They lie on a circle of `radius` around the block's centre (the T reaches 77 px from it), at
+    most 60 degrees apart, the short way round.
+    """
+    centre = block[:2] + rotation(block[2]) @ BLOCK_COG
+    start = math.atan2(*(agent - centre)[::-1])
+    turn = math.remainder(math.atan2(*(point - centre)[::-1]) - start, 2 * math.pi)
+    legs = max(1, math.ceil(abs(turn) / (math.pi / 3)))
+    return [
+        ("go", centre + radius * np.array([math.cos(a), math.sin(a)]))
+        for a in start + turn * np.arange(0, legs + 1) / legs
+    ]
 
 
 def make_env(obs_type: str = "pixels_agent_pos", image_size: int = 96, max_episode_steps: int = 300):
@@ -62,7 +113,22 @@ class ScriptedPusher:
     # Chance, at each new segment, of a smooth random wander around the agent instead of a push:
     # the windows a planner proposes, so a world model trained on the data knows them too.
     wander_prob: float = 0.0
+    # Chance, at each new segment, of a short slow push towards a target pose (module docstring).
+    pose_push_prob: float = 0.0
+    # Target poses: half lie near the block (offsets of `pose_offset_px` and `pose_offset_rad`,
+    # standard deviations), half anywhere in the middle of the table at any angle, so the goal's
+    # pose is among them as any other is. `goal_pose_share` makes a share of them gym-pusht's goal
+    # pose itself (0: no scripted pushes towards the fixed goal's pose). A target is kept for
+    # `pose_chain` segments on average, so the data holds the last small corrections too.
+    goal_pose_share: float = 0.0
+    pose_offset_px: float = 25.0
+    pose_offset_rad: float = 0.35
+    pose_chain: float = 3.0
+    # The pose push's speed limit and exploration noise, in pixels per step.
+    pose_push_step: float = 8.0
+    pose_push_noise: float = 1.5
     _plan: list = field(default_factory=list)
+    _target: np.ndarray | None = None
 
     def new_wander(self, agent: np.ndarray) -> None:
         """A few waypoints of a random walk around the agent (up to 120 px per waypoint)."""
@@ -90,6 +156,65 @@ class ScriptedPusher:
         self._plan = [("go", side), ("go", pre)] + [("push", block[:2] + lateral * 0.5 + d * push_len)]
         self._push_steps = int(self.rng.integers(8, 20))
 
+    def draw_target(self, block: np.ndarray | None) -> np.ndarray:
+        """A new target pose: gym-pusht's goal pose (`goal_pose_share`), else with even odds one
+        near `block` or one anywhere in the middle of the table at any angle (always the latter
+        without a block)."""
+        u = self.rng.random()
+        if u < self.goal_pose_share:
+            return np.array(GOAL_POSE)
+        if block is not None and u < self.goal_pose_share + (1 - self.goal_pose_share) / 2:
+            offset = self.rng.normal(0, [self.pose_offset_px, self.pose_offset_px, self.pose_offset_rad])
+            return np.clip(block + offset, [60, 60, -np.inf], [WORKSPACE - 60, WORKSPACE - 60, np.inf])
+        return np.array([*self.rng.uniform(128, WORKSPACE - 128, size=2), self.rng.uniform(-np.pi, np.pi)])
+
+    def target_pose(self, block: np.ndarray) -> np.ndarray:
+        """A pose push's target: the current one, kept with chance 1 - 1 / `pose_chain`, or a new one."""
+        if self._target is None or self.rng.random() < 1.0 / self.pose_chain:
+            self._target = self.draw_target(block)
+        return self._target
+
+    def near_start(self) -> np.ndarray:
+        """A `reset_to_state` state whose block lies near a new target pose, which becomes the target.
+
+        The offset is half a `pose_offset_px` / `pose_offset_rad` (standard deviations), so the
+        data holds the last corrections of a placement, where a success test is strict; the agent
+        starts anywhere at least 100 px from the block's centre, clear of it.
+        """
+        self._target = anchor = self.draw_target(None)
+        block = (
+            anchor + self.rng.normal(0, [self.pose_offset_px, self.pose_offset_px, self.pose_offset_rad]) / 2
+        )
+        block[:2] = np.clip(block[:2], 80, WORKSPACE - 80)
+        centre = block[:2] + rotation(block[2]) @ BLOCK_COG
+        agent = self.rng.uniform(40, WORKSPACE - 40, size=2)
+        while np.linalg.norm(agent - centre) < 100:
+            agent = self.rng.uniform(40, WORKSPACE - 40, size=2)
+        return np.concatenate([agent, block])
+
+    def new_pose_push(self, block: np.ndarray, agent: np.ndarray) -> None:
+        """Plan a short slow push of the outline point with the most to move towards a target pose.
+
+        Each outline point's needed move is where the target pose puts it minus where it is; the
+        push goes along the inward normal, so the point scored is that move's component along it
+        (with a little noise in the pick). The agent walks out around the block, stops just outside
+        the point and pushes it that far (at least 2 px, at most 40 px).
+        """
+        target = self.target_pose(block)
+        points, normals = outline_points()
+        now = block[:2] + points @ rotation(block[2]).T
+        needed = (target[:2] + points @ rotation(target[2]).T) - now
+        inward = normals @ rotation(block[2]).T
+        along = (needed * inward).sum(1)
+        k = int(np.argmax(along + self.rng.normal(0, 2.0, size=len(along))))
+        contact, n = now[k], inward[k]
+        pre = contact - n * (AGENT_RADIUS + 8)
+        depth = float(np.clip(along[k], 2.0, 40.0))
+        end = contact + n * (depth - AGENT_RADIUS + self.rng.normal(0, 1.0))
+        plan = [] if np.linalg.norm(agent - pre) < 25 else around(block, agent, pre)
+        self._plan = plan + [("go", pre), ("nudge", end)]
+        self._push_steps = int(np.ceil(depth / self.pose_push_step)) + int(self.rng.integers(2, 6))
+
     def __call__(self, env) -> np.ndarray:
         agent = agent_xy(env).astype(np.float64)
         if self.rng.random() < self.random_segment_prob / 10 or not self._plan:
@@ -98,20 +223,29 @@ class ScriptedPusher:
                 self._plan = [("go", self.rng.uniform(40, 470, size=2))]
             elif u < self.random_segment_prob + self.wander_prob:
                 self.new_wander(agent)
+            elif u < self.random_segment_prob + self.wander_prob + self.pose_push_prob:
+                self.new_pose_push(block_pose(env), agent)
             else:
                 self.new_push(block_pose(env))
         kind, target = self._plan[0]
-        if kind == "go" and np.linalg.norm(target - agent) < 15:
+        # The leg to just outside the contact point is slowed, so the agent stops there instead of
+        # running into the block.
+        pre_leg = kind == "go" and len(self._plan) == 2 and self._plan[1][0] == "nudge"
+        if kind == "go" and np.linalg.norm(target - agent) < (6 if pre_leg else 15):
             self._plan.pop(0)
-        elif kind == "push":
+        elif kind in ("push", "nudge"):
             self._push_steps -= 1
             if self._push_steps <= 0:
                 self._plan.pop(0)
+        if kind == "nudge" or pre_leg:
+            limit, noise = self.pose_push_step * (2 if pre_leg else 1), self.pose_push_noise
+        else:
+            limit, noise = self.max_step, self.noise_std
         step = target - agent
         norm = np.linalg.norm(step)
-        if norm > self.max_step:
-            step = step / norm * self.max_step
-        action = agent + step + self.rng.normal(0, self.noise_std, size=2)
+        if norm > limit:
+            step = step / norm * limit
+        action = agent + step + self.rng.normal(0, noise, size=2)
         return np.clip(action, 10, WORKSPACE - 10).astype(np.float32)
 
 

@@ -1,5 +1,7 @@
 """Subgoal search over recorded states: the shortest chain, an unreachable goal, the graph's edges."""
 
+import math
+
 import pytest
 import torch
 
@@ -155,3 +157,62 @@ def test_a_checkpoint_with_a_bank_loads_with_subgoals_turned_off(tiny_dataset, t
     assert off.subgoal_bank.shape[0] == 32  # the checkpoint's bank, loaded
     goal = off.goal_for({"observation.state": torch.zeros(1, 2)})[0]
     assert off.subgoal(off.predictor.embed(off.subgoal_bank[:1])[0], goal, horizon=25) is None  # off
+
+
+def rotate(points: torch.Tensor, theta: float) -> torch.Tensor:
+    c, s = math.cos(theta), math.sin(theta)
+    return points @ torch.tensor([[c, -s], [s, c]]).T
+
+
+def test_block_frame_windows_meet_the_block_as_they_met_the_recorded_one():
+    from lerobot_orbit.planning.banks import block_frame_windows
+
+    gen = torch.Generator().manual_seed(0)
+    m, t = 50, 10
+    blocks = torch.randn(m, 8, 2, generator=gen) * 40 + 60  # recorded blocks, rel to their agents
+    bank = torch.cumsum(torch.randn(m, t, 2, generator=gen) * 5, dim=1)  # windows rel to their agents
+    context = torch.cat([blocks.reshape(m, -1), torch.zeros(m, 16)], 1)
+    j, theta, shift = 17, 0.9, torch.tensor([250.0, 240.0])
+    block_now = rotate(blocks[j], theta) + shift  # window j's block, turned and moved on the table
+    agent = shift + torch.tensor([1.0, -1.0])  # where window j's recorded agent lands, nearly
+    moved = block_frame_windows(bank, context, block_now, agent, k=3)
+    assert moved.shape == (3, t, 2)
+    # The nearest is window j, and in the block's frame it is the recorded window, contact for contact.
+    expected = rotate(bank[j], theta) + shift - agent
+    torch.testing.assert_close(moved[0], expected, atol=1e-3, rtol=0)
+    relative_now = (moved[0] + agent)[:, None] - block_now[None]
+    relative_then = bank[j][:, None] - blocks[j][None]
+    torch.testing.assert_close(relative_now.norm(dim=-1), relative_then.norm(dim=-1), atol=1e-3, rtol=0)
+
+
+def test_block_frame_bank_is_used_only_near_the_goal(tiny_dataset, monkeypatch):
+    from test_control import control_policy
+
+    from lerobot_orbit.planning import PlannerConfig
+    from lerobot_orbit.planning.control import ControlConfig
+
+    planner = PlannerConfig(mode="control", control=ControlConfig(rounds=1, refine_rounds=0, block_frame=8))
+    policy = control_policy(tiny_dataset, planner=planner)
+    assert bool(policy.window_bank_context.abs().sum())  # the keypoint bank carries its context
+    calls = []
+    original = policy.block_frame_bank
+
+    def spy(*args):
+        calls.append(original(*args))
+        return calls[-1]
+
+    monkeypatch.setattr(policy, "block_frame_bank", spy)
+    raw_goal = policy.predictor.unembed(policy.goal_for({"observation.state": torch.zeros(1, 2)})[0])
+
+    def decide(shift_px: float) -> int:
+        raw = raw_goal.clone()
+        raw[:16] += shift_px / policy.encoder.SCALE
+        frames = {"observation.environment_state": policy.encoder.to_pixels(raw)[None, :16]}
+        frames["observation.state"] = torch.tensor([[100.0, 100.0]])
+        policy.reset()
+        calls.clear()
+        policy.select_action(frames)
+        return len(calls)
+
+    assert decide(100.0) == 0  # far from the goal: the bank as recorded, re-anchored at the agent
+    assert decide(5.0) == 1 and calls[0].shape[0] == 8  # near: the 8 windows carried onto the block

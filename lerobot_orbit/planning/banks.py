@@ -79,3 +79,31 @@ def cut_subgoal_bank(cols: dict, size: int, stride: int, encoder) -> tuple[Tenso
     rows = np.flatnonzero(keep)
     frames = {k: torch.from_numpy(cols[k][rows]).float() for k in encoder.input_keys}
     return encoder(frames), torch.from_numpy(episode[rows].astype(np.int64))
+
+
+def rigid_fit(source: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
+    """The rotations (M, 2, 2) and shifts (M, 2) that best map each point set `source` (M, K, 2)
+    onto `target` (K, 2) (2-D Procrustes, least squares, no scaling)."""
+    cs, ct = source.mean(1, keepdim=True), target.mean(0, keepdim=True)
+    h = torch.einsum("mki,kj->mij", source - cs, target - ct)
+    theta = torch.atan2(h[:, 0, 1] - h[:, 1, 0], h[:, 0, 0] + h[:, 1, 1])
+    c, s = torch.cos(theta), torch.sin(theta)
+    rot = torch.stack([torch.stack([c, -s], -1), torch.stack([s, c], -1)], -2)
+    return rot, ct[0] - torch.einsum("mij,mj->mi", rot, cs[:, 0])
+
+
+def block_frame_windows(bank: Tensor, context: Tensor, block: Tensor, agent: Tensor, k: int) -> Tensor:
+    """Bank windows moved rigidly onto the block where it lies now, the `k` that start nearest the agent.
+
+    A window (rel to its recorded agent) is carried by the rigid map from the block it met
+    (its context's start: keypoints relative to the recorded agent) onto `block` (K, 2, pixels),
+    so it meets this block as it met that one: the same contact, whatever the block's pose on the
+    table. The map places the recorded agent at its shift; the `k` windows whose recorded agent
+    lands nearest the real `agent` (2,) are kept, as the agent can follow them from where it is.
+    Returns them rel to `agent` (k, T, 2), as the bank sampler takes them.
+    """
+    recorded = context[:, : block.numel()].reshape(len(bank), -1, 2)
+    rot, shift = rigid_fit(recorded, block)
+    keep = (shift - agent).norm(dim=-1).topk(min(k, len(bank)), largest=False).indices
+    moved = torch.einsum("mij,mtj->mti", rot[keep], bank[keep]) + shift[keep, None]
+    return moved - agent

@@ -73,6 +73,11 @@ class ControlConfig:
     # (block relative to the agent, at the window's start and end) is nearest to the current state
     # and the goal; 0 draws from the whole bank. Needs a bank with context.
     retrieve: int = 0
+    # Fixed goal, close in (within `subgoals.reach_px`): draw the bank half of each round from the
+    # `block_frame` bank windows carried rigidly onto the block where it lies now, those whose
+    # recorded agent lands nearest the agent (`banks.block_frame_windows`); 0: off. Needs a bank
+    # with context.
+    block_frame: int = 0
 
     def validate(self) -> None:
         if self.rounds < 1 or self.refine_rounds < 0 or self.refine_elites < 1:

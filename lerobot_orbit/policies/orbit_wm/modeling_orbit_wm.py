@@ -221,6 +221,15 @@ class OrbitWMPolicy(PreTrainedPolicy):
         )
         return banks.nearest_effect(bank, self.window_bank_context[: len(bank)].cpu(), want, k)
 
+    def block_frame_bank(self, bank: Tensor, z: Tensor, state: Tensor, k: int) -> Tensor:
+        """The `k` bank windows carried onto the block of z (D',) that start nearest the agent
+        `state` (A,) (`banks.block_frame_windows`), rel to the agent."""
+        enc, d = self.encoder, self.encoder.latent_dim
+        px = enc.to_pixels(self.predictor.unembed(z[None, :d].cpu()))[0]
+        block = px[list(enc.BLOCK_DIMS)].reshape(-1, 2)
+        context = self.window_bank_context[: len(bank)].cpu()
+        return banks.block_frame_windows(bank, context, block, state.reshape(-1).cpu(), k)
+
     # Verbs ------------------------------------------------------------------------------------
     @torch.no_grad()
     def encode(self, frames: dict[str, Tensor]) -> Tensor:
@@ -551,8 +560,11 @@ class OrbitWMPolicy(PreTrainedPolicy):
         if subgoal is not None:
             request.goal = subgoal
         bank = request.bank_rel
-        if ctl.retrieve and bank is not None and bool(self.window_bank_context.abs().sum()):
+        has_context = bank is not None and bool(self.window_bank_context.abs().sum())
+        if ctl.retrieve and has_context:
             request.bank_rel = self.retrieved_bank(bank, request.z, request.goal, ctl.retrieve)
+        if near and ctl.block_frame and has_context:
+            request.bank_rel = self.block_frame_bank(bank, request.z, state, ctl.block_frame)
 
         rows_outcome = self.outcome_rows(notation)
 

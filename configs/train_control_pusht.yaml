@@ -45,10 +45,6 @@ policy:
       # gym-pusht's fixed goal: engage a far block, then align close in (validation seeds 7000-7019,
       # 20 episodes, 1,000-episode model: max coverage 0.36 -> 0.50 -> 0.55; goal25 never uses them).
       approach_weight: 0.1
-      # Close in, half of each round from bank windows carried rigidly onto the block where it lies,
-      # the 128 that start nearest the agent (validation seeds 7000-7049, pose-push data model:
-      # success 0.08 -> 0.16, max coverage 0.837 -> 0.856).
-      block_frame: 128
       subgoals:
         align_steps: 10
         # Close in, score the success test's own coverage beside the keypoint distance (validation

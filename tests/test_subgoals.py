@@ -87,6 +87,16 @@ def test_policy_aims_at_a_recorded_state_far_from_the_goal_and_at_the_goal_near_
     assert control_policy(tiny_dataset).subgoal_bank.shape[0] == 0
 
 
+def off_goal(policy, shift_px: float) -> dict[str, torch.Tensor]:
+    """A frame with the block at the fixed goal moved by shift_px along both axes, the agent at 100, 100."""
+    raw = policy.predictor.unembed(policy.goal_for({"observation.state": torch.zeros(1, 2)})[0]).clone()
+    raw[:16] += shift_px / policy.encoder.SCALE
+    return {
+        "observation.environment_state": policy.encoder.to_pixels(raw)[None, :16],
+        "observation.state": torch.tensor([[100.0, 100.0]]),
+    }
+
+
 def test_alignment_reads_the_cost_close_in_only_near_the_goal(tiny_dataset):
     from test_control import control_policy
 
@@ -99,16 +109,10 @@ def test_alignment_reads_the_cost_close_in_only_near_the_goal(tiny_dataset):
         control=ControlConfig(rounds=1, refine_rounds=0, subgoals=SubgoalConfig(align_steps=5)),
     )
     policy = control_policy(tiny_dataset, planner=planner)  # 3 hops of 5 steps: a 15-step horizon
-    goal = policy.goal_for({"observation.state": torch.zeros(1, 2)})[0]
-    raw_goal = policy.predictor.unembed(goal)
 
     def decide(shift_px: float) -> int:
-        raw = raw_goal.clone()
-        raw[:16] += shift_px / policy.encoder.SCALE  # the block moved by shift_px along both axes
-        frames = {"observation.environment_state": policy.encoder.to_pixels(raw)[None, :16]}
-        frames["observation.state"] = torch.tensor([[100.0, 100.0]])
         policy.reset()
-        policy.select_action(frames)
+        policy.select_action(off_goal(policy, shift_px))
         return policy.last_plan["remaining"]
 
     assert decide(5.0) == 5  # 7 px from the goal: within reach_px, the cost is read 5 steps ahead
@@ -126,15 +130,10 @@ def test_alignment_replans_sooner_only_near_the_goal(tiny_dataset):
     policy = control_policy(
         tiny_dataset, planner=PlannerConfig(mode="control", n_action_steps=5, control=control)
     )
-    raw_goal = policy.predictor.unembed(policy.goal_for({"observation.state": torch.zeros(1, 2)})[0])
 
     def chunk_steps(shift_px: float) -> int:
-        raw = raw_goal.clone()
-        raw[:16] += shift_px / policy.encoder.SCALE
-        frames = {"observation.environment_state": policy.encoder.to_pixels(raw)[None, :16]}
-        frames["observation.state"] = torch.tensor([[100.0, 100.0]])
         policy.reset()
-        return policy.predict_action_chunk(frames).shape[1]
+        return policy.predict_action_chunk(off_goal(policy, shift_px)).shape[1]
 
     assert chunk_steps(5.0) == 2  # near: 2 steps of the plan, then a new decision
     assert chunk_steps(100.0) == 5  # far: planner.n_action_steps
@@ -202,16 +201,11 @@ def test_block_frame_bank_is_used_only_near_the_goal(tiny_dataset, monkeypatch):
         return calls[-1]
 
     monkeypatch.setattr(policy, "block_frame_bank", spy)
-    raw_goal = policy.predictor.unembed(policy.goal_for({"observation.state": torch.zeros(1, 2)})[0])
 
     def decide(shift_px: float) -> int:
-        raw = raw_goal.clone()
-        raw[:16] += shift_px / policy.encoder.SCALE
-        frames = {"observation.environment_state": policy.encoder.to_pixels(raw)[None, :16]}
-        frames["observation.state"] = torch.tensor([[100.0, 100.0]])
         policy.reset()
         calls.clear()
-        policy.select_action(frames)
+        policy.select_action(off_goal(policy, shift_px))
         return len(calls)
 
     assert decide(100.0) == 0  # far from the goal: the bank as recorded, re-anchored at the agent

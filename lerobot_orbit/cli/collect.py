@@ -107,30 +107,17 @@ def run_collect(cfg: CollectConfig, on_episode) -> tuple[list, dict]:
         frames=cfg.frames,
         wander_prob=cfg.wander_prob,
     )
+    where = (cfg.repo_id, cfg.root, cfg.num_episodes, cfg.seed, cfg.min_steps, cfg.max_steps)
     if cfg.env.type == "aloha":
         os.environ.setdefault("MUJOCO_GL", "egl")
         from lerobot_orbit.envs.aloha.collect import collect_aloha, summarize_aloha
 
-        stats = collect_aloha(
-            cfg.repo_id,
-            cfg.root,
-            cfg.num_episodes,
-            cfg.seed,
-            cfg.min_steps,
-            cfg.max_steps,
-            image_size=(cfg.env.image_height, cfg.env.image_width),
-            **common,
-        )
+        stats = collect_aloha(*where, image_size=(cfg.env.image_height, cfg.env.image_width), **common)
         return stats, summarize_aloha(stats)
     from lerobot_orbit.envs.pusht.collect import collect, summarize
 
     stats = collect(
-        cfg.repo_id,
-        cfg.root,
-        cfg.num_episodes,
-        cfg.seed,
-        cfg.min_steps,
-        cfg.max_steps,
+        *where,
         pose_push_prob=cfg.pose_push_prob,
         near_start_prob=cfg.near_start_prob,
         goal_pose_share=cfg.goal_pose_share,

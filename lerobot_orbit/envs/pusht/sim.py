@@ -296,7 +296,7 @@ def pose_from_keypoints(kp: np.ndarray) -> np.ndarray:
     cl, cw = local.mean(0), world.mean(0)
     h = (local - cl).T @ (world - cw)
     theta = math.atan2(h[0, 1] - h[1, 0], h[0, 0] + h[1, 1])
-    rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+    rot = rotation(theta)
     xy = cw - rot @ cl
     return np.array([xy[0], xy[1], theta])
 
@@ -317,7 +317,7 @@ def reset_request(state: np.ndarray) -> list[float]:
     wanted pose. `state` is (agent x, agent y, block x, block y, angle).
     """
     theta = float(state[4])
-    rot = np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+    rot = rotation(theta)
     xy = np.asarray(state[2:4], dtype=np.float64) - BLOCK_COG + rot @ BLOCK_COG
     return [float(state[0]), float(state[1]), float(xy[0]), float(xy[1]), theta]
 

@@ -54,6 +54,29 @@ def test_free_search_is_fooled_and_the_guarded_planner_is_not():
     assert guarded_real < float(cost(start[None])) - 100  # and it still makes progress
 
 
+def test_extra_windows_are_scored_with_the_rounds_and_win_when_best():
+    """Windows a caller proposes (the fixed goal's push windows) join the first pass: when one of
+    them is the only way to the goal, the search picks it; none, and it plans as before."""
+    from lerobot_orbit.planning.control import control_search, in_lockstep
+
+    start, goal, steps = torch.tensor([100.0, 100.0]), torch.tensor([300.0, 100.0]), 10
+    cfg = PlannerConfig(
+        num_candidates=32, mode="control", control=ControlConfig(rounds=2, refine_rounds=0, wander_reach=5.0)
+    )
+    cost = lambda p: (p - goal).norm(dim=-1)  # noqa: E731
+
+    def score(_rows, cands):
+        return [(cost(toy_world(cands[0])), toy_world(cands[0]))]
+
+    extra = torch.stack([start + (goal - start) * (t + 1) / steps for t in range(steps)])[None]
+    gen = lambda: torch.Generator().manual_seed(0)  # noqa: E731
+    with_extra = in_lockstep([control_search(cfg, start, steps, steps, None, gen(), extra=extra)], score)[0]
+    assert float(with_extra["cost"]) == pytest.approx(0.0, abs=1e-4)
+    torch.testing.assert_close(with_extra["window_abs"], extra[0])
+    alone = in_lockstep([control_search(cfg, start, steps, steps, None, gen())], score)[0]
+    assert float(alone["cost"]) > 150.0  # the local wanders reach 15 px at most
+
+
 def test_end_on_reaches_the_goal_by_the_deadline_and_holds():
     w = torch.zeros(3, 10, 2)
     goal = torch.tensor([5.0, -5.0])

@@ -210,3 +210,113 @@ def test_block_frame_bank_is_used_only_near_the_goal(tiny_dataset, monkeypatch):
 
     assert decide(100.0) == 0  # far from the goal: the bank as recorded, re-anchored at the agent
     assert decide(5.0) == 1 and calls[0].shape[0] == 8  # near: the 8 windows carried onto the block
+
+
+def test_push_point_stands_clear_of_the_block_behind_the_side_that_must_move():
+    """The contact for a block off the target: pushed towards the move it needs, by a fair share
+    of it, and the agent's stand behind it is clear of the whole T, for any pose off the target."""
+    import numpy as np
+
+    from lerobot_orbit.envs.pusht.sim import AGENT_RADIUS, GOAL_POSE, T_EDGES, push_contact, rotation
+
+    def clearance(point: np.ndarray) -> float:  # distance of a body-frame point to the T's outline
+        return min(
+            float(
+                np.linalg.norm(
+                    point - (a + np.clip((point - a) @ (b - a) / ((b - a) @ (b - a)), 0, 1) * (b - a))
+                )
+            )
+            for a, b, _ in T_EDGES
+        )
+
+    target = np.array(GOAL_POSE)
+    block = target - np.array([20.0, 0.0, 0.0])  # needs 20 px along +x
+    contact, normal, depth = push_contact(block, target)
+    assert normal[0] > 0.6  # pushed towards +x (the T's edges lie at 45 degrees here)
+    assert 13.0 < depth < 15.0  # 20 px along a normal 45 degrees off the move
+    rng = np.random.default_rng(0)
+    for _ in range(100):
+        block = target + rng.normal(0, [40.0, 40.0, 1.0])
+        contact, normal, depth = push_contact(block, target)
+        assert depth > 0
+        stand = (contact - normal * (AGENT_RADIUS + 8.0) - block[:2]) @ rotation(block[2])  # T frame
+        assert clearance(stand) >= AGENT_RADIUS + 8.0 - 1e-6
+    turned = target + np.array([0.0, 0.0, 0.2])  # centred on the target, turned 0.2 rad too far
+    assert 0.0 < push_contact(turned, target)[2] < 40.0
+    assert push_contact(target, target)[2] == 0.0  # at the target no point has anything to move
+
+
+def test_alignment_pulls_to_the_push_point_and_scores_push_windows_when_asked(tiny_dataset):
+    from test_control import control_policy
+
+    from lerobot_orbit.planning import PlannerConfig
+    from lerobot_orbit.planning.control import ControlConfig
+    from lerobot_orbit.planning.costs import keypoint_cost
+    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
+
+    policy = control_policy(tiny_dataset, planner=PlannerConfig(mode="control", control=ControlConfig()))
+    goal = policy.goal_for({"observation.state": torch.zeros(1, 2)})[0]
+    frame = off_goal(policy, 6.0)  # the block 6 px too far along +x and +y
+    point = policy.push_point(policy.encode(frame)[0], goal)
+    centre = frame["observation.environment_state"][0].reshape(8, 2).mean(0)
+    assert point is not None and float((point - centre).sum()) > 0  # behind the block, on its +x+y side
+    assert float((point - centre).norm()) > 30.0  # outside the T
+    encoder, identity = policy.encoder, lambda x: x
+    raw_goal = policy.predictor.unembed(goal)
+    at = raw_goal.clone()
+    at[16:18] = (point - encoder.CENTER) / encoder.SCALE  # the block at the goal, the agent on the point
+    cost = keypoint_cost(encoder, identity, raw_goal, 0.0, approach_weight=1.0, approach_point=point)
+    assert float(cost(at[None])) == pytest.approx(0.0, abs=1e-3)
+    off = at.clone()
+    off[16] += 10.0 / encoder.SCALE
+    assert float(cost(off[None])) == pytest.approx(10.0, abs=1e-2)
+    windows = policy.push_windows(
+        policy.encode(frame)[0], goal, frame["observation.state"][0], 15, 3, torch.Generator()
+    )
+    assert windows.shape == (3, 15, 2)  # from the agent at 100, 100, at most 45 px a step
+    assert float((windows[:, 0] - frame["observation.state"][0]).norm(dim=-1).max()) <= 45.0 + 1e-3
+    # Both on, a decision near the goal scores the push windows with the rounds (their count on
+    # top of the rounds' 8 x 32 candidates) and pulls to the push point.
+    sg = policy.config.planner.control.subgoals
+    assert sg.align_push_weight == 0.0 and sg.align_push_windows == 0  # off by default
+    sg.align_push_weight, sg.align_push_windows = 1.0, 5
+    seen = []
+    search = OrbitWMPolicy.push_windows
+
+    def spy(self, *args):
+        seen.append(search(self, *args))
+        return seen[-1]
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(OrbitWMPolicy, "push_windows", spy)
+        policy.reset()
+        action = policy.select_action(frame)
+        policy.reset()
+        policy.select_action(off_goal(policy, 100.0))  # far: no push windows
+    assert action.shape == (1, 2) and len(seen) == 1 and seen[0].shape[0] == 5
+
+
+def test_push_windows_executed_in_the_simulator_bring_the_block_nearer_the_goal_pose():
+    """The data's pose pushes as windows from where the block and agent are: each starts next to
+    the agent, and played in gym-pusht most of them move the block nearer the target pose."""
+    import numpy as np
+
+    from lerobot_orbit.envs.pusht.sim import GOAL_POSE, keypoints, make_env, push_windows, reset_request
+
+    env, rng = make_env("state"), np.random.default_rng(0)
+    start = np.array([120.0, 400.0, GOAL_POSE[0] + 12.0, GOAL_POSE[1] - 10.0, GOAL_POSE[2] + 0.15])
+    env.reset(seed=0, options={"reset_to_state": reset_request(np.array([30.0, 30.0, *GOAL_POSE]))})
+    goal_kp = keypoints(env).astype(np.float64)
+    errors = []
+    windows = None
+    for i in range(4):
+        env.reset(seed=0, options={"reset_to_state": reset_request(start)})
+        block_kp = keypoints(env).astype(np.float64)
+        before = np.linalg.norm((block_kp - goal_kp).reshape(8, 2), axis=1).mean()
+        windows = push_windows(block_kp, goal_kp, start[:2], 60, 4, rng) if windows is None else windows
+        assert np.linalg.norm(windows[i, 0] - start[:2]) <= 45.0 + 1e-6
+        for action in windows[i]:
+            env.step(action.astype(np.float32))
+        errors.append(np.linalg.norm((keypoints(env) - goal_kp).reshape(8, 2), axis=1).mean() / before)
+    env.close()
+    assert sum(e < 0.9 for e in errors) >= 3, errors

@@ -196,9 +196,12 @@ def control_search(
     warm: Tensor | None = None,
     goal_agent: Tensor | None = None,
     refine_std: float | None = None,
+    extra: Tensor | None = None,
 ) -> Search:
     """`plan_control`'s search, with the scoring left to whoever drives it (`in_lockstep`), so that
-    the rows of a batch are scored in one pass of the model per round."""
+    the rows of a batch are scored in one pass of the model per round. `extra` (E, T, A): absolute
+    windows the caller proposes besides the rounds' (the fixed goal's push windows), scored with
+    the first pass."""
     # The proposal rounds do not depend on each other: draw them in order, score them in one pass
     # (the same candidates and the same pick as round by round, in a fraction of the time).
     ctl = cfg.control
@@ -206,6 +209,8 @@ def control_search(
     if warm is not None:
         rounds[0][0] = warm
     cands = torch.cat([finish(r, cfg, remaining, goal_agent) for r in rounds])
+    if extra is not None and len(extra):
+        cands = torch.cat([cands, hold_after(extra.clamp(cfg.action_low, cfg.action_high), remaining)])
     costs, preds = yield cands
     i = int(costs.argmin())
     best, best_cost, best_pred = cands[i], costs[i], preds[i]

@@ -28,6 +28,7 @@ def keypoint_cost(
     agent_weight: float,
     approach_weight: float = 0.0,
     coverage_weight: float = 0.0,
+    approach_point: Tensor | None = None,
 ) -> CostFn:
     """Mean block keypoint distance + `agent_weight` x agent distance, both in pixels.
 
@@ -39,6 +40,9 @@ def keypoint_cost(
     `coverage_weight` x 100 x (1 - the share of the goal's area the predicted block covers) is the
     success test's own term (gym-pusht: coverage > 0.95); at weight 1 a point of coverage weighs
     as a pixel of keypoint distance. It needs the encoder's `BLOCK_PARTS`.
+
+    `approach_point` (2,), pixels: the approach term pulls the agent to it instead of to the
+    block's centre (the fixed goal's alignment: where the agent stands to push the block on).
     """
     block, agent = list(encoder.BLOCK_DIMS), list(encoder.AGENT_DIMS)
     goal_px = encoder.to_pixels(unembed(goal))
@@ -52,7 +56,8 @@ def keypoint_cost(
         c = (kp - goal_kp).norm(dim=-1).mean(-1)
         c = c + agent_weight * (px[:, agent] - goal_px[agent]).norm(dim=-1)
         if approach_weight:
-            c = c + approach_weight * (px[:, agent] - kp.mean(1)).norm(dim=-1)
+            towards = kp.mean(1) if approach_point is None else approach_point
+            c = c + approach_weight * (px[:, agent] - towards).norm(dim=-1)
         if coverage_weight:
             c = c + coverage_weight * 100.0 * (1.0 - coverage(kp, goal_kp, parts, samples=samples))
         return c

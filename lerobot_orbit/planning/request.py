@@ -95,6 +95,7 @@ class PlanRequest:
     goal_agent: Tensor | None = None  # where the agent must end, when the goal says
     refine_std: float | None = None  # the refinement's perturbation, when not control.refine_std
     hops: int = 0  # hops of the model `outcome` rolls out (to the deadline)
+    extra: Tensor | None = None  # absolute windows (E, T, A) the caller adds to the first round
 
 
 class SelectPlanner:
@@ -127,6 +128,7 @@ class ControlPlanner:
             r.warm,
             r.goal_agent,
             r.refine_std,
+            r.extra,
         )
 
     def plan(self, r: PlanRequest) -> dict[str, Tensor]:

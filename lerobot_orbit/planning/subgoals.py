@@ -44,6 +44,15 @@ class SubgoalConfig:
     # Alignment: the refinement rounds' perturbation (action units) instead of control.refine_std
     # (0 keeps it): a finer search close in.
     align_refine_std: float = 0.0
+    # Alignment, keypoint cost: weight of the predicted agent's distance (pixels) to the push point,
+    # where it stands to push the block's worst-placed outline point towards the goal pose (the
+    # environment adapter's `push_point`, from the block where it lies now), in place of
+    # `control.approach_weight`'s pull to the block's centre (0: off).
+    align_push_weight: float = 0.0
+    # Alignment: push windows the planner scores beside each decision's rounds, the data's own pose
+    # pushes towards the goal from where the block and agent are (the adapter's `push_windows`;
+    # 0: none).
+    align_push_windows: int = 0
     # Alignment: execute this many env steps of a plan before replanning instead of
     # planner.n_action_steps (0 keeps it): more feedback close in. In a batch, while any row aligns.
     align_action_steps: int = 0

@@ -14,6 +14,7 @@ and pushes it that far, slowly. Nothing is filtered for success.
 """
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import gym_pusht  # noqa: F401  (registers gym_pusht/PushT-v0)
@@ -53,6 +54,70 @@ def outline_points(spacing: float = 10.0, margin: float = 5.0) -> tuple[np.ndarr
 
 def rotation(theta: float) -> np.ndarray:
     return np.array([[math.cos(theta), -math.sin(theta)], [math.sin(theta), math.cos(theta)]])
+
+
+def push_contact(
+    block: np.ndarray,
+    target: np.ndarray,
+    noise: Callable[[int], np.ndarray] | None = None,
+) -> tuple[np.ndarray, np.ndarray, float]:
+    """The outline point with the most to move towards the pose `target`, pushed along its normal.
+
+    Each outline point's needed move is where `target` (x, y, theta) puts it minus where `block`
+    puts it; a push moves it along its inward normal, so each point scores its needed move's
+    component along that normal (plus `noise(P)`, when given, in the pick). Returns the point
+    (2,), its inward normal (2,) and its score (pixels), all on the table.
+    """
+    points, normals = outline_points()
+    now = block[:2] + points @ rotation(block[2]).T
+    needed = (target[:2] + points @ rotation(target[2]).T) - now
+    inward = normals @ rotation(block[2]).T
+    along = (needed * inward).sum(1)
+    k = int(np.argmax(along if noise is None else along + noise(len(along))))
+    return now[k], inward[k], float(along[k])
+
+
+def push_point(block_kp: np.ndarray, target_kp: np.ndarray, clearance: float = 8.0) -> np.ndarray:
+    """Where the agent stands to push the block (16 keypoint coordinates) towards the pose of
+    `target_kp` (the same): `clearance` pixels outside the outline point `push_contact` picks."""
+    block, target = pose_from_keypoints(block_kp), pose_from_keypoints(target_kp)
+    contact, n, _ = push_contact(block, target)
+    return contact - n * (AGENT_RADIUS + clearance)
+
+
+def push_windows(
+    block_kp: np.ndarray,
+    target_kp: np.ndarray,
+    agent: np.ndarray,
+    steps: int,
+    n: int,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """(n, steps, 2) absolute windows of the collector's pose pushes towards the pose of `target_kp`.
+
+    As `ScriptedPusher.new_pose_push` plans them from where the block (16 keypoint coordinates)
+    and the agent (2,) are now: around the block to just outside the contact `push_contact` picks
+    (with the collector's noise in the pick), then a slow push along its normal by a share of
+    what the contact has to move (0.5-1.5 of it, 2-40 px). The targets trace the waypoints at the
+    collector's speed limits (45 px a step, 16 on the last leg, 8 pushing) and hold at the end.
+    """
+    block, target = pose_from_keypoints(block_kp), pose_from_keypoints(target_kp)
+    out = np.empty((n, steps, 2))
+    for i in range(n):
+        contact, normal, along = push_contact(block, target, lambda m: rng.normal(0, 2.0, size=m))
+        pre = contact - normal * (AGENT_RADIUS + 8)
+        depth = float(np.clip(along * rng.uniform(0.5, 1.5), 2.0, 40.0))
+        end = contact + normal * (depth - AGENT_RADIUS)
+        legs = [] if np.linalg.norm(agent - pre) < 25 else [(p, 45.0) for _, p in around(block, agent, pre)]
+        legs += [(pre, 16.0), (end, 8.0)]
+        p, t = np.asarray(agent, dtype=np.float64).copy(), 0
+        for point, limit in legs:
+            while t < steps and np.linalg.norm(point - p) > 1e-6:
+                step = point - p
+                p = p + step * min(1.0, limit / float(np.linalg.norm(step)))
+                out[i, t], t = p, t + 1
+        out[i, t:] = p
+    return np.clip(out, 10, WORKSPACE - 10)
 
 
 def around(block: np.ndarray, agent: np.ndarray, point: np.ndarray, radius: float = 130.0) -> list:
@@ -201,15 +266,9 @@ class ScriptedPusher:
         the point and pushes it that far (at least 2 px, at most 40 px).
         """
         target = self.target_pose(block)
-        points, normals = outline_points()
-        now = block[:2] + points @ rotation(block[2]).T
-        needed = (target[:2] + points @ rotation(target[2]).T) - now
-        inward = normals @ rotation(block[2]).T
-        along = (needed * inward).sum(1)
-        k = int(np.argmax(along + self.rng.normal(0, 2.0, size=len(along))))
-        contact, n = now[k], inward[k]
+        contact, n, along = push_contact(block, target, lambda m: self.rng.normal(0, 2.0, size=m))
         pre = contact - n * (AGENT_RADIUS + 8)
-        depth = float(np.clip(along[k], 2.0, 40.0))
+        depth = float(np.clip(along, 2.0, 40.0))
         end = contact + n * (depth - AGENT_RADIUS + self.rng.normal(0, 1.0))
         plan = [] if np.linalg.norm(agent - pre) < 25 else around(block, agent, pre)
         self._plan = plan + [("go", pre), ("nudge", end)]

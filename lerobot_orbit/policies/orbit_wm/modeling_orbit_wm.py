@@ -429,7 +429,9 @@ class OrbitWMPolicy(PreTrainedPolicy):
             cfg = replace(cfg, goal_dims=list(block))
         return cfg
 
-    def cost_fn(self, goal: Tensor, with_agent: bool | None = None, near: bool = False):
+    def cost_fn(
+        self, goal: Tensor, with_agent: bool | None = None, near: bool = False, push: Tensor | None = None
+    ):
         """The control planner's cost for one goal (D,), in the encoder's terms
         (`lerobot_orbit.planning.costs`): keypoints in pixels, a camera latent with the agent
         from observation.state, or squared distance in the model's latent space.
@@ -437,7 +439,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
         `with_agent`: whether the goal says where the agent ends (default: a goal given to
         `set_goal` does, PushT's fixed goal pose does not; a subgoal, a recorded state, does).
         `near`: the block is within `subgoals.reach_px` of a fixed goal (alignment: the coverage
-        term `subgoals.align_coverage` applies).
+        term `subgoals.align_coverage` applies). `push` (2,), pixels: the push point the
+        alignment pulls the agent to (`subgoals.align_push_weight`), in place of the block's centre.
         """
         cfg, enc, unembed = self.config.planner.control, self.encoder, self.predictor.unembed
         with_agent = bool(self.goal_latent.numel()) if with_agent is None else with_agent
@@ -445,7 +448,9 @@ class OrbitWMPolicy(PreTrainedPolicy):
         if self.pixel_cost:
             approach = 0.0 if with_agent else cfg.approach_weight
             cover = cfg.subgoals.align_coverage if near and not with_agent else 0.0
-            return costs.keypoint_cost(enc, unembed, goal, weight, approach, cover)
+            if push is not None and near and not with_agent:
+                approach = cfg.subgoals.align_push_weight
+            return costs.keypoint_cost(enc, unembed, goal, weight, approach, cover, push)
         if self.reads_agent:
             return costs.latent_cost(enc, unembed, goal, cfg.latent_weight, weight)
         return costs.squared_distance(goal)
@@ -571,7 +576,10 @@ class OrbitWMPolicy(PreTrainedPolicy):
         def outcome(zz: Tensor, cands: Tensor) -> Tensor:
             return rows_outcome(zz, cands, state.expand(cands.shape[0], -1), hops)
 
-        cost = self.cost_fn(request.goal, with_agent=True if subgoal is not None else None, near=near)
+        push = self.push_point(request.z, request.goal) if near and ctl.subgoals.align_push_weight else None
+        cost = self.cost_fn(
+            request.goal, with_agent=True if subgoal is not None else None, near=near, push=push
+        )
         request.outcome = outcome
         request.cost = cost if members == 1 else ensemble_cost(cost, ctl.ensemble_std)
         request.steps, request.remaining, request.hops = steps, remaining, hops
@@ -579,7 +587,41 @@ class OrbitWMPolicy(PreTrainedPolicy):
         request.goal_agent = self.goal_agent(request.goal)
         if subgoal is not None:
             request.goal_agent = self.encoder.agent_of(self.predictor.unembed(subgoal))
+        if near and ctl.subgoals.align_push_windows:
+            request.extra = self.push_windows(
+                request.z, request.goal, state, steps, ctl.subgoals.align_push_windows, request.generator
+            )
         self.last_subgoal = subgoal
+
+    def block_pixels(self, z: Tensor, goal: Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """The block's keypoints in z (D',) and in the goal (D,), in pixels (K * 2,) each."""
+        enc, dev, block = self.encoder, self.predictor.latent_mean.device, list(self.encoder.BLOCK_DIMS)
+        both = torch.stack([z[: enc.latent_dim], goal[: enc.latent_dim]]).to(dev)
+        px = enc.to_pixels(self.predictor.unembed(both))[:, block].double().cpu().numpy()
+        return px[0], px[1]
+
+    def push_point(self, z: Tensor, goal: Tensor) -> Tensor | None:
+        """Where the agent stands to push the block in z (D',) towards the goal's pose, in pixels
+        (2,): the environment adapter's `push_point`; None when it has none or the encoder has no
+        block keypoints."""
+        adapter = env_adapter(self.config.planner.env)
+        if adapter.push_point is None or not self.pixel_cost:
+            return None
+        return torch.as_tensor(adapter.push_point(*self.block_pixels(z, goal)), dtype=torch.float32)
+
+    def push_windows(
+        self, z: Tensor, goal: Tensor, state: Tensor, steps: int, n: int, generator
+    ) -> Tensor | None:
+        """`n` absolute windows (n, steps, A) of the data's pose pushes towards the goal's pose from
+        where the block in z (D',) and the agent `state` (A,) are: the environment adapter's
+        `push_windows`, drawn from a seed the row's `generator` gives; None without one."""
+        adapter = env_adapter(self.config.planner.env)
+        if adapter.push_windows is None or not self.pixel_cost:
+            return None
+        rng = np.random.default_rng(int(torch.randint(0, 2**31 - 1, (1,), generator=generator)))
+        block, goal_block = self.block_pixels(z, goal)
+        windows = adapter.push_windows(block, goal_block, state.double().numpy(), steps, n, rng)
+        return torch.as_tensor(windows, dtype=torch.float32)
 
     def block_to_goal_px(self, z: Tensor, goal: Tensor) -> float:
         """Mean keypoint distance (pixels) of the block in z (D',) from the goal's; inf when the

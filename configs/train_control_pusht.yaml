@@ -50,6 +50,10 @@ policy:
         # Close in, score the success test's own coverage beside the keypoint distance (validation
         # seeds 7000-7019, the 10,000-episode model: max coverage 0.749 -> 0.827).
         align_coverage: 3.0
+        # Close in, pull the agent to where it stands to push the block's worst-placed outline point
+        # towards the goal pose, instead of to the block's centre (validation seeds 7000-7049, the
+        # 20,000-episode model: success 0.12 -> 0.34, max coverage 0.857 -> 0.904).
+        align_push_weight: 0.3
 dataset:
   video_backend: pyav
 wandb:

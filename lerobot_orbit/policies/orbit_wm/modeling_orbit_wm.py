@@ -628,10 +628,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
         encoder has no block keypoints."""
         if not self.pixel_cost:
             return float("inf")
-        enc, dev, block = self.encoder, self.predictor.latent_mean.device, list(self.encoder.BLOCK_DIMS)
-        both = torch.stack([z[: enc.latent_dim], goal[: enc.latent_dim]]).to(dev)
-        px = enc.to_pixels(self.predictor.unembed(both))[:, block].reshape(2, -1, 2)
-        return float((px[0] - px[1]).norm(dim=-1).mean())
+        block, goal_block = self.block_pixels(z, goal)
+        return float(np.linalg.norm((block - goal_block).reshape(-1, 2), axis=1).mean())
 
     def subgoal(self, z: Tensor, goal: Tensor, horizon: int) -> Tensor | None:
         """The recorded state (embedded, (D,)) to aim at next on the way to the fixed goal `goal`;

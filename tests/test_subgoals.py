@@ -217,7 +217,14 @@ def test_push_point_stands_clear_of_the_block_behind_the_side_that_must_move():
     of it, and the agent's stand behind it is clear of the whole T, for any pose off the target."""
     import numpy as np
 
-    from lerobot_orbit.envs.pusht.sim import AGENT_RADIUS, GOAL_POSE, T_EDGES, push_contact, rotation
+    from lerobot_orbit.envs.pusht.sim import (
+        AGENT_RADIUS,
+        GOAL_POSE,
+        T_EDGES,
+        push_contact,
+        rotation,
+        stand_point,
+    )
 
     def clearance(point: np.ndarray) -> float:  # distance of a body-frame point to the T's outline
         return min(
@@ -239,7 +246,7 @@ def test_push_point_stands_clear_of_the_block_behind_the_side_that_must_move():
         block = target + rng.normal(0, [40.0, 40.0, 1.0])
         contact, normal, depth = push_contact(block, target)
         assert depth > 0
-        stand = (contact - normal * (AGENT_RADIUS + 8.0) - block[:2]) @ rotation(block[2])  # T frame
+        stand = (stand_point(contact, normal) - block[:2]) @ rotation(block[2])  # in the T's frame
         assert clearance(stand) >= AGENT_RADIUS + 8.0 - 1e-6
     turned = target + np.array([0.0, 0.0, 0.2])  # centred on the target, turned 0.2 rad too far
     assert 0.0 < push_contact(turned, target)[2] < 40.0

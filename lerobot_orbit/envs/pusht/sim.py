@@ -77,12 +77,17 @@ def push_contact(
     return now[k], inward[k], float(along[k])
 
 
-def push_point(block_kp: np.ndarray, target_kp: np.ndarray, clearance: float = 8.0) -> np.ndarray:
+def stand_point(contact: np.ndarray, normal: np.ndarray, clearance: float = 8.0) -> np.ndarray:
+    """Where the agent's centre stands to push `contact` along its inward `normal`: `clearance`
+    pixels between the agent and the block."""
+    return contact - normal * (AGENT_RADIUS + clearance)
+
+
+def push_point(block_kp: np.ndarray, target_kp: np.ndarray) -> np.ndarray:
     """Where the agent stands to push the block (16 keypoint coordinates) towards the pose of
-    `target_kp` (the same): `clearance` pixels outside the outline point `push_contact` picks."""
+    `target_kp` (the same): behind the outline point `push_contact` picks."""
     block, target = pose_from_keypoints(block_kp), pose_from_keypoints(target_kp)
-    contact, n, _ = push_contact(block, target)
-    return contact - n * (AGENT_RADIUS + clearance)
+    return stand_point(*push_contact(block, target)[:2])
 
 
 def push_windows(
@@ -105,7 +110,7 @@ def push_windows(
     out = np.empty((n, steps, 2))
     for i in range(n):
         contact, normal, along = push_contact(block, target, lambda m: rng.normal(0, 2.0, size=m))
-        pre = contact - normal * (AGENT_RADIUS + 8)
+        pre = stand_point(contact, normal)
         depth = float(np.clip(along * rng.uniform(0.5, 1.5), 2.0, 40.0))
         end = contact + normal * (depth - AGENT_RADIUS)
         legs = [] if np.linalg.norm(agent - pre) < 25 else [(p, 45.0) for _, p in around(block, agent, pre)]
@@ -267,7 +272,7 @@ class ScriptedPusher:
         """
         target = self.target_pose(block)
         contact, n, along = push_contact(block, target, lambda m: self.rng.normal(0, 2.0, size=m))
-        pre = contact - n * (AGENT_RADIUS + 8)
+        pre = stand_point(contact, n)
         depth = float(np.clip(along, 2.0, 40.0))
         end = contact + n * (depth - AGENT_RADIUS + self.rng.normal(0, 1.0))
         plan = [] if np.linalg.norm(agent - pre) < 25 else around(block, agent, pre)

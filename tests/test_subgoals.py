@@ -119,6 +119,41 @@ def test_alignment_reads_the_cost_close_in_only_near_the_goal(tiny_dataset):
     assert decide(100.0) == 15  # far: the whole horizon
 
 
+def test_best_over_hops_scores_a_plan_by_its_best_hop():
+    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import best_over_hops
+
+    best = best_over_hops(lambda p: p.abs().sum(-1))
+    preds = torch.tensor([[[3.0, 0.0], [1.0, 0.0]], [[0.5, 0.0], [9.0, 0.0]]])  # (N=2, H=2, D=2)
+    torch.testing.assert_close(best(preds), torch.tensor([1.0, 0.5]))  # passing through counts
+    members = preds[:, None].expand(2, 3, 2, 2)  # (N, K, H, D): an ensemble's members
+    torch.testing.assert_close(best(members), torch.tensor([[1.0] * 3, [0.5] * 3]))
+
+
+def test_alignment_scores_every_hop_only_near_the_goal(tiny_dataset):
+    from test_control import control_policy
+
+    from lerobot_orbit.planning import PlannerConfig
+    from lerobot_orbit.planning.control import ControlConfig
+    from lerobot_orbit.planning.subgoals import SubgoalConfig
+
+    subgoals = SubgoalConfig(align_steps=10, align_every_hop=True)
+    control = ControlConfig(rounds=1, refine_rounds=0, subgoals=subgoals)
+    policy = control_policy(tiny_dataset, planner=PlannerConfig(mode="control", control=control))
+
+    def decide(shift_px: float):
+        policy.reset()
+        policy.select_action(off_goal(policy, shift_px))
+        return policy.last_plan
+
+    near = decide(5.0)
+    assert near["prediction"].shape[0] == 2  # 10 steps ahead: both hops' predictions
+    plain = policy.cost_fn(policy.goal_for({"observation.state": torch.zeros(1, 2)})[0], near=True)
+    hop_costs = plain(near["prediction"])
+    torch.testing.assert_close(near["cost"], hop_costs.min())  # the plan's best hop
+    far = decide(100.0)
+    assert far["prediction"].dim() == 1  # far: the last hop alone
+
+
 def test_alignment_replans_sooner_only_near_the_goal(tiny_dataset):
     from test_control import control_policy
 

@@ -26,9 +26,10 @@ PredictFn = Callable[[Tensor, Tensor, str], Tensor]
 OutcomeFn = Callable[[Tensor, Tensor], Tensor]
 # cost(predictions (N, D)) -> (N,); lower is better.
 CostFn = Callable[[Tensor], Tensor]
-# outcome_rows(z (N, D'), absolute windows (N, T, A), states (N, A), hops) -> (N, D): the outcome
-# of candidates from several batch rows in one pass, each with its own row's z and state.
-RowsOutcomeFn = Callable[[Tensor, Tensor, Tensor, int], Tensor]
+# outcome_rows(z (N, D'), absolute windows (N, T, A), states (N, A), hops, every_hop) -> (N, D),
+# or (N, hops, D) with every_hop: the outcome of candidates from several batch rows in one pass,
+# each with its own row's z and state.
+RowsOutcomeFn = Callable[[Tensor, Tensor, Tensor, int, bool], Tensor]
 
 
 @dataclass
@@ -95,6 +96,7 @@ class PlanRequest:
     goal_agent: Tensor | None = None  # where the agent must end, when the goal says
     refine_std: float | None = None  # the refinement's perturbation, when not control.refine_std
     hops: int = 0  # hops of the model `outcome` rolls out (to the deadline)
+    every_hop: bool = False  # `outcome` answers every hop's prediction (N, hops, D), `cost` reads them
     extra: Tensor | None = None  # absolute windows (E, T, A) the caller adds to the first round
 
 
@@ -142,18 +144,20 @@ class ControlPlanner:
 
     def plan_rows(self, requests: list[PlanRequest], outcome_rows: RowsOutcomeFn) -> list[dict[str, Tensor]]:
         """Every batch row's decision, the rows searched side by side (`control.in_lockstep`): each
-        round's candidates of all rows go through the model in one pass per hop count, and each
-        row's candidates are scored by its own cost. Each row draws from its own generator, so its
-        decision is the one `plan` makes for it alone, up to the model's float rounding."""
+        round's candidates of all rows go through the model in one pass per hop count (and per
+        `every_hop`), and each row's candidates are scored by its own cost. Each row draws from its
+        own generator, so its decision is the one `plan` makes for it alone, up to the model's
+        float rounding."""
         searches = [self.search(r) for r in requests]
 
         def score(rows: list[int], cands: list[Tensor]) -> list[tuple[Tensor, Tensor]]:
             preds: dict[int, Tensor] = {}
-            for hops in sorted({requests[i].hops for i in rows}):
-                group = [j for j, i in enumerate(rows) if requests[i].hops == hops]
+            kinds = [(requests[i].hops, requests[i].every_hop) for i in rows]
+            for hops, every in sorted(set(kinds)):
+                group = [j for j, kind in enumerate(kinds) if kind == (hops, every)]
                 z = torch.cat([requests[rows[j]].z.expand(len(cands[j]), -1) for j in group])
                 state = torch.cat([requests[rows[j]].state.expand(len(cands[j]), -1) for j in group])
-                out = outcome_rows(z, torch.cat([cands[j] for j in group]), state, hops)
+                out = outcome_rows(z, torch.cat([cands[j] for j in group]), state, hops, every)
                 for j, pred in zip(group, out.split([len(cands[j]) for j in group]), strict=True):
                     preds[j] = pred
             return [(requests[i].cost(preds[j]), preds[j]) for j, i in enumerate(rows)]

@@ -53,6 +53,9 @@ class SubgoalConfig:
     # pushes towards the goal from where the block and agent are (the adapter's `push_windows`;
     # 0: none).
     align_push_windows: int = 0
+    # Alignment: score a candidate by its best hop up to the deadline instead of its last, since
+    # the success test holds at any step (a push through the goal pose succeeds as it passes).
+    align_every_hop: bool = False
     # Alignment: execute this many env steps of a plan before replanning instead of
     # planner.n_action_steps (0 keeps it): more feedback close in. In a batch, while any row aligns.
     align_action_steps: int = 0

@@ -52,6 +52,17 @@ def ensemble_cost(cost, std_weight: float):
     return combined
 
 
+def best_over_hops(cost):
+    """Cost of predictions (..., H, D) -> the best (lowest) over the H hops (...,): a plan that
+    passes through the goal on its way counts as reaching it, as a success test held at every
+    step counts it."""
+
+    def best(p: Tensor) -> Tensor:
+        return cost(p.flatten(0, -2)).view(p.shape[:-1]).amin(-1)
+
+    return best
+
+
 class OrbitWMPolicy(PreTrainedPolicy):
     """Latent world model policy; see the module docstring for its verbs."""
 
@@ -261,21 +272,24 @@ class OrbitWMPolicy(PreTrainedPolicy):
         view: str,
         hops: int | None = None,
         member: int = 0,
+        every_hop: bool = False,
     ) -> Tensor:
         """Where `hops` (default `config.hops`) hops of targets lead: z (N, D'), windows (N, >= hops*T, A).
 
         Each hop's window is written in `view` against that hop's own start state: the true
         `state` (N, S) for the first, the agent position read off the prediction for the next
         (`state_of`), as the training windows were written against each sample's own state.
-        Returns the final prediction (N, D').
+        Returns the final prediction (N, D'), or with `every_hop` each hop's (N, hops, D').
         """
         t, hops = self.config.window_points, hops or self.config.hops
+        preds = []
         for h in range(hops):
             chunk = windows_abs[:, h * t : (h + 1) * t]
             z = self.predict(z, to_view(chunk, state, view), view, member)
+            preds.append(z)
             if h + 1 < hops:
                 state = self.state_of(z)
-        return z
+        return torch.stack(preds, dim=1) if every_hop else z
 
     def state_of(self, z: Tensor) -> Tensor:
         """The agent state (N, A) a standardised latent (N, D') encodes, in action units: read off
@@ -528,13 +542,14 @@ class OrbitWMPolicy(PreTrainedPolicy):
         return [o["window_abs"] for o in outs]
 
     def outcome_rows(self, notation: str):
-        """outcome(z (N, D'), absolute windows (N, T, A), states (N, A), hops) -> predictions: (N, D),
-        or (N, members, D) with an ensemble; on the model's device, answered on the CPU."""
+        """outcome(z (N, D'), absolute windows (N, T, A), states (N, A), hops, every_hop) ->
+        predictions: (N, D), (N, members, D) with an ensemble, and a hops dim before D with
+        `every_hop`; on the model's device, answered on the CPU."""
         dev, members = self.predictor.latent_mean.device, len(self.ensemble)
 
-        def outcome(zz: Tensor, cands: Tensor, anchor: Tensor, hops: int) -> Tensor:
+        def outcome(zz: Tensor, cands: Tensor, anchor: Tensor, hops: int, every_hop: bool = False) -> Tensor:
             zz, cands, anchor = zz.to(dev), cands.to(dev), anchor.to(dev)
-            preds = [self.outcome(zz, cands, anchor, notation, hops, k) for k in range(members)]
+            preds = [self.outcome(zz, cands, anchor, notation, hops, k, every_hop) for k in range(members)]
             return (preds[0] if members == 1 else torch.stack(preds, dim=1)).cpu()
 
         return outcome
@@ -572,17 +587,20 @@ class OrbitWMPolicy(PreTrainedPolicy):
             request.bank_rel = self.block_frame_bank(bank, request.z, state, ctl.block_frame)
 
         rows_outcome = self.outcome_rows(notation)
+        every_hop = near and subgoal is None and ctl.subgoals.align_every_hop
 
         def outcome(zz: Tensor, cands: Tensor) -> Tensor:
-            return rows_outcome(zz, cands, state.expand(cands.shape[0], -1), hops)
+            return rows_outcome(zz, cands, state.expand(cands.shape[0], -1), hops, every_hop)
 
         push = self.push_point(request.z, request.goal) if near and ctl.subgoals.align_push_weight else None
         cost = self.cost_fn(
             request.goal, with_agent=True if subgoal is not None else None, near=near, push=push
         )
+        cost = best_over_hops(cost) if every_hop else cost
         request.outcome = outcome
         request.cost = cost if members == 1 else ensemble_cost(cost, ctl.ensemble_std)
         request.steps, request.remaining, request.hops = steps, remaining, hops
+        request.every_hop = every_hop
         request.warm = None if self._plan is None else shift_plan(self._plan[b], self._executed)
         request.goal_agent = self.goal_agent(request.goal)
         if subgoal is not None:

@@ -54,6 +54,10 @@ policy:
         # towards the goal pose, instead of to the block's centre (validation seeds 7000-7049, the
         # 20,000-episode model: success 0.12 -> 0.34, max coverage 0.857 -> 0.904).
         align_push_weight: 0.3
+        # Close in, score a plan by its best hop, as the success test holds at any step. With the
+        # decaying fine-tune of docs/control.md (validation seeds 7000-7049 and 8000-8049, the
+        # 20,000-episode model): success 0.25 -> 0.50; on the model before the tail 0.29 -> 0.32.
+        align_every_hop: true
 dataset:
   video_backend: pyav
 wandb:

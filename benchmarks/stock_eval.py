@@ -21,16 +21,19 @@ from lerobot_orbit.audit.metrics import bootstrap_ci
 
 
 def load_run(path: Path) -> dict[str, np.ndarray]:
-    """Per-episode successes and max rewards of one `lerobot-eval` run."""
+    """Per-episode successes and max rewards of one `lerobot-eval` run, its tasks in order."""
     info = json.loads(path.read_text())
     try:
-        metrics = info["per_task"][0]["metrics"]
-        successes, max_rewards = metrics["successes"], metrics["max_rewards"]
-    except (KeyError, IndexError) as err:
+        tasks = [task["metrics"] for task in info["per_task"]]
+        successes = [s for m in tasks for s in m["successes"]]
+        max_rewards = [r for m in tasks for r in m["max_rewards"]]
+    except (KeyError, TypeError) as err:
         raise SystemExit(
             f"{path}: no per-episode metrics ({err!r}); pass the eval_info.json that "
             "lerobot-eval writes in its --output_dir"
         ) from None
+    if not successes:
+        raise SystemExit(f"{path}: the run holds no episodes")
     return {
         "success": np.asarray(successes, dtype=np.float64),
         "max_reward": np.asarray(max_rewards, dtype=np.float64),

@@ -1,0 +1,47 @@
+"""benchmarks/stock_eval.py: per-episode figures read from lerobot-eval's eval_info.json."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+
+from stock_eval import load_run, paired, summarise  # noqa: E402
+
+
+def eval_info(path: Path, tasks: list[tuple[list[bool], list[float]]]) -> Path:
+    per_task = [
+        {"task_group": "pusht", "task_id": i, "metrics": {"successes": s, "max_rewards": r}}
+        for i, (s, r) in enumerate(tasks)
+    ]
+    path.write_text(json.dumps({"per_task": per_task}))
+    return path
+
+
+def test_runs_are_read_whole_and_paired_episode_by_episode(tmp_path):
+    a = load_run(eval_info(tmp_path / "a.json", [([True, False], [1.0, 0.5]), ([False], [0.2])]))
+    b = load_run(eval_info(tmp_path / "b.json", [([True, True, False], [1.0, 1.0, 0.9])]))
+    np.testing.assert_array_equal(a["success"], [1.0, 0.0, 0.0])  # every task's episodes, in order
+    summary = summarise(b)
+    assert summary["episodes"] == 3 and summary["success"] == pytest.approx(2 / 3)
+    assert summary["share_max_reward_0.9"] == pytest.approx(1.0)
+    lo, hi = summary["success_ci"]
+    assert 0.0 <= lo <= 2 / 3 <= hi <= 1.0
+    d = paired(b, a)
+    assert d["delta_success"] == pytest.approx(1 / 3)
+    assert d["delta_max_reward"] == pytest.approx((0.0 + 0.5 + 0.7) / 3)
+    assert (d["success_both"], d["success_only_this"], d["success_only_baseline"]) == (1, 1, 0)
+
+
+def test_bad_runs_are_refused_with_what_to_pass(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"overall": {"pc_success": 50.0}}))
+    with pytest.raises(SystemExit, match="eval_info.json"):
+        load_run(bad)
+    a = load_run(eval_info(tmp_path / "a.json", [([True], [1.0])]))
+    b = load_run(eval_info(tmp_path / "b.json", [([True, False], [1.0, 0.1])]))
+    with pytest.raises(SystemExit, match="same episode count"):
+        paired(a, b)

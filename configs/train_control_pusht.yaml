@@ -52,7 +52,8 @@ policy:
         align_coverage: 3.0
         # Close in, pull the agent to where it stands to push the block's worst-placed outline point
         # towards the goal pose, instead of to the block's centre (validation seeds 7000-7049, the
-        # 20,000-episode model: success 0.12 -> 0.34, max coverage 0.857 -> 0.904).
+        # 20,000-episode model: success 0.12 -> 0.34, max coverage 0.857 -> 0.904; a later rerun
+        # of the same command read success 0.34 again, max coverage 0.859).
         align_push_weight: 0.3
         # Close in, score a plan by its best hop, as the success test holds at any step. With the
         # decaying fine-tune of docs/control.md (validation seeds 7000-7049 and 8000-8049, the

@@ -235,6 +235,21 @@ def test_near_starts_put_the_block_near_the_target_and_the_agent_clear():
         assert np.linalg.norm(state[:2] - centre) >= 100
 
 
+def test_jittered_goal_targets_lie_around_the_goal_pose_not_on_it():
+    plain = ScriptedPusher(np.random.default_rng(3), goal_pose_share=1.0)
+    np.testing.assert_array_equal(plain.draw_target(None), GOAL_POSE)
+    pusher = ScriptedPusher(
+        np.random.default_rng(3), goal_pose_share=1.0, goal_pose_jitter_px=4.0, goal_pose_jitter_rad=0.05
+    )
+    offsets = np.stack([pusher.draw_target(None) - np.array(GOAL_POSE) for _ in range(2000)])
+    assert (np.abs(offsets) > 0).all()
+    assert (np.abs(offsets.mean(0)) < [0.4, 0.4, 0.005]).all(), offsets.mean(0)
+    np.testing.assert_allclose(offsets.std(0), [4.0, 4.0, 0.05], rtol=0.1)
+    state = pusher.near_start()  # a near start's anchor is such a target, and becomes the target
+    assert np.linalg.norm(pusher._target[:2] - np.array(GOAL_POSE[:2])) < 5 * 4.0
+    assert np.linalg.norm(state[2:4] - pusher._target[:2]) < 4 * pusher.pose_offset_px / 2
+
+
 def test_pose_push_collection_records_its_mix_and_defaults_replay(tmp_path):
     """The new behaviours are off by default, so an older seed's dataset is unchanged by them."""
     kwargs = dict(num_episodes=2, seed=7, min_steps=60, max_steps=70, use_videos=False, frames=False)
@@ -254,7 +269,7 @@ def test_pose_push_collection_records_its_mix_and_defaults_replay(tmp_path):
 
 
 def test_collect_cli_refuses_pose_pushes_out_of_range(tmp_path):
-    for flag in ("--pose_push_prob=1.5", "--near_start_prob=-0.1"):
+    for flag in ("--pose_push_prob=1.5", "--near_start_prob=-0.1", "--goal_pose_jitter_px=-1"):
         proc = run_cli(
             "lerobot-orbit-collect",
             f"--root={tmp_path / 'd'}",

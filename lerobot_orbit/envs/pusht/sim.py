@@ -191,6 +191,11 @@ class ScriptedPusher:
     # pose itself (0: no scripted pushes towards the fixed goal's pose). A target is kept for
     # `pose_chain` segments on average, so the data holds the last small corrections too.
     goal_pose_share: float = 0.0
+    # Those goal-pose targets jittered by these standard deviations (pixels, radians): random poses
+    # around the goal's instead of the goal's itself, so the data covers the last few pixels of a
+    # placement there without a scripted push at the fixed goal (0: the goal pose exactly).
+    goal_pose_jitter_px: float = 0.0
+    goal_pose_jitter_rad: float = 0.0
     pose_offset_px: float = 25.0
     pose_offset_rad: float = 0.35
     pose_chain: float = 3.0
@@ -227,12 +232,16 @@ class ScriptedPusher:
         self._push_steps = int(self.rng.integers(8, 20))
 
     def draw_target(self, block: np.ndarray | None) -> np.ndarray:
-        """A new target pose: gym-pusht's goal pose (`goal_pose_share`), else with even odds one
+        """A new target pose: gym-pusht's goal pose (`goal_pose_share`, jittered by
+        `goal_pose_jitter_px` / `goal_pose_jitter_rad`), else with even odds one
         near `block` or one anywhere in the middle of the table at any angle (always the latter
         without a block)."""
         u = self.rng.random()
         if u < self.goal_pose_share:
-            return np.array(GOAL_POSE)
+            if not (self.goal_pose_jitter_px or self.goal_pose_jitter_rad):
+                return np.array(GOAL_POSE)  # no draw: older seeds replay
+            jitter = [self.goal_pose_jitter_px, self.goal_pose_jitter_px, self.goal_pose_jitter_rad]
+            return np.array(GOAL_POSE) + self.rng.normal(0, jitter)
         if block is not None and u < self.goal_pose_share + (1 - self.goal_pose_share) / 2:
             offset = self.rng.normal(0, [self.pose_offset_px, self.pose_offset_px, self.pose_offset_rad])
             return np.clip(block + offset, [60, 60, -np.inf], [WORKSPACE - 60, WORKSPACE - 60, np.inf])

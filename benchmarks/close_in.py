@@ -1,7 +1,7 @@
 """The control model's error close to the fixed goal, in closed loop, on the plans it picks.
 
     python benchmarks/close_in.py --checkpoint A/pretrained_model [--episodes 3] [--seed 7] \
-        [--candidates 16] [--planner.control.subgoals.align_every_hop=true ...]
+        [--candidates 16] [--output figures.json] [--planner.control.subgoals.align_every_hop=true ...]
 
 `benchmarks/near_goal.py` scores the model on the scripted pusher's pushes; this one runs the
 planner on gym-pusht's fixed goal (env seeds `seed * 1000 + i`, use validation seeds, never the
@@ -112,6 +112,12 @@ def measure(policy, episodes: int, seed: int, candidates: int) -> dict:
                     "error_px_median": float(np.median(sel[:, 1])),
                     "true_move_px_mean": float(sel[:, 2].mean()),
                     "true_move_px_median": float(np.median(sel[:, 2])),
+                    # the rows whose block did not move at all (no contact): all their error is a
+                    # move the model imagines
+                    "static_share": float((sel[:, 2] < 0.1).mean()),
+                    "static_error_px_mean": float(sel[sel[:, 2] < 0.1, 1].mean())
+                    if (sel[:, 2] < 0.1).any()
+                    else None,
                 }
     return out
 
@@ -122,6 +128,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=3)
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--candidates", type=int, default=16)
+    parser.add_argument("--output", type=Path, help="also write the figures to this JSON file")
     args, planner = parser.parse_known_args()
     overrides = {}
     for flag in planner:
@@ -132,7 +139,10 @@ def main() -> None:
     cfg = PlanEvalConfig(planner=overrides, seed=args.seed)
     policy = configure(load_orbit_checkpoint(args.checkpoint, "--checkpoint"), cfg)
     with torch.no_grad():
-        print(json.dumps(measure(policy, args.episodes, args.seed, args.candidates), indent=2))
+        figures = json.dumps(measure(policy, args.episodes, args.seed, args.candidates), indent=2)
+    print(figures)
+    if args.output:
+        args.output.write_text(figures + "\n")
 
 
 if __name__ == "__main__":

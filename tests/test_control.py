@@ -365,16 +365,19 @@ def test_alignment_coverage_term_is_zero_at_the_goal_and_grows_with_pose_error()
     assert 0 < turned[0] < turned[1] < turned[2]
 
 
-@pytest.mark.parametrize("every_hop", [False, True])
-def test_batch_rows_are_searched_in_lockstep_with_the_decisions_each_row_makes_alone(tiny_dataset, every_hop):
+@pytest.mark.parametrize("every_hop,reach", [(False, 0.0), (True, 0.0), (True, 20.0)])
+def test_batch_rows_are_searched_in_lockstep_with_the_decisions_each_row_makes_alone(
+    tiny_dataset, every_hop, reach
+):
     """A vector env's rows planned side by side (one model pass per round for all rows) choose
     what each row chooses planned alone with its own random stream (seed + row), also when the
-    row near the goal scores every hop and the others their last."""
+    row near the goal scores every hop and the others their last, and when its predictions pass
+    the contact gate."""
     from dataclasses import replace
 
     from lerobot_orbit.planning.subgoals import SubgoalConfig
 
-    subgoals = SubgoalConfig(align_steps=10, align_every_hop=every_hop)
+    subgoals = SubgoalConfig(align_steps=10, align_every_hop=every_hop, align_contact_reach=reach)
     control = ControlConfig(rounds=2, refine_rounds=2, subgoals=subgoals)
     policy = control_policy(tiny_dataset, planner=PlannerConfig(mode="control", control=control))
     raw_goal = policy.predictor.unembed(policy.goal_for({"observation.state": torch.zeros(1, 2)})[0])

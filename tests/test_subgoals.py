@@ -154,6 +154,70 @@ def test_alignment_scores_every_hop_only_near_the_goal(tiny_dataset):
     assert far["prediction"].dim() == 1  # far: the last hop alone
 
 
+def test_first_reach_is_the_step_a_window_first_comes_near_the_block():
+    import numpy as np
+
+    from lerobot_orbit.envs.pusht.sim import GOAL_POSE, first_reach, goal_frames, outline_distance
+
+    kp = goal_frames(GOAL_POSE, torch.zeros(1, 2))["observation.environment_state"][0, :16].numpy()
+    corners = torch.as_tensor(kp).reshape(8, 2)
+    centre = corners[:4].mean(0)  # inside the bar
+    out = centre + 3 * (corners[1] - corners[0])  # 2.5 bar lengths beyond its end, along its axis
+    d = outline_distance(kp, torch.stack([centre, corners[0], out]))
+    assert d[0] == 0 and d[1] == pytest.approx(0.0, abs=1e-4)
+    assert d[2] == pytest.approx(2.5 * float((corners[1] - corners[0]).norm()), rel=1e-4)
+    far, at = torch.tensor([10.0, 10.0]), corners[0]
+    windows = torch.stack([far.expand(10, 2), torch.cat([far.expand(4, 2), at.expand(6, 2)])])
+    assert first_reach(kp, far.numpy(), windows, reach=20.0).tolist() == [10, 4]
+    assert first_reach(kp, at.numpy(), windows, reach=20.0).tolist() == [0, 0]  # touching already
+    assert np.all(first_reach(kp, far.numpy(), windows, reach=1e4).numpy() == 0)
+
+
+def test_contact_gate_keeps_the_block_where_it_is_until_the_agent_can_reach_it(tiny_dataset):
+    """A plan whose targets stay away from the block predicts the block unmoved; a plan that
+    comes near it keeps the model's prediction from the hop it arrives in; only near the goal."""
+    from test_control import control_policy
+
+    from lerobot_orbit.planning import PlannerConfig
+    from lerobot_orbit.planning.control import ControlConfig
+    from lerobot_orbit.planning.subgoals import SubgoalConfig
+
+    subgoals = SubgoalConfig(align_steps=10, align_every_hop=True, align_contact_reach=20.0)
+    control = ControlConfig(rounds=1, refine_rounds=0, subgoals=subgoals)
+    policy = control_policy(tiny_dataset, planner=PlannerConfig(mode="control", control=control))
+    frame = off_goal(policy, 5.0)
+    z = policy.encode(frame)[0]
+    goal = policy.goal_for(frame)[0]
+    gate = policy.contact_gate(z, goal, frame["observation.state"][0], 2, 20.0)
+    block = torch.as_tensor(policy.block_pixels(z, goal)[0]).reshape(8, 2)[0].float()
+    away = torch.tensor([100.0, 100.0])
+    windows = torch.stack(
+        [away.expand(10, 2), torch.cat([away.expand(6, 2), block.expand(4, 2)]), block.expand(10, 2)]
+    )
+    pred = torch.randn(3, 2, z.shape[0])  # (N, hops, D): every hop's prediction
+    out = gate(pred, windows)
+    dims = list(policy.encoder.BLOCK_DIMS)
+    for n, hop in ((0, 0), (0, 1), (1, 0)):  # before the targets come near: the block stays
+        torch.testing.assert_close(out[n, hop, dims], z[dims])
+    for n, hop in ((1, 1), (2, 0), (2, 1)):  # from the hop they arrive in: the model's
+        torch.testing.assert_close(out[n, hop], pred[n, hop])
+    agent = [d for d in range(z.shape[0]) if d not in dims]
+    torch.testing.assert_close(out[..., agent], pred[..., agent])  # the agent is the model's
+    last = gate(pred[:, -1], windows)  # the last hop alone (N, D)
+    torch.testing.assert_close(last, out[:, -1])
+
+    def adjusted(shift_px: float) -> bool:
+        policy.reset()
+        seen = []
+        original = policy.row_request
+        policy.row_request = lambda *a, **k: seen.append(original(*a, **k)) or seen[-1]
+        policy.select_action(off_goal(policy, shift_px))
+        policy.row_request = original
+        return seen[-1].adjust is not None
+
+    assert adjusted(5.0) and not adjusted(100.0)
+
+
 def test_alignment_replans_sooner_only_near_the_goal(tiny_dataset):
     from test_control import control_policy
 

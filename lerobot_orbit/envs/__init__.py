@@ -9,7 +9,9 @@ The generic policy and planner know no environment. An adapter supplies, by name
   (the TD-MPC audit scores a model's counterfactual predictions against it);
 - optionally, a push point: where the agent stands to push the block towards a goal, from both
   as keypoints in pixels (the fixed goal's alignment can pull the agent there), and push windows:
-  the data's own pushes towards the goal from there, for the planner to score.
+  the data's own pushes towards the goal from there, for the planner to score; and a first
+  reach: the step at which a window's targets first come near the block, before which the agent
+  cannot have moved it.
 Which latent dimensions the goal is scored on is the encoder's to say (`BLOCK_DIMS`).
 
 `register_env(EnvAdapter(...))` adds one; importing the simulator is deferred to the first goal.
@@ -30,6 +32,8 @@ Replay = Callable[[np.ndarray, np.ndarray, np.ndarray], dict[str, np.ndarray]]
 PushPoint = Callable[[np.ndarray, np.ndarray], np.ndarray]
 # push_windows(block keypoints, goal keypoints, agent (2,), steps, n, rng) -> absolute windows (n, steps, 2)
 PushWindows = Callable[[np.ndarray, np.ndarray, np.ndarray, int, int, np.random.Generator], np.ndarray]
+# first_reach(block keypoints (K * 2,), agent (2,), absolute windows (N, T, A), reach px) -> step (N,)
+FirstReach = Callable[[np.ndarray, np.ndarray, Tensor, float], Tensor]
 
 
 @dataclass(frozen=True)
@@ -43,6 +47,7 @@ class EnvAdapter:
     replay: Replay | None = None
     push_point: PushPoint | None = None
     push_windows: PushWindows | None = None
+    first_reach: FirstReach | None = None
 
 
 ENV_ADAPTERS: dict[str, EnvAdapter] = {}
@@ -80,6 +85,12 @@ def _pusht_push_windows(block_kp, goal_kp, agent, steps, n, rng) -> np.ndarray:
     return push_windows(block_kp, goal_kp, agent, steps, n, rng)
 
 
+def _pusht_first_reach(block_kp, agent, windows, reach) -> Tensor:
+    from lerobot_orbit.envs.pusht.sim import first_reach
+
+    return first_reach(block_kp, agent, windows, reach)
+
+
 def _pusht_replay(state: np.ndarray, env_state: np.ndarray, actions: np.ndarray) -> dict[str, np.ndarray]:
     from lerobot_orbit.envs.pusht.sim import replay_windows
 
@@ -96,6 +107,7 @@ register_env(
         replay=_pusht_replay,
         push_point=_pusht_push_point,
         push_windows=_pusht_push_windows,
+        first_reach=_pusht_first_reach,
         doc="gym-pusht: 512 x 512 px workspace; goal = the block's pose (x, y, theta), agent in a corner",
     )
 )

@@ -98,6 +98,9 @@ class PlanRequest:
     hops: int = 0  # hops of the model `outcome` rolls out (to the deadline)
     every_hop: bool = False  # `outcome` answers every hop's prediction (N, hops, D), `cost` reads them
     extra: Tensor | None = None  # absolute windows (E, T, A) the caller adds to the first round
+    # adjust(predictions, the candidates (N, T, A)) -> predictions: the caller's correction of a
+    # row's predictions before its cost reads them (the fixed goal's contact gate)
+    adjust: Callable[[Tensor, Tensor], Tensor] | None = None
 
 
 class SelectPlanner:
@@ -138,6 +141,7 @@ class ControlPlanner:
 
         def score(_rows: list[int], cands: list[Tensor]) -> list[tuple[Tensor, Tensor]]:
             pred = r.outcome(r.z.expand(cands[0].shape[0], -1), cands[0])
+            pred = pred if r.adjust is None else r.adjust(pred, cands[0])
             return [(r.cost(pred), pred)]
 
         return in_lockstep([self.search(r)], score)[0]
@@ -159,7 +163,8 @@ class ControlPlanner:
                 state = torch.cat([requests[rows[j]].state.expand(len(cands[j]), -1) for j in group])
                 out = outcome_rows(z, torch.cat([cands[j] for j in group]), state, hops, every)
                 for j, pred in zip(group, out.split([len(cands[j]) for j in group]), strict=True):
-                    preds[j] = pred
+                    adjust = requests[rows[j]].adjust
+                    preds[j] = pred if adjust is None else adjust(pred, cands[j])
             return [(requests[i].cost(preds[j]), preds[j]) for j, i in enumerate(rows)]
 
         return in_lockstep(searches, score)

@@ -59,6 +59,11 @@ class SubgoalConfig:
     # Alignment: execute this many env steps of a plan before replanning instead of
     # planner.n_action_steps (0 keeps it): more feedback close in. In a batch, while any row aligns.
     align_action_steps: int = 0
+    # Alignment: a plan whose targets stay farther than this from the block's outline (pixels;
+    # PushT's agent radius is 15) leaves the block where it is until they first come that near,
+    # whatever the model predicts (the environment adapter's `first_reach`): close in, the model
+    # imagines moves of a few pixels the agent never makes, and the planner picks them (0: off).
+    align_contact_reach: float = 0.0
 
 
 class UnreachableGoalError(ValueError):

@@ -90,6 +90,35 @@ def push_point(block_kp: np.ndarray, target_kp: np.ndarray) -> np.ndarray:
     return stand_point(*push_contact(block, target)[:2])
 
 
+def outline_distance(block_kp: np.ndarray, points: torch.Tensor) -> torch.Tensor:
+    """Distance (pixels) of points (..., 2) from the T whose 16 keypoint coordinates are `block_kp`
+    (its two bars' corners in order around each, gym-pusht's keypoints); 0 inside it."""
+    kp = torch.as_tensor(np.asarray(block_kp, dtype=np.float32)).reshape(-1, 2)
+    p = points.float()[..., None, :]  # (..., 1, 2)
+    out = torch.full(points.shape[:-1], float("inf"))
+    for part in ((0, 1, 2, 3), (4, 5, 6, 7)):
+        a = kp[list(part)]
+        edge = a.roll(-1, 0) - a  # (4, 2)
+        rel = p - a  # (..., 4, 2)
+        u = ((rel * edge).sum(-1) / (edge * edge).sum(-1)).clamp(0.0, 1.0)
+        dist = (rel - u[..., None] * edge).norm(dim=-1).amin(-1)
+        cross = edge[:, 0] * rel[..., 1] - edge[:, 1] * rel[..., 0]
+        inside = (cross >= 0).all(-1) | (cross <= 0).all(-1)
+        out = torch.minimum(out, torch.where(inside, torch.zeros_like(dist), dist))
+    return out
+
+
+def first_reach(block_kp: np.ndarray, agent: np.ndarray, windows: torch.Tensor, reach: float) -> torch.Tensor:
+    """The first step (N,) at which each window's target (N, T, 2) comes within `reach` pixels of
+    the block's outline (or inside it): before it the agent cannot have touched the block. 0 for
+    every window when the agent (2,) is that close already; T where no target is."""
+    n, t = windows.shape[:2]
+    if float(outline_distance(block_kp, torch.as_tensor(agent, dtype=torch.float32)[None])[0]) < reach:
+        return torch.zeros(n, dtype=torch.long)
+    near = outline_distance(block_kp, windows[..., :2]) < reach
+    return torch.where(near.any(1), near.int().argmax(1), torch.full((n,), t))
+
+
 def push_windows(
     block_kp: np.ndarray,
     target_kp: np.ndarray,

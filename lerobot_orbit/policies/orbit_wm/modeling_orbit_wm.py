@@ -605,11 +605,40 @@ class OrbitWMPolicy(PreTrainedPolicy):
         request.goal_agent = self.goal_agent(request.goal)
         if subgoal is not None:
             request.goal_agent = self.encoder.agent_of(self.predictor.unembed(subgoal))
+        if near and subgoal is None and ctl.subgoals.align_contact_reach:
+            request.adjust = self.contact_gate(
+                request.z, request.goal, state, hops, ctl.subgoals.align_contact_reach
+            )
         if near and ctl.subgoals.align_push_windows:
             request.extra = self.push_windows(
                 request.z, request.goal, state, steps, ctl.subgoals.align_push_windows, request.generator
             )
         self.last_subgoal = subgoal
+
+    def contact_gate(self, z: Tensor, goal: Tensor, state: Tensor, hops: int, reach: float):
+        """`PlanRequest.adjust` for the fixed goal's alignment (`subgoals.align_contact_reach`):
+        every hop a candidate ends before its targets first come within `reach` pixels of the
+        block in z (D',) keeps the block where it is now; None without the adapter's `first_reach`."""
+        adapter = env_adapter(self.config.planner.env)
+        if adapter.first_reach is None or not self.pixel_cost:
+            return None
+        block_px, _ = self.block_pixels(z, goal)
+        dims = list(self.encoder.BLOCK_DIMS)
+        now = z[dims]
+        ends = torch.arange(1, hops + 1) * self.config.window_points - 1  # the env step each hop ends on
+
+        def adjust(pred: Tensor, cands: Tensor) -> Tensor:
+            first = adapter.first_reach(block_px, state.cpu().numpy(), cands, reach)  # (N,)
+            still = first[:, None] > ends[None]  # (N, hops): the block cannot have moved yet
+            if pred.dim() == 2 or (len(self.ensemble) > 1 and pred.dim() == 3):
+                still = still[:, -1]  # only the last hop is predicted
+            while still.dim() < pred.dim() - 1:
+                still = still.unsqueeze(1)  # over ensemble members
+            pred = pred.clone()
+            pred[..., dims] = torch.where(still[..., None], now.to(pred.dtype), pred[..., dims])
+            return pred
+
+        return adjust
 
     def block_pixels(self, z: Tensor, goal: Tensor) -> tuple[np.ndarray, np.ndarray]:
         """The block's keypoints in z (D',) and in the goal (D,), in pixels (K * 2,) each."""

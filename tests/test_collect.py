@@ -250,6 +250,15 @@ def test_jittered_goal_targets_lie_around_the_goal_pose_not_on_it():
     assert np.linalg.norm(state[2:4] - pusher._target[:2]) < 4 * pusher.pose_offset_px / 2
 
 
+def test_collect_refuses_a_negative_goal_pose_jitter(tmp_path):
+    from lerobot_orbit.cli.collect import CollectConfig, resolve
+
+    for name in ("goal_pose_jitter_px", "goal_pose_jitter_rad"):
+        with pytest.raises(SystemExit, match=f"--{name}"):
+            resolve(CollectConfig(root=tmp_path / "d", **{name: -1.0}))
+    assert not (tmp_path / "d").exists()
+
+
 def test_pose_push_collection_records_its_mix_and_defaults_replay(tmp_path):
     """The new behaviours are off by default, so an older seed's dataset is unchanged by them."""
     kwargs = dict(num_episodes=2, seed=7, min_steps=60, max_steps=70, use_videos=False, frames=False)
@@ -269,7 +278,7 @@ def test_pose_push_collection_records_its_mix_and_defaults_replay(tmp_path):
 
 
 def test_collect_cli_refuses_pose_pushes_out_of_range(tmp_path):
-    for flag in ("--pose_push_prob=1.5", "--near_start_prob=-0.1", "--goal_pose_jitter_px=-1"):
+    for flag in ("--pose_push_prob=1.5", "--near_start_prob=-0.1"):
         proc = run_cli(
             "lerobot-orbit-collect",
             f"--root={tmp_path / 'd'}",

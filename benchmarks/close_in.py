@@ -23,20 +23,16 @@ import torch
 
 from lerobot_orbit.cli.plan_eval import PlanEvalConfig, configure
 from lerobot_orbit.envs.pusht.closed_loop import PlannerAgent, observe
-from lerobot_orbit.envs.pusht.sim import make_env, reset_request
+from lerobot_orbit.envs.pusht.sim import make_env, reset_request, sim_state
 from lerobot_orbit.planning.control import finish, propose
 from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 
 
 def copy_state(src, dst) -> None:
     """Put gym-pusht env `dst` where `src` is, velocities included (pymunk spaces do not deepcopy)."""
-    u = src.unwrapped
-    dst.reset(
-        options={"reset_to_state": reset_request([*u.agent.position, *u.block.position, u.block.angle])}
-    )
-    v = dst.unwrapped
-    v.agent.position, v.agent.velocity = u.agent.position, u.agent.velocity
-    v.block.position, v.block.angle = u.block.position, u.block.angle
+    dst.reset(options={"reset_to_state": reset_request(sim_state(src))})
+    u, v = src.unwrapped, dst.unwrapped
+    v.agent.velocity = u.agent.velocity
     v.block.velocity, v.block.angular_velocity = u.block.velocity, u.block.angular_velocity
 
 

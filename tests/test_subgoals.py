@@ -188,7 +188,7 @@ def test_contact_gate_keeps_the_block_where_it_is_until_the_agent_can_reach_it(t
     frame = off_goal(policy, 5.0)
     z = policy.encode(frame)[0]
     goal = policy.goal_for(frame)[0]
-    gate = policy.contact_gate(z, goal, frame["observation.state"][0], 2, 20.0)
+    gate = policy.contact_gate(z, goal, frame["observation.state"][0], 2, 20.0, every_hop=True)
     block = torch.as_tensor(policy.block_pixels(z, goal)[0]).reshape(8, 2)[0].float()
     away = torch.tensor([100.0, 100.0])
     windows = torch.stack(
@@ -203,8 +203,13 @@ def test_contact_gate_keeps_the_block_where_it_is_until_the_agent_can_reach_it(t
         torch.testing.assert_close(out[n, hop], pred[n, hop])
     agent = [d for d in range(z.shape[0]) if d not in dims]
     torch.testing.assert_close(out[..., agent], pred[..., agent])  # the agent is the model's
-    last = gate(pred[:, -1], windows)  # the last hop alone (N, D)
-    torch.testing.assert_close(last, out[:, -1])
+    last_hop = policy.contact_gate(z, goal, frame["observation.state"][0], 2, 20.0, every_hop=False)
+    torch.testing.assert_close(last_hop(pred[:, -1], windows), out[:, -1])  # the last hop alone (N, D)
+    members = control_policy(tiny_dataset, planner=PlannerConfig(mode="control", control=control), ensemble=3)
+    members.load_state_dict(policy.state_dict(), strict=False)  # the same encoder and statistics
+    each = members.contact_gate(z, goal, frame["observation.state"][0], 2, 20.0, every_hop=True)
+    stacked = pred[:, None].expand(3, 3, 2, z.shape[0])  # (N, members, hops, D)
+    torch.testing.assert_close(each(stacked, windows), out[:, None].expand_as(stacked))
 
     def adjusted(shift_px: float) -> bool:
         policy.reset()

@@ -607,7 +607,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
             request.goal_agent = self.encoder.agent_of(self.predictor.unembed(subgoal))
         if near and subgoal is None and ctl.subgoals.align_contact_reach:
             request.adjust = self.contact_gate(
-                request.z, request.goal, state, hops, ctl.subgoals.align_contact_reach
+                request.z, request.goal, state, hops, ctl.subgoals.align_contact_reach, every_hop
             )
         if near and ctl.subgoals.align_push_windows:
             request.extra = self.push_windows(
@@ -615,28 +615,31 @@ class OrbitWMPolicy(PreTrainedPolicy):
             )
         self.last_subgoal = subgoal
 
-    def contact_gate(self, z: Tensor, goal: Tensor, state: Tensor, hops: int, reach: float):
+    def contact_gate(self, z: Tensor, goal: Tensor, state: Tensor, hops: int, reach: float, every_hop: bool):
         """`PlanRequest.adjust` for the fixed goal's alignment (`subgoals.align_contact_reach`):
         every hop a candidate ends before its targets first come within `reach` pixels of the
-        block in z (D',) keeps the block where it is now; None without the adapter's `first_reach`."""
+        block in z (D',) keeps the block where it is now; None without the adapter's `first_reach`.
+        Predictions are those `outcome_rows` answers: (N, [members,] [hops with `every_hop`,] D)."""
         adapter = env_adapter(self.config.planner.env)
         if adapter.first_reach is None or not self.pixel_cost:
             return None
         block_px, _ = self.block_pixels(z, goal)
+        agent = state.cpu().numpy()
         dims = list(self.encoder.BLOCK_DIMS)
         now = z[dims]
         ends = torch.arange(1, hops + 1) * self.config.window_points - 1  # the env step each hop ends on
+        members = len(self.ensemble)
 
         def adjust(pred: Tensor, cands: Tensor) -> Tensor:
-            first = adapter.first_reach(block_px, state.cpu().numpy(), cands, reach)  # (N,)
-            still = first[:, None] > ends[None]  # (N, hops): the block cannot have moved yet
-            if pred.dim() == 2 or (len(self.ensemble) > 1 and pred.dim() == 3):
-                still = still[:, -1]  # only the last hop is predicted
-            while still.dim() < pred.dim() - 1:
-                still = still.unsqueeze(1)  # over ensemble members
-            pred = pred.clone()
-            pred[..., dims] = torch.where(still[..., None], now.to(pred.dtype), pred[..., dims])
-            return pred
+            first = adapter.first_reach(block_px, agent, cands, reach)  # (N,)
+            still = (
+                first[:, None] > (ends if every_hop else ends[-1:])[None]
+            )  # the block cannot have moved yet
+            still = still if every_hop else still[:, 0]
+            still = still.unsqueeze(1) if members > 1 else still
+            out = pred.clone()
+            out[..., dims] = torch.where(still[..., None], now.to(pred.dtype), pred[..., dims])
+            return out
 
         return adjust
 

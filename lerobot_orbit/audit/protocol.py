@@ -189,6 +189,11 @@ class TrainSettings:
 
 def new_predictor(train: Pairs, settings: TrainSettings, seed: int, views=VIEWS) -> OrbitPredictor:
     """A predictor initialised by `seed`, with train-split centring and per-view window statistics."""
+    if settings.predictor.frame != "world":
+        raise ValueError(
+            "--train.predictor.frame: the protocol's predictor reads sphere latents in table "
+            "coordinates; the block frame is the control policy's (--policy.predictor.frame=block)."
+        )
     torch.manual_seed(seed)
     model = OrbitPredictor(
         train.z.shape[1],

@@ -9,10 +9,13 @@ statistics, as a LeRobot normaliser would standardise whichever notation a datas
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from einops import rearrange
 from torch import Tensor, nn
+
+from lerobot_orbit.models.frames import FRAMES, KeypointLayout, block_pose, into_frame, out_of_frame
 
 ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU, "silu": nn.SiLU}
 
@@ -56,6 +59,9 @@ class PredictorConfig:
     activation: str = "gelu"
     # Dropout after each hidden layer in training (off in eval mode, so off when planning).
     dropout: float = 0.0
+    # world: the MLP reads the scene in table coordinates. block: in the block's own frame
+    # (models/frames.py), so a contact is one pattern at every pose (keypoint encoder, standardised).
+    frame: str = "world"
 
     def validate(self, flag: str = "--predictor") -> None:
         if self.hidden_dim < 1 or self.depth < 1:
@@ -66,6 +72,8 @@ class PredictorConfig:
             )
         if not 0.0 <= self.dropout < 1.0:
             raise ValueError(f"{flag}.dropout must be in [0, 1), got {self.dropout}.")
+        if self.frame not in FRAMES:
+            raise ValueError(f"Unknown {flag}.frame={self.frame!r}; expected one of {list(FRAMES)}.")
 
 
 class OrbitPredictor(nn.Module):
@@ -78,6 +86,8 @@ class OrbitPredictor(nn.Module):
       z_t + MLP(...) (a residual), scored by squared error, so distances keep their units.
     With `extra_dim > 0` the MLP also reads a context vector beside z (a velocity, say), and with
     `predict_extra` predicts it at the horizon too (residually, like z).
+    With a keypoint `frame` layout the MLP reads and predicts the scene in the block's own frame
+    (`block_forward`); inputs and outputs stay standardised world latents.
     """
 
     def __init__(
@@ -94,6 +104,7 @@ class OrbitPredictor(nn.Module):
         predict_extra: bool = False,
         view_token: bool = False,
         dropout: float = 0.0,
+        frame: KeypointLayout | None = None,
     ):
         super().__init__()
         if activation not in ACTIVATIONS:
@@ -101,7 +112,10 @@ class OrbitPredictor(nn.Module):
         if space not in LATENT_SPACES:
             raise ValueError(f"unknown latent space {space!r}; expected one of {list(LATENT_SPACES)}.")
         self.views, self.space, self.extra_dim = list(views), space, extra_dim
-        self.view_token = view_token
+        self.view_token, self.latent_dim = view_token, latent_dim
+        self.frame = frame
+        if frame is not None:
+            self.check_frame(frame, latent_dim, extra_dim)
         in_dim = latent_dim + extra_dim + window_points * action_dim + (len(self.views) if view_token else 0)
         # With `predict_extra` the MLP also predicts the context at the horizon (the velocity there),
         # so its output can be fed back in for the next hop.
@@ -136,6 +150,8 @@ class OrbitPredictor(nn.Module):
         """
         if view in self.views:
             return
+        if self.frame is not None and view not in BLOCK_FRAME_VIEWS:
+            raise ValueError(f"a block-frame model reads {BLOCK_FRAME_VIEWS} windows, not {view!r}.")
         if self.view_token:
             raise ValueError(
                 f"a view-token model reads only the views it was built with; {view!r} is not one."
@@ -162,6 +178,10 @@ class OrbitPredictor(nn.Module):
     def forward(self, z: Tensor, window: Tensor, view: str) -> Tensor:
         """Predict the future (B, D) from embedded z (B, D [+ extra]) and a window (B, T, A) in `view`."""
         k = self.views.index(view)
+        if self.frame is not None:
+            anchored = torch.tensor(float(view == "abs"), device=z.device)
+            tokens = self.token(k, z.shape[:-1], z)
+            return self.block_forward(z, window, anchored, self.view_std[k].mean(), tokens)
         w = (window - self.view_mean[k]) / self.view_std[k]
         x = torch.cat([z, rearrange(w, "b t a -> b (t a)"), *self.token(k, z.shape[:-1], z)], dim=-1)
         return self.output(z, self.net(x))
@@ -185,10 +205,66 @@ class OrbitPredictor(nn.Module):
     def forward_views(self, z: Tensor, windows: Tensor, views: Sequence[str]) -> Tensor:
         """All views in one batched pass: z (B, D [+ extra]), windows (K, B, T, A) -> (K, B, D)."""
         idx = torch.tensor([self.views.index(v) for v in views], device=z.device)
+        if self.frame is not None:
+            zk = z.expand(len(views), *z.shape)
+            anchored = torch.tensor([float(v == "abs") for v in views], device=z.device)[:, None, None, None]
+            scale = self.view_std[idx].mean(-1)[:, None, None, None]
+            return self.block_forward(zk, windows, anchored, scale, self.token(idx, zk.shape[:-1], z))
         w = (windows - self.view_mean[idx][:, None, None]) / self.view_std[idx][:, None, None]
         zk = z.expand(len(views), *z.shape)
         x = torch.cat([zk, rearrange(w, "k b t a -> k b (t a)"), *self.token(idx, zk.shape[:-1], z)], dim=-1)
         return self.output(z, self.net(x))
+
+    # The block frame ----------------------------------------------------------------------------
+    def check_frame(self, frame: KeypointLayout, latent_dim: int, extra_dim: int) -> None:
+        """Refuse a block frame the latent cannot be read in."""
+        if self.space != "standardised":
+            raise ValueError("--policy.predictor.frame=block needs --policy.latent_space=standardised.")
+        if sorted(frame.order) != list(range(latent_dim)):
+            raise ValueError(f"block frame: the keypoint layout {frame.order} does not cover {latent_dim=}.")
+        if extra_dim not in (0, latent_dim):
+            raise ValueError(f"block frame: the extra input must be the latent's velocity ({latent_dim}).")
+        if not set(self.views) <= set(BLOCK_FRAME_VIEWS):
+            raise ValueError(f"a block-frame model reads {BLOCK_FRAME_VIEWS} windows, got {self.views}.")
+        self.unorder = np.argsort(frame.order).tolist()
+
+    def block_local(self, z: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+        """Embedded z (..., D [+ D]) -> its points in the block frame (..., P, 2) in pixels, the
+        frame's origin (..., 2) and rotation (..., 2, 2), and the velocities in it (..., P, 2) or None."""
+        lay, d = self.frame, self.latent_dim
+        px = self.unembed(z[..., :d]) * lay.scale + lay.center
+        pts = px[..., lay.order].unflatten(-1, (-1, 2))
+        origin, rot = block_pose(pts[..., : len(lay.block_dims) // 2, :], lay.parts)
+        local = into_frame(pts - origin[..., None, :], rot)
+        if not self.extra_dim:
+            return local, origin, rot, None
+        vel = (z[..., d:] * self.latent_std * lay.scale)[..., lay.order].unflatten(-1, (-1, 2))
+        return local, origin, rot, into_frame(vel, rot)
+
+    def block_forward(self, z: Tensor, w: Tensor, anchored: Tensor, scale: Tensor, tokens: list) -> Tensor:
+        """The prediction in the block frame: z (..., D [+ D]) embedded, view windows w (..., T, A);
+        `anchored` (broadcasting to w) is 1 where a window holds positions (abs: moved to the
+        frame's origin) and 0 where it holds offsets (rel: only turned), `scale` divides it.
+        The MLP's residual is in the frame (pixels / scale, velocities / VELOCITY_PX); the
+        result is mapped back to embedded world latents (..., D [+ D])."""
+        lay, d = self.frame, self.latent_dim
+        local, origin, rot, vel = self.block_local(z)
+        w_local = into_frame(w - origin[..., None, :] * anchored, rot) / scale
+        feats = [local.flatten(-2) / lay.scale] + ([] if vel is None else [vel.flatten(-2) / VELOCITY_PX])
+        out = self.net(torch.cat([*feats, w_local.flatten(-2), *tokens], dim=-1))
+        new = local + out[..., :d].unflatten(-1, (-1, 2)) * lay.scale
+        px = out_of_frame(new, rot) + origin[..., None, :]
+        z_next = self.embed(((px.flatten(-2) - lay.center) / lay.scale)[..., self.unorder])
+        if out.shape[-1] == d:
+            return z_next
+        v_new = out_of_frame(vel + out[..., d:].unflatten(-1, (-1, 2)) * VELOCITY_PX, rot)
+        return torch.cat([z_next, v_new.flatten(-2)[..., self.unorder] / lay.scale / self.latent_std], dim=-1)
+
+
+# The views a block-frame model reads: positions (abs) and offsets from the agent (rel).
+BLOCK_FRAME_VIEWS = ("abs", "rel")
+# The block frame's velocity unit (pixels per env step), inputs and outputs alike.
+VELOCITY_PX = 10.0
 
 
 def window_statistics(windows: Tensor) -> tuple[Tensor, Tensor]:

@@ -111,6 +111,11 @@ class OrbitWMConfig(PreTrainedConfig):
             raise ValueError(f"--policy.hops must be >= 1, got {self.hops=}.")
         if self.ensemble < 1:
             raise ValueError(f"--policy.ensemble must be >= 1, got {self.ensemble=}.")
+        if self.predictor.frame == "block" and self.latent_space != "standardised":
+            raise ValueError(
+                "--policy.predictor.frame=block needs --policy.latent_space=standardised "
+                f"(the block frame maps latents to pixels), got {self.latent_space=}."
+            )
         if self.velocity and self.latent_space != "standardised":
             raise ValueError("--policy.velocity=true needs --policy.latent_space=standardised.")
         if self.fps <= 0 or self.horizon_s <= 0:

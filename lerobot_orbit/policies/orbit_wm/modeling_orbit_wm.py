@@ -27,6 +27,7 @@ from lerobot_orbit.core.views import to_view, view_key
 from lerobot_orbit.envs import env_adapter
 from lerobot_orbit.latents.cache import load_cache
 from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
+from lerobot_orbit.models.frames import KeypointLayout
 from lerobot_orbit.models.predictor import OrbitPredictor
 from lerobot_orbit.planning import PlanRequest, banks, costs, make_planner
 from lerobot_orbit.planning.control import shift_plan
@@ -102,6 +103,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
                 predict_extra=config.velocity,
                 view_token=config.view_token,
                 dropout=config.predictor.dropout,
+                frame=KeypointLayout.of(self.encoder) if config.predictor.frame == "block" else None,
             )
 
         self.predictor = new_predictor()

@@ -1,0 +1,148 @@
+"""The block frame (models/frames.py): a predictor that reads the scene relative to the block."""
+
+import math
+
+import pytest
+import torch
+from torch.testing import assert_close
+
+from lerobot_orbit.latents.encoders import KeypointEncoder
+from lerobot_orbit.models.frames import KeypointLayout, block_pose, into_frame, out_of_frame
+from lerobot_orbit.models.predictor import OrbitPredictor, PredictorConfig
+
+# The T's keypoints at pose (0, 0, 0): the bar's four corners, then the stem's.
+T_LOCAL = torch.tensor(
+    [[-60, 0], [60, 0], [60, 30], [-60, 30], [-15, 30], [15, 30], [15, 120], [-15, 120]], dtype=torch.float32
+)
+
+
+def rotation(theta: float) -> torch.Tensor:
+    c, s = math.cos(theta), math.sin(theta)
+    return torch.tensor([[c, -s], [s, c]])
+
+
+def control_predictor(frame: bool, seed: int = 0) -> OrbitPredictor:
+    torch.manual_seed(seed)
+    layout = KeypointLayout.of(KeypointEncoder()) if frame else None
+    m = OrbitPredictor(
+        18,
+        2,
+        5,
+        ["abs", "rel"],
+        64,
+        3,
+        space="standardised",
+        extra_dim=18,
+        predict_extra=True,
+        view_token=True,
+        frame=layout,
+    )
+    gen = torch.Generator().manual_seed(1)
+    m.set_statistics(
+        0.1 * torch.randn(18, generator=gen),
+        {"abs": torch.tensor([250.0, 260.0]), "rel": torch.zeros(2)},
+        {"abs": torch.tensor([100.0, 90.0]), "rel": torch.tensor([20.0, 25.0])},
+        0.3 + torch.rand(18, generator=gen),
+    )
+    return m.eval()
+
+
+def scene(theta: float, shift: torch.Tensor):
+    """A block, the agent behind it, their velocities and a 5-step push, all turned by `theta`
+    about the origin and moved by `shift` (pixels)."""
+    turn = rotation(theta)
+    block = T_LOCAL @ rotation(0.3).T + torch.tensor([200.0, 240.0])
+    points = torch.cat([block, torch.tensor([[150.0, 180.0]])])
+    velocity = 3 * torch.randn(9, 2, generator=torch.Generator().manual_seed(2))
+    targets = torch.tensor([[160.0, 190.0], [170, 200], [180, 205], [190, 210], [200, 215]])
+    return points @ turn.T + shift, velocity @ turn.T, targets @ turn.T + shift
+
+
+def predict_scene(m: OrbitPredictor, theta: float, shift: torch.Tensor, view: str):
+    """The prediction (block and agent (9, 2), velocities (9, 2), pixels) for the turned scene."""
+    points, velocity, targets = scene(theta, shift)
+    z = ((points.flatten() - 256) / 128 - m.latent_mean) / m.latent_std
+    v = velocity.flatten() / 128 / m.latent_std
+    window = targets if view == "abs" else targets - points[-1]
+    with torch.no_grad():
+        out = m(torch.cat([z, v])[None], window[None], view)[0]
+    return (m.unembed(out[:18]) * 128 + 256).view(9, 2), (out[18:] * m.latent_std * 128).view(9, 2)
+
+
+@pytest.mark.parametrize("view", ["abs", "rel"])
+def test_block_frame_prediction_turns_and_moves_with_the_scene(view):
+    theta, shift = 0.7, torch.tensor([30.0, -20.0])
+    turn = rotation(theta)
+    block = control_predictor(frame=True)
+    points, velocity = predict_scene(block, 0.0, torch.zeros(2), view)
+    moved_points, moved_velocity = predict_scene(block, theta, shift, view)
+    assert_close(moved_points, points @ turn.T + shift, atol=1e-3, rtol=0)
+    assert_close(moved_velocity, velocity @ turn.T, atol=1e-4, rtol=0)
+    # The same weights reading table coordinates do not: the test tells the two apart.
+    world = control_predictor(frame=False)
+    world.net.load_state_dict(block.net.state_dict())
+    points, _ = predict_scene(world, 0.0, torch.zeros(2), view)
+    moved_points, _ = predict_scene(world, theta, shift, view)
+    assert (moved_points - (points @ turn.T + shift)).abs().max() > 1.0
+
+
+def test_block_frame_views_in_one_pass_match_one_view_at_a_time():
+    m = control_predictor(frame=True)
+    z, w = torch.randn(4, 36), 100 * torch.randn(2, 4, 5, 2) + 256
+    with torch.no_grad():
+        both = m.forward_views(z, w, ["abs", "rel"])
+        assert_close(both[0], m(z, w[0], "abs"))
+        assert_close(both[1], m(z, w[1], "rel"))
+
+
+def test_block_pose_turns_with_the_block_and_round_trips():
+    theta, shift = 1.1, torch.tensor([256.0, 200.0])
+    parts = KeypointEncoder.BLOCK_PARTS
+    origin0, rot0 = block_pose(T_LOCAL, parts)
+    origin1, rot1 = block_pose(T_LOCAL @ rotation(theta).T + shift, parts)
+    assert_close(origin1, origin0 @ rotation(theta).T + shift)
+    assert_close(rot1, rot0 @ rotation(theta).T)  # the frame turned by theta as well
+    v = torch.randn(3, 5, 2)
+    assert_close(out_of_frame(into_frame(v, rot1), rot1), v)
+
+
+def test_block_frame_refuses_what_it_cannot_read():
+    layout = KeypointLayout.of(KeypointEncoder())
+    with pytest.raises(ValueError, match="latent_space=standardised"):
+        OrbitPredictor(18, 2, 5, ["abs", "rel"], 8, 2, frame=layout)
+    with pytest.raises(ValueError, match="does not cover"):
+        OrbitPredictor(20, 2, 5, ["abs", "rel"], 8, 2, space="standardised", frame=layout)
+    with pytest.raises(ValueError, match="windows"):
+        OrbitPredictor(18, 2, 5, ["abs", "rel", "chunk_rel"], 8, 2, space="standardised", frame=layout)
+    m = OrbitPredictor(18, 2, 5, ["abs", "rel"], 8, 2, space="standardised", frame=layout)
+    with pytest.raises(ValueError, match="windows"):
+        m.add_view("chunk_rel", torch.zeros(2), torch.ones(2))
+    with pytest.raises(ValueError, match="encoder.name=keypoints"):
+        KeypointLayout.of(torch.nn.Identity())
+    with pytest.raises(ValueError, match="frame"):
+        PredictorConfig(frame="table").validate()
+
+
+def test_block_frame_policy_trains_and_round_trips(tiny_dataset, tmp_path):
+    from lerobot.policies.factory import make_pre_post_processors
+    from test_control import control_policy
+    from test_policy import training_batch
+
+    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
+
+    policy = control_policy(tiny_dataset, predictor=PredictorConfig(hidden_dim=32, frame="block"))
+    assert policy.predictor.frame is not None
+    pre, _ = make_pre_post_processors(policy.config, dataset_stats=None)
+    _, batch = training_batch(tiny_dataset, policy.config)
+    batch = pre(batch)
+    policy.train()
+    loss, _ = policy.forward(batch)
+    loss.backward()
+    assert torch.isfinite(loss) and policy.predictor.net[0].weight.grad.abs().sum() > 0
+    policy.eval().save_pretrained(tmp_path)
+    loaded = OrbitWMPolicy.from_pretrained(tmp_path).eval()
+    assert loaded.config.predictor.frame == "block"
+    z, _, _ = policy.training_latents(batch)
+    for view in ("abs", "rel"):
+        window = batch[f"action.{view}"]
+        assert_close(loaded.predict(z, window, view), policy.predict(z, window, view))

@@ -144,6 +144,7 @@ def main() -> None:
                 f"--policy.orbit.mode={mode}",
                 *[f"--policy.{e.removeprefix('--')}" for e in encoder],
                 f"--policy.latent_cache={cache}",
+                "--policy.predictor.frame=world",  # the preset's block frame reads keypoints
                 *[f"--policy.{p.removeprefix('--policy.')}" for p in args.policy],
             ],
             logs,

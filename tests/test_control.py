@@ -118,6 +118,7 @@ def test_control_preset_trains_and_runs_in_lerobot_eval(tiny_dataset, tmp_path):
 
     policy = OrbitWMPolicy.from_pretrained(str(ckpt))
     assert policy.config.latent_space == "standardised" and policy.config.planner.mode == "control"
+    assert policy.predictor.frame is not None  # the preset reads the scene in the block's frame
     assert int(policy.window_bank_count) > 0
     run_lerobot_eval(ckpt, tmp_path / "eval", steps=10, episodes=2)
     # The same planner in both places: two episodes on the same env seeds, lerobot-eval's vector

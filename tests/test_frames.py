@@ -6,9 +6,10 @@ import pytest
 import torch
 from torch.testing import assert_close
 
-from lerobot_orbit.latents.encoders import KeypointEncoder
+from lerobot_orbit.latents.encoders import EncoderConfig, KeypointEncoder
 from lerobot_orbit.models.frames import KeypointLayout, block_pose, into_frame, out_of_frame
 from lerobot_orbit.models.predictor import OrbitPredictor, PredictorConfig
+from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 
 # The T's keypoints at pose (0, 0, 0): the bar's four corners, then the stem's.
 T_LOCAL = torch.tensor(
@@ -121,6 +122,12 @@ def test_block_frame_refuses_what_it_cannot_read():
         KeypointLayout.of(torch.nn.Identity())
     with pytest.raises(ValueError, match="frame"):
         PredictorConfig(frame="table").validate()
+    with pytest.raises(ValueError, match="predictor.frame=world"):
+        OrbitWMConfig(
+            latent_space="standardised",
+            predictor=PredictorConfig(frame="block"),
+            encoder=EncoderConfig(name="resnet", name_or_path="some/encoder"),
+        )
 
 
 def test_block_frame_policy_trains_and_round_trips(tiny_dataset, tmp_path):

@@ -126,6 +126,7 @@ def test_pixel_checkpoint_runs_in_stock_lerobot_eval_with_pixels_agent_pos(
         f"--policy.encoder.name_or_path={tiny_encoder}",
         "--policy.encoder.proprio=true",
         f"--policy.latent_cache={cache}",
+        "--policy.predictor.frame=world",  # the preset's block frame reads keypoints
     )
     ckpt = run / "checkpoints" / "last" / "pretrained_model"
     saved = json.loads((ckpt / "config.json").read_text())

@@ -116,6 +116,11 @@ class OrbitWMConfig(PreTrainedConfig):
                 "--policy.predictor.frame=block needs --policy.latent_space=standardised "
                 f"(the block frame maps latents to pixels), got {self.latent_space=}."
             )
+        if self.predictor.frame == "block" and self.encoder.name != "keypoints":
+            raise ValueError(
+                "--policy.predictor.frame=block reads the block's keypoints (--policy.encoder.name="
+                f"keypoints); with {self.encoder.name=} pass --policy.predictor.frame=world."
+            )
         if self.velocity and self.latent_space != "standardised":
             raise ValueError("--policy.velocity=true needs --policy.latent_space=standardised.")
         if self.fps <= 0 or self.horizon_s <= 0:

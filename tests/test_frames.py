@@ -153,3 +153,39 @@ def test_block_frame_policy_trains_and_round_trips(tiny_dataset, tmp_path):
     for view in ("abs", "rel"):
         window = batch[f"action.{view}"]
         assert_close(loaded.predict(z, window, view), policy.predict(z, window, view))
+
+
+def test_a_layout_in_another_order_reads_the_same_scene():
+    """A latent that keeps the agent first (dims 0-1, then the block's keypoints) predicts what the
+    keypoint encoder's order predicts, in its own order."""
+    from dataclasses import replace
+
+    same = control_predictor(frame=True)
+    layout = replace(same.frame, block_dims=tuple(range(2, 18)), agent_dims=(0, 1))
+    moved = OrbitPredictor(
+        18,
+        2,
+        5,
+        ["abs", "rel"],
+        64,
+        3,
+        space="standardised",
+        extra_dim=18,
+        predict_extra=True,
+        view_token=True,
+        frame=layout,
+    ).eval()
+    moved.net.load_state_dict(same.net.state_dict())
+    order = torch.tensor(layout.order).argsort()  # the encoder's dims in the moved latent's places
+    stats = (
+        {"abs": same.view_mean[0], "rel": same.view_mean[1]},
+        {"abs": same.view_std[0], "rel": same.view_std[1]},
+    )
+    moved.set_statistics(same.latent_mean[order], *stats, same.latent_std[order])
+    z, w = torch.randn(4, 36), 100 * torch.randn(4, 5, 2) + 256
+    with torch.no_grad():
+        for view in ("abs", "rel"):
+            want = same(z, w, view)
+            got = moved(torch.cat([z[:, :18][:, order], z[:, 18:][:, order]], -1), w, view)
+            assert_close(got[:, :18], want[:, :18][:, order], atol=1e-5, rtol=1e-5)
+            assert_close(got[:, 18:], want[:, 18:][:, order], atol=1e-5, rtol=1e-5)

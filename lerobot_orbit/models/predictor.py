@@ -179,9 +179,8 @@ class OrbitPredictor(nn.Module):
         """Predict the future (B, D) from embedded z (B, D [+ extra]) and a window (B, T, A) in `view`."""
         k = self.views.index(view)
         if self.frame is not None:
-            anchored = torch.tensor(float(view == "abs"), device=z.device)
             tokens = self.token(k, z.shape[:-1], z)
-            return self.block_forward(z, window, anchored, self.view_std[k].mean(), tokens)
+            return self.block_forward(z, window, view == "abs", self.view_std[k].mean(), tokens)
         w = (window - self.view_mean[k]) / self.view_std[k]
         x = torch.cat([z, rearrange(w, "b t a -> b (t a)"), *self.token(k, z.shape[:-1], z)], dim=-1)
         return self.output(z, self.net(x))
@@ -226,39 +225,54 @@ class OrbitPredictor(nn.Module):
             raise ValueError(f"block frame: the extra input must be the latent's velocity ({latent_dim}).")
         if not set(self.views) <= set(BLOCK_FRAME_VIEWS):
             raise ValueError(f"a block-frame model reads {BLOCK_FRAME_VIEWS} windows, got {self.views}.")
-        self.unorder = np.argsort(frame.order).tolist()
+        # The keypoint encoder's dims are already block then agent: no permutation on every call.
+        identity = frame.order == list(range(latent_dim))
+        self.order = None if identity else frame.order
+        self.unorder = None if identity else np.argsort(frame.order).tolist()
 
     def block_local(self, z: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
         """Embedded z (..., D [+ D]) -> its points in the block frame (..., P, 2) in pixels, the
         frame's origin (..., 2) and rotation (..., 2, 2), and the velocities in it (..., P, 2) or None."""
         lay, d = self.frame, self.latent_dim
         px = self.unembed(z[..., :d]) * lay.scale + lay.center
-        pts = px[..., lay.order].unflatten(-1, (-1, 2))
+        pts = permute(px, self.order).unflatten(-1, (-1, 2))
         origin, rot = block_pose(pts[..., : len(lay.block_dims) // 2, :], lay.parts)
         local = into_frame(pts - origin[..., None, :], rot)
         if not self.extra_dim:
             return local, origin, rot, None
-        vel = (z[..., d:] * self.latent_std * lay.scale)[..., lay.order].unflatten(-1, (-1, 2))
+        vel = permute(z[..., d:] * self.latent_std * lay.scale, self.order).unflatten(-1, (-1, 2))
         return local, origin, rot, into_frame(vel, rot)
 
-    def block_forward(self, z: Tensor, w: Tensor, anchored: Tensor, scale: Tensor, tokens: list) -> Tensor:
+    def block_forward(
+        self, z: Tensor, w: Tensor, anchored: bool | Tensor, scale: Tensor, tokens: list
+    ) -> Tensor:
         """The prediction in the block frame: z (..., D [+ D]) embedded, view windows w (..., T, A);
-        `anchored` (broadcasting to w) is 1 where a window holds positions (abs: moved to the
-        frame's origin) and 0 where it holds offsets (rel: only turned), `scale` divides it.
+        `anchored` (a bool, or a 0/1 tensor broadcasting to w) says where a window holds positions
+        (abs: moved to the frame's origin) and where offsets (rel: only turned); `scale` divides it.
         The MLP's residual is in the frame (pixels / scale, velocities / VELOCITY_PX); the
         result is mapped back to embedded world latents (..., D [+ D])."""
         lay, d = self.frame, self.latent_dim
         local, origin, rot, vel = self.block_local(z)
-        w_local = into_frame(w - origin[..., None, :] * anchored, rot) / scale
+        if isinstance(anchored, bool):  # one view: move it or not, without a 0/1 product
+            w = w - origin[..., None, :] if anchored else w
+        else:
+            w = w - origin[..., None, :] * anchored
+        w_local = into_frame(w, rot) / scale
         feats = [local.flatten(-2) / lay.scale] + ([] if vel is None else [vel.flatten(-2) / VELOCITY_PX])
         out = self.net(torch.cat([*feats, w_local.flatten(-2), *tokens], dim=-1))
         new = local + out[..., :d].unflatten(-1, (-1, 2)) * lay.scale
         px = out_of_frame(new, rot) + origin[..., None, :]
-        z_next = self.embed(((px.flatten(-2) - lay.center) / lay.scale)[..., self.unorder])
+        z_next = self.embed(permute((px.flatten(-2) - lay.center) / lay.scale, self.unorder))
         if out.shape[-1] == d:
             return z_next
         v_new = out_of_frame(vel + out[..., d:].unflatten(-1, (-1, 2)) * VELOCITY_PX, rot)
-        return torch.cat([z_next, v_new.flatten(-2)[..., self.unorder] / lay.scale / self.latent_std], dim=-1)
+        v_next = permute(v_new.flatten(-2), self.unorder) / lay.scale / self.latent_std
+        return torch.cat([z_next, v_next], dim=-1)
+
+
+def permute(x: Tensor, order: list[int] | None) -> Tensor:
+    """x (..., D) with its last dim reordered by `order`; None leaves it as it is."""
+    return x if order is None else x[..., order]
 
 
 # The views a block-frame model reads: positions (abs) and offsets from the agent (rel).

@@ -22,10 +22,9 @@ def rotation(theta: float) -> torch.Tensor:
     return torch.tensor([[c, -s], [s, c]])
 
 
-def control_predictor(frame: bool, seed: int = 0) -> OrbitPredictor:
-    torch.manual_seed(seed)
-    layout = KeypointLayout.of(KeypointEncoder()) if frame else None
-    m = OrbitPredictor(
+def velocity_predictor(layout: KeypointLayout | None) -> OrbitPredictor:
+    """A control-style predictor (velocity in and out, view token) in `layout`'s frame, or the table's."""
+    return OrbitPredictor(
         18,
         2,
         5,
@@ -38,6 +37,11 @@ def control_predictor(frame: bool, seed: int = 0) -> OrbitPredictor:
         view_token=True,
         frame=layout,
     )
+
+
+def control_predictor(frame: bool, seed: int = 0) -> OrbitPredictor:
+    torch.manual_seed(seed)
+    m = velocity_predictor(KeypointLayout.of(KeypointEncoder()) if frame else None)
     gen = torch.Generator().manual_seed(1)
     m.set_statistics(
         0.1 * torch.randn(18, generator=gen),
@@ -162,19 +166,7 @@ def test_a_layout_in_another_order_reads_the_same_scene():
 
     same = control_predictor(frame=True)
     layout = replace(same.frame, block_dims=tuple(range(2, 18)), agent_dims=(0, 1))
-    moved = OrbitPredictor(
-        18,
-        2,
-        5,
-        ["abs", "rel"],
-        64,
-        3,
-        space="standardised",
-        extra_dim=18,
-        predict_extra=True,
-        view_token=True,
-        frame=layout,
-    ).eval()
+    moved = velocity_predictor(layout).eval()
     moved.net.load_state_dict(same.net.state_dict())
     order = torch.tensor(layout.order).argsort()  # the encoder's dims in the moved latent's places
     stats = (

@@ -7,7 +7,7 @@ import torch
 from torch.testing import assert_close
 
 from lerobot_orbit.latents.encoders import EncoderConfig, KeypointEncoder
-from lerobot_orbit.models.frames import KeypointLayout, block_pose, into_frame, out_of_frame
+from lerobot_orbit.models.frames import KeypointLayout, as_flat, as_points, block_pose, pose_weights
 from lerobot_orbit.models.predictor import OrbitPredictor, PredictorConfig
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 
@@ -102,13 +102,17 @@ def test_block_frame_views_in_one_pass_match_one_view_at_a_time():
 
 def test_block_pose_turns_with_the_block_and_round_trips():
     theta, shift = 1.1, torch.tensor([256.0, 200.0])
-    parts = KeypointEncoder.BLOCK_PARTS
-    origin0, rot0 = block_pose(T_LOCAL, parts)
-    origin1, rot1 = block_pose(T_LOCAL @ rotation(theta).T + shift, parts)
-    assert_close(origin1, origin0 @ rotation(theta).T + shift)
-    assert_close(rot1, rot0 @ rotation(theta).T)  # the frame turned by theta as well
-    v = torch.randn(3, 5, 2)
-    assert_close(out_of_frame(into_frame(v, rot1), rot1), v)
+    weights = pose_weights(KeypointEncoder.BLOCK_PARTS, len(T_LOCAL))
+    origin0, turn0 = block_pose(T_LOCAL.flatten(), weights)
+    origin1, turn1 = block_pose((T_LOCAL @ rotation(theta).T + shift).flatten(), weights)
+    assert_close(as_flat(origin1[None]), as_flat(origin0[None]) @ rotation(theta).T + shift)
+    # At pose 0 the T's axis (stem to bar) points along -y: the frame is the table turned by -pi/2.
+    assert_close(turn0, torch.tensor(1j))
+    assert_close(turn1, turn0 * torch.tensor(complex(math.cos(-theta), math.sin(-theta))))
+    # Into the frame and back is the identity; the frame keeps lengths.
+    v = as_points(torch.randn(3, 10))
+    assert_close(v * turn1 * turn1.conj(), v)
+    assert_close((v * turn1).abs(), v.abs())
 
 
 def test_block_frame_refuses_what_it_cannot_read():

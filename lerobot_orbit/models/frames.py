@@ -13,7 +13,6 @@ unchanged. Plain functions on tensors; the predictor composes them (`OrbitPredic
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor
 
 FRAMES = ("world", "block")
@@ -53,20 +52,31 @@ class KeypointLayout:
         return cls(tuple(encoder.BLOCK_DIMS), tuple(encoder.AGENT_DIMS), parts, encoder.CENTER, encoder.SCALE)
 
 
-def block_pose(block: Tensor, parts: tuple[tuple[int, ...], tuple[int, ...]]) -> tuple[Tensor, Tensor]:
-    """Block keypoints (..., K, 2) -> the frame's origin (..., 2) and rotation (..., 2, 2), world to frame."""
-    origin = block.mean(-2)
-    axis = block[..., list(parts[0]), :].mean(-2) - block[..., list(parts[1]), :].mean(-2)
-    c, s = F.normalize(axis, dim=-1).unbind(-1)
-    rot = torch.stack([torch.stack([c, s], -1), torch.stack([-s, c], -1)], -2)
-    return origin, rot
+def as_points(flat: Tensor) -> Tensor:
+    """Flat coordinates (..., 2N) as N points in the complex plane (..., N), x + iy (a view)."""
+    return torch.view_as_complex(flat.unflatten(-1, (-1, 2)))
 
 
-def into_frame(vectors: Tensor, rot: Tensor) -> Tensor:
-    """World vectors (..., N, 2) written in a frame with rotation (..., 2, 2) (world to frame)."""
-    return torch.einsum("...ij,...nj->...ni", rot, vectors)
+def as_flat(points: Tensor) -> Tensor:
+    """Inverse of `as_points`: complex points (..., N) -> flat coordinates (..., 2N)."""
+    return torch.view_as_real(points).flatten(-2)
 
 
-def out_of_frame(vectors: Tensor, rot: Tensor) -> Tensor:
-    """Inverse of `into_frame`: frame vectors (..., N, 2) back in world axes."""
-    return torch.einsum("...ji,...nj->...ni", rot, vectors)
+def pose_weights(parts: tuple[tuple[int, ...], tuple[int, ...]], keypoints: int) -> Tensor:
+    """The linear map (2K, 4) from flat block keypoints (..., 2K) to the frame's origin and axis,
+    flat (..., 4): the origin is all keypoints' mean, the axis the first part's mean minus the second's."""
+    weights = torch.zeros(keypoints, 2)
+    weights[:, 0] = 1 / keypoints
+    weights[list(parts[0]), 1] = 1 / len(parts[0])
+    weights[list(parts[1]), 1] = -1 / len(parts[1])
+    # x and y are mapped alike and apart: (K, 2) -> (2K, 4), [k, xy] x [origin|axis, xy].
+    return torch.kron(weights, torch.eye(2))
+
+
+def block_pose(block: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:
+    """Flat block keypoints (..., 2K) -> the frame's origin (...,) and turn (...,), both complex,
+    world to frame: a frame vector is a world vector times `turn` (a unit complex number,
+    e^{-i theta}); times `turn.conj()` takes it back. One matrix product and two elementwise ops:
+    the planner calls this on every model call, where small ops, not the MLP, set the time."""
+    origin, axis = as_points(block @ weights).unbind(-1)
+    return origin, axis.conj() / axis.abs()

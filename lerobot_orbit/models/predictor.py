@@ -15,7 +15,7 @@ import torch.nn.functional as F
 from einops import rearrange
 from torch import Tensor, nn
 
-from lerobot_orbit.models.frames import FRAMES, KeypointLayout, block_pose, into_frame, out_of_frame
+from lerobot_orbit.models.frames import FRAMES, KeypointLayout, as_flat, as_points, block_pose, pose_weights
 
 ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU, "silu": nn.SiLU}
 
@@ -194,7 +194,8 @@ class OrbitPredictor(nn.Module):
         """
         if not self.view_token:
             return []
-        hot = F.one_hot(torch.as_tensor(k, device=like.device), len(self.views)).to(like.dtype)
+        # Rows of an identity, not F.one_hot: it checks its input's range on every model call.
+        hot = torch.eye(len(self.views), dtype=like.dtype, device=like.device)[k]
         return [
             hot.expand(*batch_shape, len(self.views))
             if hot.ndim == 1
@@ -206,8 +207,8 @@ class OrbitPredictor(nn.Module):
         idx = torch.tensor([self.views.index(v) for v in views], device=z.device)
         if self.frame is not None:
             zk = z.expand(len(views), *z.shape)
-            anchored = torch.tensor([float(v == "abs") for v in views], device=z.device)[:, None, None, None]
-            scale = self.view_std[idx].mean(-1)[:, None, None, None]
+            anchored = torch.tensor([float(v == "abs") for v in views], device=z.device)[:, None, None]
+            scale = self.view_std[idx].mean(-1)[:, None, None]
             return self.block_forward(zk, windows, anchored, scale, self.token(idx, zk.shape[:-1], z))
         w = (windows - self.view_mean[idx][:, None, None]) / self.view_std[idx][:, None, None]
         zk = z.expand(len(views), *z.shape)
@@ -229,44 +230,48 @@ class OrbitPredictor(nn.Module):
         identity = frame.order == list(range(latent_dim))
         self.order = None if identity else frame.order
         self.unorder = None if identity else np.argsort(frame.order).tolist()
+        weights = pose_weights(frame.parts, len(frame.block_dims) // 2)
+        self.register_buffer("pose_weights", weights, persistent=False)
 
     def block_local(self, z: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
-        """Embedded z (..., D [+ D]) -> its points in the block frame (..., P, 2) in pixels, the
-        frame's origin (..., 2) and rotation (..., 2, 2), and the velocities in it (..., P, 2) or None."""
+        """Embedded z (..., D [+ D]) -> its points in the block frame (..., P), complex, in raw
+        encoder units (pixels / scale), the frame's origin (...,) in those units and its turn (...,),
+        and the velocities in it (..., P) in VELOCITY_PX, or None. The frame's shift cancels the
+        encoder's centring, so raw units serve as they are."""
         lay, d = self.frame, self.latent_dim
-        px = self.unembed(z[..., :d]) * lay.scale + lay.center
-        pts = permute(px, self.order).unflatten(-1, (-1, 2))
-        origin, rot = block_pose(pts[..., : len(lay.block_dims) // 2, :], lay.parts)
-        local = into_frame(pts - origin[..., None, :], rot)
+        raw = permute(torch.addcmul(self.latent_mean, z[..., :d], self.latent_std), self.order)
+        origin, turn = block_pose(raw[..., : len(lay.block_dims)], self.pose_weights)
+        local = (as_points(raw) - origin[..., None]) * turn[..., None]
         if not self.extra_dim:
-            return local, origin, rot, None
-        vel = permute(z[..., d:] * self.latent_std * lay.scale, self.order).unflatten(-1, (-1, 2))
-        return local, origin, rot, into_frame(vel, rot)
+            return local, origin, turn, None
+        vel = permute(z[..., d:] * self.latent_std, self.order) * (lay.scale / VELOCITY_PX)
+        return local, origin, turn, as_points(vel) * turn[..., None]
 
     def block_forward(
         self, z: Tensor, w: Tensor, anchored: bool | Tensor, scale: Tensor, tokens: list
     ) -> Tensor:
-        """The prediction in the block frame: z (..., D [+ D]) embedded, view windows w (..., T, A);
-        `anchored` (a bool, or a 0/1 tensor broadcasting to w) says where a window holds positions
-        (abs: moved to the frame's origin) and where offsets (rel: only turned); `scale` divides it.
-        The MLP's residual is in the frame (pixels / scale, velocities / VELOCITY_PX); the
-        result is mapped back to embedded world latents (..., D [+ D])."""
+        """The prediction in the block frame: z (..., D [+ D]) embedded, view windows w (..., T, 2)
+        in pixels; `anchored` (a bool, or a 0/1 tensor broadcasting to the window's points (..., T))
+        says where a window holds positions (abs: moved to the frame's origin) and where offsets
+        (rel: only turned); `scale` (pixels) divides it. The MLP reads and predicts the scene in
+        the frame (points in raw units, velocities in VELOCITY_PX); the result is mapped back to
+        embedded world latents (..., D [+ D])."""
         lay, d = self.frame, self.latent_dim
-        local, origin, rot, vel = self.block_local(z)
-        if isinstance(anchored, bool):  # one view: move it or not, without a 0/1 product
-            w = w - origin[..., None, :] if anchored else w
-        else:
-            w = w - origin[..., None, :] * anchored
-        w_local = into_frame(w, rot) / scale
-        feats = [local.flatten(-2) / lay.scale] + ([] if vel is None else [vel.flatten(-2) / VELOCITY_PX])
-        out = self.net(torch.cat([*feats, w_local.flatten(-2), *tokens], dim=-1))
-        new = local + out[..., :d].unflatten(-1, (-1, 2)) * lay.scale
-        px = out_of_frame(new, rot) + origin[..., None, :]
-        z_next = self.embed(permute((px.flatten(-2) - lay.center) / lay.scale, self.unorder))
+        local, origin, turn, vel = self.block_local(z)
+        window = torch.view_as_complex(w.contiguous())
+        if not isinstance(anchored, bool):  # views side by side: move the abs rows only
+            window = window - (origin * lay.scale + lay.center * (1 + 1j))[..., None] * anchored
+        elif anchored:
+            window = window - (origin * lay.scale + lay.center * (1 + 1j))[..., None]
+        feats = [local] + ([] if vel is None else [vel]) + [window * (turn[..., None] / scale)]
+        out = self.net(torch.cat([*map(as_flat, feats), *tokens], dim=-1))
+        back = turn.conj()[..., None]
+        raw = as_flat((local + as_points(out[..., :d])) * back + origin[..., None])
+        z_next = self.embed(permute(raw, self.unorder))
         if out.shape[-1] == d:
             return z_next
-        v_new = out_of_frame(vel + out[..., d:].unflatten(-1, (-1, 2)) * VELOCITY_PX, rot)
-        v_next = permute(v_new.flatten(-2), self.unorder) / lay.scale / self.latent_std
+        v_new = as_flat((vel + as_points(out[..., d:])) * back)
+        v_next = permute(v_new, self.unorder) / (lay.scale / VELOCITY_PX) / self.latent_std
         return torch.cat([z_next, v_next], dim=-1)
 
 

@@ -102,10 +102,11 @@ def inside_parallelograms(points: Tensor, quads: Tensor, soft: float) -> Tensor:
     origin = quads[:, 0]
     basis = torch.stack([quads[:, 1] - origin, quads[:, 3] - origin], dim=1)  # (N, 2, 2)
     length = basis.norm(dim=-1, keepdim=True)  # (N, 2, 1)
-    dual = basis / length.pow(2)  # rows u / |u|^2, v / |v|^2 (rectangles)
-    coords = dual @ points.T - (dual @ origin[..., None])  # (N, 2, M) along u and along v, in [0, 1]
-    depth = (torch.minimum(coords, 1 - coords) * length).amin(1)  # (N, M) pixels to the nearest edge
-    return (depth / soft + 0.5).clamp(0.0, 1.0)
+    unit = basis / length  # rows u / |u|, v / |v| (rectangles)
+    along = unit @ points.T - unit @ origin[..., None]  # (N, 2, M) pixels along u and v, in [0, |u|]
+    depth = torch.minimum(along, length - along).amin(1)  # (N, M) pixels to the nearest edge
+    # In place: the planner calls this on every candidate at every hop, and (N, M) is its largest tensor.
+    return depth.div_(soft).add_(0.5).clamp_(0.0, 1.0)
 
 
 def goal_samples(goal: Tensor, parts, spacing: float = 3.0) -> Tensor:
@@ -131,7 +132,7 @@ def coverage(
         the block, not in steps of a cell).
     """
     points = goal_samples(goal, parts, spacing) if samples is None else samples
-    covered = torch.zeros(block.shape[0], len(points), dtype=block.dtype)
-    for p in parts:
+    covered = inside_parallelograms(points, block[:, list(parts[0])], soft=spacing)
+    for p in parts[1:]:
         covered = torch.maximum(covered, inside_parallelograms(points, block[:, list(p)], soft=spacing))
     return covered.mean(-1)

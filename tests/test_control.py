@@ -410,3 +410,32 @@ def test_batch_rows_are_searched_in_lockstep_with_the_decisions_each_row_makes_a
     alone = policy.predict_action_chunk({k: v[2:3] for k, v in frames.items()})
     torch.testing.assert_close(together[2:3], alone, atol=1e-3, rtol=0)
     assert not torch.allclose(together[0], together[2])  # rows at other states choose other windows
+
+
+def test_decision_time_benchmark_replays_each_episode_and_tells_when_a_replay_differs(tiny_dataset):
+    """benchmarks/decision_time.py counts each episode with its fastest repeat; it says whether every
+    repeat played the same decisions."""
+    import sys
+
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    from decision_time import RecordingAgent, measure
+
+    control = ControlConfig(rounds=2, refine_rounds=1)
+    policy = control_policy(tiny_dataset, planner=PlannerConfig(mode="control", control=control))
+    agents = {"a": RecordingAgent(policy, "abs"), "b": RecordingAgent(policy, "rel")}
+    with torch.no_grad():
+        figures = measure(agents, episodes=1, seed=0, repeat=2)
+    for name in agents:
+        assert figures[name]["decisions"] > 0 and figures[name]["decision_ms"] > 0
+        assert figures[name]["episodes_identical_on_every_repeat"] == 1
+    assert figures["a"]["ratio_to_first"] == 1.0
+    # A planner drawing a new random stream on every replay plays other decisions: counted.
+    reset, streams = agents["a"].reset, iter(range(1, 100))
+    agents["a"].reset = lambda goal, goal_steps=0, row=0: reset(goal, goal_steps, next(streams))
+    with torch.no_grad():
+        assert (
+            measure({"a": agents["a"]}, episodes=1, seed=0, repeat=2)["a"][
+                "episodes_identical_on_every_repeat"
+            ]
+            == 0
+        )

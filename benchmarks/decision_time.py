@@ -6,12 +6,12 @@
 On a shared machine the speed of the cores drifts over minutes, so two runs of plan-eval taken
 minutes apart can differ by more than the models do. Here every episode (env seed
 `seed * 1000 + i`, planned alone as plan-eval plans it) is played `--repeat` times by every
-checkpoint, the checkpoints alternating, so drift falls on all of them alike, and each episode
-counts with its fastest repeat (the mean decision time over it). The planner is seeded, so a
-repeat plays the same episode, up to float rounding that differs with the threads' split of a
-matrix product and can tip a near tie; the count of episodes every repeat played identically is
-reported beside the times. Decision = `select_action` when it plans (subgoal search, model and cost
-included). Figures only: nothing here asserts a time.
+checkpoint, the checkpoints alternating, so drift falls on all of them alike. Where every repeat
+played the same decisions (the planner is seeded, but float rounding can vary from run to run
+and tip a near tie), each decision counts at its fastest over the repeats, what it costs on a
+quiet core; else the episode counts with its fastest repeat. The count of episodes every
+repeat played identically is reported beside the times. Decision = `select_action` when it
+plans (subgoal search, model and cost included). Figures only: nothing here asserts a time.
 """
 
 import argparse
@@ -58,8 +58,11 @@ def measure(agents: dict[str, RecordingAgent], episodes: int, seed: int, repeat:
                 seen[name].append(play(agents[name], env, seed * 1000 + i))
         for name, plays in seen.items():
             first, _, actions = plays[0]
-            identical[name] += all(p[0] == first and np.array_equal(p[2], actions) for p in plays[1:])
-            best[name].append(min(plays, key=lambda p: np.mean(p[1]) if p[1] else 0.0)[:2])
+            if all(p[0] == first and np.array_equal(p[2], actions) for p in plays[1:]):
+                identical[name] += 1  # the same decisions: each at its fastest over the repeats
+                best[name].append((first, np.array([p[1] for p in plays]).min(0)))
+            else:  # a near tie tipped: the repeat that was fastest over its episode
+                best[name].append(min(plays, key=lambda p: np.mean(p[1]) if p[1] else 0.0)[:2])
     env.close()
     out = {}
     for name, plays in best.items():

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lerobot_orbit.cli.plan_eval import PlanEvalConfig, configure
+from lerobot_orbit.cli.plan_eval import PlanEvalConfig, configure, pop_named_flags
 from lerobot_orbit.envs.pusht.closed_loop import PlannerAgent, observe
 from lerobot_orbit.envs.pusht.sim import make_env, reset_request, sim_state
 from lerobot_orbit.planning.control import finish, propose
@@ -125,13 +125,10 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=7)
     parser.add_argument("--candidates", type=int, default=16)
     parser.add_argument("--output", type=Path, help="also write the figures to this JSON file")
-    args, planner = parser.parse_known_args()
-    overrides = {}
-    for flag in planner:
-        if not flag.startswith("--planner.") or "=" not in flag:
-            parser.error(f"unknown argument {flag!r}; planner overrides read --planner.FIELD=VALUE")
-        name, value = flag[len("--planner.") :].split("=", 1)
-        overrides[name] = value
+    args, rest = parser.parse_known_args()
+    overrides, unknown = pop_named_flags(rest, "planner")
+    if unknown:
+        parser.error(f"unknown arguments {unknown}; planner overrides read --planner.FIELD=VALUE")
     cfg = PlanEvalConfig(planner=overrides, seed=args.seed)
     policy = configure(load_orbit_checkpoint(args.checkpoint, "--checkpoint"), cfg)
     with torch.no_grad():

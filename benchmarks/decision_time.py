@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lerobot_orbit.cli.plan_eval import PlanEvalConfig, configure
+from lerobot_orbit.cli.plan_eval import PlanEvalConfig, configure, pop_named_flags
 from lerobot_orbit.envs.pusht.closed_loop import PlannerAgent, fixed_goal_episode
 from lerobot_orbit.envs.pusht.sim import make_env
 from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
@@ -82,16 +82,6 @@ def measure(agents: dict[str, RecordingAgent], episodes: int, seed: int, repeat:
     return out
 
 
-def planner_overrides(parser: argparse.ArgumentParser, flags: list[str]) -> dict[str, str]:
-    overrides = {}
-    for flag in flags:
-        if not flag.startswith("--planner.") or "=" not in flag:
-            parser.error(f"unknown argument {flag!r}; planner overrides read --planner.FIELD=VALUE")
-        name, value = flag[len("--planner.") :].split("=", 1)
-        overrides[name] = value
-    return overrides
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--run", action="append", required=True, help="NAME=checkpoint dir")
@@ -106,7 +96,10 @@ def main() -> None:
     runs = dict(r.split("=", 1) for r in args.run if "=" in r)
     if len(runs) != len(args.run):
         parser.error(f"--run reads NAME=checkpoint, got {args.run}.")
-    cfg = PlanEvalConfig(planner=planner_overrides(parser, rest), seed=args.seed)
+    overrides, unknown = pop_named_flags(rest, "planner")
+    if unknown:
+        parser.error(f"unknown arguments {unknown}; planner overrides read --planner.FIELD=VALUE")
+    cfg = PlanEvalConfig(planner=overrides, seed=args.seed)
     agents = {
         name: RecordingAgent(configure(load_orbit_checkpoint(path, f"--run {name}"), cfg), args.notation)
         for name, path in runs.items()

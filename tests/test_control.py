@@ -413,8 +413,8 @@ def test_batch_rows_are_searched_in_lockstep_with_the_decisions_each_row_makes_a
 
 
 def test_decision_time_benchmark_replays_each_episode_and_tells_when_a_replay_differs(tiny_dataset):
-    """benchmarks/decision_time.py counts each episode with its fastest repeat; it says whether every
-    repeat played the same decisions."""
+    """benchmarks/decision_time.py takes each decision at its fastest over repeats only where every
+    repeat played the same decisions, and counts the episodes that did."""
     import sys
 
     sys.path.insert(0, str(REPO / "benchmarks"))

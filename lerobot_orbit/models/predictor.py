@@ -259,10 +259,10 @@ class OrbitPredictor(nn.Module):
         lay, d = self.frame, self.latent_dim
         local, origin, turn, vel = self.block_local(z)
         window = torch.view_as_complex(w.contiguous())
-        if not isinstance(anchored, bool):  # views side by side: move the abs rows only
-            window = window - (origin * lay.scale + lay.center * (1 + 1j))[..., None] * anchored
-        elif anchored:
-            window = window - (origin * lay.scale + lay.center * (1 + 1j))[..., None]
+        if anchored is not False:  # abs windows hold positions: move them to the frame's origin
+            origin_px = (origin * lay.scale + lay.center * (1 + 1j))[..., None]
+            # views side by side: a 0/1 tensor moves the abs rows only
+            window = window - (origin_px if anchored is True else origin_px * anchored)
         feats = [local] + ([] if vel is None else [vel]) + [window * (turn[..., None] / scale)]
         out = self.net(torch.cat([*map(as_flat, feats), *tokens], dim=-1))
         back = turn.conj()[..., None]

@@ -1,7 +1,7 @@
 """The control model's error close to the fixed goal, in closed loop, on the plans it picks.
 
     python benchmarks/close_in.py --checkpoint A/pretrained_model [--episodes 3] [--seed 7] \
-        [--candidates 16] [--output figures.json] [--planner.control.subgoals.align_every_hop=true ...]
+        [--candidates 16] [--output figures.json] [--planner.control.align.every_hop=true ...]
 
 `benchmarks/near_goal.py` scores the model on the scripted pusher's pushes; this one runs the
 planner on gym-pusht's fixed goal (env seeds `seed * 1000 + i`, use validation seeds, never the
@@ -23,23 +23,15 @@ import torch
 
 from lerobot_orbit.cli.plan_eval import PlanEvalConfig, configure, pop_named_flags
 from lerobot_orbit.envs.pusht.closed_loop import PlannerAgent, observe
-from lerobot_orbit.envs.pusht.sim import make_env, reset_request, sim_state
+from lerobot_orbit.envs.pusht.sim import copy_state, make_env
 from lerobot_orbit.planning.control import finish, propose
 from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
-
-
-def copy_state(src, dst) -> None:
-    """Put gym-pusht env `dst` where `src` is, velocities included (pymunk spaces do not deepcopy)."""
-    dst.reset(options={"reset_to_state": reset_request(sim_state(src))})
-    u, v = src.unwrapped, dst.unwrapped
-    v.agent.velocity = u.agent.velocity
-    v.block.velocity, v.block.angular_velocity = u.block.velocity, u.block.angular_velocity
 
 
 def block_px(policy, env, obs) -> np.ndarray:
     """The block's keypoints (K, 2), pixels, as the policy's encoder reads them."""
     z = policy.encode(observe(env, obs, None))[0].cpu()
-    return policy.block_pixels(z, policy._fixed_goal[0].cpu())[0].reshape(-1, 2)
+    return policy.world.block_pixels(z, policy._fixed_goal[0].cpu())[0].reshape(-1, 2)
 
 
 def predicted_px(policy, pred: torch.Tensor) -> np.ndarray:
@@ -72,7 +64,7 @@ def measure(policy, episodes: int, seed: int, candidates: int) -> dict:
             planning = not policy._queue
             action = agent.act(env, obs)
             r = requests.get("last")
-            if planning and policy._near and r is not None and r.every_hop:
+            if planning and r is not None and r.every_hop:
                 now = block_px(policy, env, obs)
                 cfg = policy.config.planner
                 drawn = finish(

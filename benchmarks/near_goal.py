@@ -71,11 +71,11 @@ def pushes(pairs: int, seed: int, near_goal: bool) -> dict[str, np.ndarray]:
 def errors(policy, data: dict, notation: str) -> np.ndarray:
     """Per start: mean block-keypoint error (px) of the model's 2-hop prediction."""
     z = policy.encode({k: data["batch"][k] for k in policy.encoder.input_keys})
-    z_in = policy.model_input(z, z)  # from rest, as the starts are
+    z_in = policy.world.model_input(z, z)  # from rest, as the starts are
     windows = torch.from_numpy(data["windows"]).float()
     state = data["batch"]["observation.state"].float()
     with torch.no_grad():
-        pred = policy.outcome(z_in, windows, state, notation, hops=STEPS // policy.config.window_points)
+        pred = policy.world.outcome(z_in, windows, state, notation, hops=STEPS // policy.config.window_points)
     d = policy.encoder.latent_dim
     pixels = policy.encoder.to_pixels(policy.predictor.unembed(pred[..., :d]))[:, :16].numpy()
     return np.linalg.norm((pixels - data["reached"]).reshape(-1, 8, 2), axis=2).mean(1)

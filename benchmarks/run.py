@@ -189,7 +189,8 @@ def bench_planning() -> dict:
     from lerobot_orbit.audit.protocol import TrainSettings, new_predictor
     from lerobot_orbit.core.views import to_view
     from lerobot_orbit.planning import PlannerConfig
-    from lerobot_orbit.planning.planner import SelectConfig, plan, score_candidates
+    from lerobot_orbit.planning.config import SelectConfig
+    from lerobot_orbit.planning.planner import plan, score_candidates
 
     pairs = synthetic_pairs(1200)
     model = new_predictor(pairs, TrainSettings(), 0).eval()

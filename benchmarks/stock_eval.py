@@ -4,63 +4,15 @@
         --run rel=outputs/eval/rel/eval_info.json [--baseline abs]
 
 Each `--run NAME=PATH` is the `eval_info.json` that `lerobot-eval` writes into its output
-directory. For every run the figures are pc_success and avg_max_reward with their 95% percentile
-bootstrap intervals over episodes, and the share of episodes whose max reward reaches 0.9. Runs
-on the same `--seed` and episode count are the same episodes, so each one is also compared with
-the baseline run episode by episode (mean paired delta and its interval). Figures only: nothing
-here asserts a threshold.
+directory (`lerobot_orbit/bench/stock_eval.py` says what is computed). Figures only.
 """
 
 import argparse
 import json
 from pathlib import Path
 
-import numpy as np
-
-from lerobot_orbit.audit.metrics import bootstrap_ci
-
-
-def load_run(path: Path) -> dict[str, np.ndarray]:
-    """Per-episode successes and max rewards of one `lerobot-eval` run, its tasks in order."""
-    info = json.loads(path.read_text())
-    try:
-        tasks = [task["metrics"] for task in info["per_task"]]
-        successes = [s for m in tasks for s in m["successes"]]
-        max_rewards = [r for m in tasks for r in m["max_rewards"]]
-    except (KeyError, TypeError) as err:
-        raise SystemExit(
-            f"{path}: no per-episode metrics ({err!r}); pass the eval_info.json that "
-            "lerobot-eval writes in its --output_dir"
-        ) from None
-    if not successes:
-        raise SystemExit(f"{path}: the run holds no episodes")
-    return {
-        "success": np.asarray(successes, dtype=np.float64),
-        "max_reward": np.asarray(max_rewards, dtype=np.float64),
-    }
-
-
-def summarise(run: dict[str, np.ndarray]) -> dict[str, object]:
-    out: dict[str, object] = {"episodes": len(run["success"])}
-    for key in ("success", "max_reward"):
-        out[key] = float(run[key].mean())
-        out[f"{key}_ci"] = list(bootstrap_ci(run[key]))
-    out["share_max_reward_0.9"] = float((run["max_reward"] >= 0.9).mean())
-    return out
-
-
-def paired(run: dict[str, np.ndarray], base: dict[str, np.ndarray]) -> dict[str, object]:
-    if len(run["success"]) != len(base["success"]):
-        raise SystemExit("paired deltas need runs of the same episode count and --seed")
-    out: dict[str, object] = {}
-    for key in ("success", "max_reward"):
-        delta = run[key] - base[key]
-        out[f"delta_{key}"] = float(delta.mean())
-        out[f"delta_{key}_ci"] = list(bootstrap_ci(delta))
-    out["success_both"] = int(((run["success"] > 0) & (base["success"] > 0)).sum())
-    out["success_only_this"] = int(((run["success"] > 0) & (base["success"] == 0)).sum())
-    out["success_only_baseline"] = int(((run["success"] == 0) & (base["success"] > 0)).sum())
-    return out
+from lerobot_orbit.bench.stock_eval import load_run, report, table
+from lerobot_orbit.core.errors import OrbitInputError
 
 
 def main() -> None:
@@ -69,29 +21,18 @@ def main() -> None:
     parser.add_argument("--baseline", default=None, help="the run NAME the others are paired with")
     args = parser.parse_args()
     runs = {}
-    for spec in args.run:
-        name, sep, path = spec.partition("=")
-        if not sep:
-            raise SystemExit(f"--run {spec!r}: write it as NAME=PATH/eval_info.json")
-        runs[name] = load_run(Path(path))
-    baseline = args.baseline or next(iter(runs))
-    if baseline not in runs:
-        raise SystemExit(f"--baseline {baseline!r} is not one of the runs {list(runs)}")
-    report = {}
-    for name, run in runs.items():
-        report[name] = summarise(run)
-        if name != baseline:
-            report[name][f"vs_{baseline}"] = paired(run, runs[baseline])
-    print(json.dumps(report, indent=2))
-    print("\n| run | pc_success | 95% CI | avg_max_reward | 95% CI | max reward >= 0.9 |")
-    print("|---|---|---|---|---|---|")
-    for name, r in report.items():
-        s, m = r["success_ci"], r["max_reward_ci"]
-        print(
-            f"| {name} | {100 * r['success']:.1f}% | [{100 * s[0]:.1f}, {100 * s[1]:.1f}] "
-            f"| {r['max_reward']:.3f} | [{m[0]:.3f}, {m[1]:.3f}] "
-            f"| {100 * r['share_max_reward_0.9']:.0f}% |"
-        )
+    try:
+        for spec in args.run:
+            name, sep, path = spec.partition("=")
+            if not sep:
+                raise OrbitInputError(f"--run {spec!r}: write it as NAME=PATH/eval_info.json")
+            runs[name] = load_run(Path(path))
+        figures = report(runs, args.baseline or next(iter(runs)))
+    except OrbitInputError as e:
+        raise SystemExit(f"error: {e}") from None
+    print(json.dumps(figures, indent=2))
+    print()
+    print(table(figures))
 
 
 if __name__ == "__main__":

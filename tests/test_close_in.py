@@ -1,15 +1,8 @@
-"""benchmarks/close_in.py: the simulator copy its replays run in."""
-
-import sys
-from pathlib import Path
+"""envs/pusht/sim.py: the simulator copy benchmarks/close_in.py replays plans in."""
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-from close_in import copy_state  # noqa: E402
-
-from lerobot_orbit.envs.pusht.sim import block_pose, make_env  # noqa: E402
+from lerobot_orbit.envs.pusht.sim import block_pose, copy_state, make_env
 
 
 def test_a_copied_env_replays_a_push_as_the_original_does():

@@ -1,15 +1,13 @@
-"""benchmarks/stock_eval.py: per-episode figures read from lerobot-eval's eval_info.json."""
+"""bench/stock_eval.py: per-episode figures read from lerobot-eval's eval_info.json."""
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-
-from stock_eval import load_run, paired, summarise  # noqa: E402
+from lerobot_orbit.bench.stock_eval import load_run, paired, report, summarise, table
+from lerobot_orbit.core.errors import OrbitInputError
 
 
 def eval_info(path: Path, tasks: list[tuple[list[bool], list[float]]]) -> Path:
@@ -39,9 +37,19 @@ def test_runs_are_read_whole_and_paired_episode_by_episode(tmp_path):
 def test_bad_runs_are_refused_with_what_to_pass(tmp_path):
     bad = tmp_path / "bad.json"
     bad.write_text(json.dumps({"overall": {"pc_success": 50.0}}))
-    with pytest.raises(SystemExit, match="eval_info.json"):
+    with pytest.raises(OrbitInputError, match="eval_info.json"):
         load_run(bad)
     a = load_run(eval_info(tmp_path / "a.json", [([True], [1.0])]))
     b = load_run(eval_info(tmp_path / "b.json", [([True, False], [1.0, 0.1])]))
-    with pytest.raises(SystemExit, match="same episode count"):
+    with pytest.raises(OrbitInputError, match="same episode count"):
         paired(a, b)
+
+
+def test_report_pairs_every_run_with_the_baseline_and_tables_them(tmp_path):
+    a = load_run(eval_info(tmp_path / "a.json", [([True, False], [1.0, 0.5])]))
+    b = load_run(eval_info(tmp_path / "b.json", [([True, True], [1.0, 1.0])]))
+    figures = report({"abs": a, "rel": b}, "abs")
+    assert "vs_abs" not in figures["abs"] and figures["rel"]["vs_abs"]["delta_success"] == pytest.approx(0.5)
+    assert "| rel | 100.0% |" in table(figures) and "| abs | 50.0% |" in table(figures)
+    with pytest.raises(OrbitInputError, match="baseline 'mid'"):
+        report({"abs": a}, "mid")

@@ -1,0 +1,205 @@
+"""Control from simulator state, each headline one command (docs/control.md):
+
+- `fixed_goal`: gym-pusht's own task in stock `lerobot-eval`: two state-only collections (scripted
+  pushes and wanders; pose pushes towards target poses), merged with LeRobot's `merge_datasets`,
+  the control preset trained on them, a decaying tail, λ=16 and the teacher, `eval_episodes` of
+  stock `lerobot-eval` in both notations with bootstrap intervals and the paired `rel` - `abs`
+  difference, and goal25 on a held-out collection;
+- `goal25`: DINO-WM's goal25 on one scripted collection, teacher and λ=16.
+
+Every stage is a CLI a user would run (`Stages`: skipped once done, refused when its settings
+changed, timed); `results.json` and `report.md` are written under `--out`.
+"""
+
+import json
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from lerobot.datasets.dataset_tools import merge_datasets
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+from lerobot_orbit.bench import stock_eval
+from lerobot_orbit.bench.stages import Stages, cli
+from lerobot_orbit.core.io import atomic_write_json, atomic_write_text
+
+REPO = Path(__file__).resolve().parents[2]
+PRESET = REPO / "configs" / "train_control_pusht.yaml"
+GOAL25 = REPO / "configs" / "plan_eval_goal25.yaml"
+MODES = {"teacher": "teacher", "lambda_16": "repaired"}
+
+
+@dataclass
+class StateControlConfig:
+    """`lerobot-orbit-bench fixed_goal|goal25 --out=...`: the budget of one headline."""
+
+    out: str = "outputs/headline"
+    # State-only training episodes per collection; fixed_goal merges two collections.
+    episodes: int = 10000
+    scripted_seed: int = 1
+    pose_seed: int = 4
+    # Training steps of the control preset, then of the decaying tail (0: no tail).
+    steps: int = 40000
+    tail_steps: int = 20000
+    batch_size: int = 512
+    # Models: lambda_16, and the teacher at the same budget (its rel collapse).
+    models: list[str] = field(default_factory=lambda: ["lambda_16", "teacher"])
+    # Extra --policy.FIELD=VALUE flags for every training (e.g. predictor.hidden_dim=64).
+    policy: list[str] = field(default_factory=list)
+    # Stock lerobot-eval on the fixed goal: episodes, rows a batch, env seed, steps an episode.
+    eval_episodes: int = 500
+    eval_batch_size: int = 50
+    eval_seed: int = 0
+    eval_steps: int = 300
+    # goal25: held-out state-only episodes (collect seed 2, never trained on) and pairs per draw.
+    goal25_episodes: int = 300
+    goal25_pairs: int = 50
+
+    def validate(self) -> None:
+        unknown = set(self.models) - set(MODES)
+        if unknown or not self.models:
+            raise ValueError(f"--models takes some of {list(MODES)}, got {self.models}.")
+        if min(self.episodes, self.steps, self.eval_episodes, self.eval_batch_size, self.goal25_pairs) < 1:
+            raise ValueError(
+                "--episodes, --steps, --eval_episodes, --eval_batch_size, --goal25_pairs must be >= 1."
+            )
+
+
+def collect(stages: Stages, name: str, root: Path, n: int, seed: int, *behaviour: str) -> None:
+    flags = [f"--repo_id=local/{name}", f"--root={root}", f"--num_episodes={n}", f"--seed={seed}"]
+    stages.run(
+        f"collect_{name}", cli("lerobot-orbit-collect", *flags, "--frames=false", *behaviour), root / "meta"
+    )
+
+
+def merge(stages: Stages, parts: dict[str, Path], name: str, root: Path) -> None:
+    """LeRobot's own `merge_datasets`, as a stage."""
+
+    def run(_log) -> None:
+        sets = [LeRobotDataset(repo, root=path) for repo, path in parts.items()]
+        merge_datasets(sets, output_repo_id=f"local/{name}", output_dir=root)
+
+    settings = {"merge_datasets": {k: str(v) for k, v in parts.items()}, "output": str(root)}
+    stages.step(f"merge_{name}", settings, root / "meta" / "info.json", run)
+
+
+def train(stages: Stages, cfg: StateControlConfig, data: Path, name: str) -> Path:
+    """The control preset in `MODES[name]`, then its decaying tail; the last checkpoint."""
+    dataset = [f"--dataset.repo_id=local/{data.name}", f"--dataset.root={data}"]
+    common = [*dataset, f"--batch_size={cfg.batch_size}", *[f"--policy.{p}" for p in cfg.policy]]
+    run = Path(cfg.out) / "train" / name
+    ckpt = run / "checkpoints" / "last" / "pretrained_model"
+    flags = [f"--config_path={PRESET}", *common, f"--output_dir={run}", f"--steps={cfg.steps}"]
+    flags += [f"--save_freq={cfg.steps}", f"--policy.orbit.mode={MODES[name]}"]
+    stages.run(f"train_{name}", cli("lerobot-orbit-train", *flags), ckpt / "model.safetensors")
+    if not cfg.tail_steps:
+        return ckpt
+    tail = run.with_name(f"{name}_tail")
+    flags = [f"--config_path={PRESET}", f"--policy.path={ckpt}", *common, f"--output_dir={tail}"]
+    flags += [f"--steps={cfg.tail_steps}", f"--save_freq={cfg.tail_steps}"]
+    flags += [f"--policy.optimizer_decay_steps={cfg.tail_steps}", "--policy.optimizer_lr_final=0.00001"]
+    last = tail / "checkpoints" / "last" / "pretrained_model"
+    stages.run(f"tail_{name}", cli("lerobot-orbit-train", *flags), last / "model.safetensors")
+    return last
+
+
+def stock(stages: Stages, cfg: StateControlConfig, name: str, ckpt: Path, notation: str) -> Path:
+    """Stock `lerobot-eval` on the fixed goal; its eval_info.json."""
+    out = Path(cfg.out) / "lerobot_eval" / f"{name}_{notation}"
+    flags = [f"--policy.path={ckpt}", "--env.type=pusht", "--env.obs_type=environment_state_agent_pos"]
+    flags += [f"--eval.n_episodes={cfg.eval_episodes}", f"--eval.batch_size={cfg.eval_batch_size}"]
+    flags += ["--eval.use_async_envs=false", "--policy.device=cpu", f"--seed={cfg.eval_seed}"]
+    flags += [f"--env.episode_length={cfg.eval_steps}", f"--policy.planner.notation={notation}"]
+    stages.run(f"lerobot_eval_{name}_{notation}", cli("lerobot-eval", *flags, f"--output_dir={out}"), out)
+    return out / "eval_info.json"
+
+
+def goal25(stages: Stages, cfg: StateControlConfig, ckpts: dict[str, Path], held_out: Path) -> dict:
+    """goal25 on the held-out collection, two draws of pairs (plan-eval seeds 0 and 1)."""
+    out = {}
+    for seed in (0, 1):
+        folder = Path(cfg.out) / f"goal25_seed{seed}"
+        flags = [f"--config_path={GOAL25}", f"--dataset.repo_id=local/{held_out.name}"]
+        flags += [f"--dataset.root={held_out}", f"--output_dir={folder}", f"--episodes={cfg.goal25_pairs}"]
+        flags += [f"--seed={seed}", *[f"--checkpoints.{n}={p}" for n, p in ckpts.items()]]
+        stages.run(f"goal25_seed{seed}", cli("lerobot-orbit-plan-eval", *flags), folder / "results.json")
+        out[f"seed{seed}"] = json.loads((folder / "results.json").read_text())["goal25"]
+    return out
+
+
+def run_fixed_goal(cfg: StateControlConfig) -> dict:
+    cfg.validate()
+    out, stages = Path(cfg.out), Stages(Path(cfg.out))
+    data = out / "data"
+    scripted, pose = data / "pusht_ctrl_scripted", data / "pusht_ctrl_pose"
+    collect(stages, scripted.name, scripted, cfg.episodes, cfg.scripted_seed, "--wander_prob=0.3")
+    pose_mix = [
+        "--wander_prob=0.25",
+        "--pose_push_prob=0.45",
+        "--near_start_prob=0.4",
+        "--goal_pose_share=0.25",
+    ]
+    collect(stages, pose.name, pose, cfg.episodes, cfg.pose_seed, *pose_mix)
+    mix = data / "pusht_ctrl_mix"
+    merge(stages, {f"local/{scripted.name}": scripted, f"local/{pose.name}": pose}, mix.name, mix)
+    held_out = data / "pusht_goal25_eval"
+    collect(stages, held_out.name, held_out, cfg.goal25_episodes, 2)
+    ckpts = {name: train(stages, cfg, mix, name) for name in cfg.models}
+    runs = {
+        f"{name}_{v}": stock_eval.load_run(stock(stages, cfg, name, ckpt, v))
+        for name, ckpt in ckpts.items()
+        for v in ("abs", "rel")
+    }
+    figures = {
+        name: stock_eval.report({k: runs[k] for k in (f"{name}_abs", f"{name}_rel")}, f"{name}_abs")
+        for name in ckpts
+    }
+    results = {
+        "config": asdict(cfg),
+        "stage_seconds": stages.seconds(),
+        "lerobot_eval": figures,
+        "goal25": goal25(stages, cfg, ckpts, held_out),
+    }
+    write(out, results, "gym-pusht's fixed goal from state", figures)
+    return results
+
+
+def run_goal25(cfg: StateControlConfig) -> dict:
+    cfg.validate()
+    out, stages = Path(cfg.out), Stages(Path(cfg.out))
+    train_data, held_out = out / "data" / "pusht_ctrl_scripted", out / "data" / "pusht_goal25_eval"
+    collect(stages, train_data.name, train_data, cfg.episodes, cfg.scripted_seed, "--wander_prob=0.3")
+    collect(stages, held_out.name, held_out, cfg.goal25_episodes, 2)
+    ckpts = {name: train(stages, cfg, train_data, name) for name in cfg.models}
+    results = {
+        "config": asdict(cfg),
+        "stage_seconds": stages.seconds(),
+        "goal25": goal25(stages, cfg, ckpts, held_out),
+    }
+    write(out, results, "goal25 from state", {})
+    return results
+
+
+def write(out: Path, results: dict, title: str, stock_figures: dict) -> None:
+    """results.json and report.md: the stage times, the stock tables, goal25's success rows."""
+    lines = [f"# {title}", "", "Stage wall times (s):", ""]
+    lines += [f"- {name}: {s}" for name, s in results["stage_seconds"].items()]
+    for name, figures in stock_figures.items():
+        delta = figures[f"{name}_rel"][f"vs_{name}_abs"]
+        ci = delta["delta_success_ci"]
+        lines += ["", f"## {name}: stock lerobot-eval", "", stock_eval.table(figures), ""]
+        points = f"{100 * delta['delta_success']:+.1f} points [{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]"
+        lines.append(f"Paired rel - abs: {points}")
+    for draw, rows in results["goal25"].items():
+        lines += [
+            "",
+            f"## goal25, plan-eval {draw}",
+            "",
+            "| model | notation | success | 95% CI |",
+            "|---|---|---|---|",
+        ]
+        for model, by_notation in rows.items():
+            for notation, row in by_notation.items():
+                lo, hi = row["success_ci"]
+                lines.append(f"| {model} | {notation} | {row['success']:.2f} | [{lo:.2f}, {hi:.2f}] |")
+    atomic_write_json(out / "results.json", results, sort_keys=False)
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")

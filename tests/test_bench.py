@@ -1,0 +1,72 @@
+"""The headline pipelines (`lerobot_orbit/bench`): stages skipped once done, refused when their
+settings changed, timed; a tiny fixed-goal headline end to end through the real CLIs."""
+
+import json
+import sys
+
+import pytest
+from conftest import run_cli
+
+from lerobot_orbit.bench.stages import StageFailed, Stages, StageSettingsChanged
+
+
+def write_cmd(path, text: str) -> list[str]:
+    return [sys.executable, "-c", f"open({str(path)!r}, 'a').write({text!r})"]
+
+
+def test_a_stage_runs_once_is_skipped_when_done_and_refused_with_other_settings(tmp_path, capsys):
+    target = tmp_path / "out.txt"
+    stages = Stages(tmp_path / "run")
+    assert stages.run("make", write_cmd(target, "a"), target) >= 0.0
+    assert Stages(tmp_path / "run").run("make", write_cmd(target, "a"), target) is None  # a rerun skips
+    assert target.read_text() == "a"  # ran once
+    assert "skipped" in capsys.readouterr().out
+    with pytest.raises(StageSettingsChanged, match="recorded"):
+        Stages(tmp_path / "run").run("make", write_cmd(target, "b"), target)
+    assert target.read_text() == "a" and list(Stages(tmp_path / "run").seconds()) == ["make"]
+    with pytest.raises(StageFailed, match="see .*fail.log"):
+        stages.run("fail", [sys.executable, "-c", "raise SystemExit(3)"], tmp_path / "never")
+    assert "fail" not in Stages(tmp_path / "run").record  # a failed stage is not recorded as done
+
+
+@pytest.mark.slow
+def test_fixed_goal_headline_runs_end_to_end_and_resumes(tmp_path):
+    out = tmp_path / "fixed_goal"
+    budget = [
+        f"--out={out}",
+        "--episodes=2",
+        "--steps=10",
+        "--tail_steps=5",
+        "--batch_size=32",
+        "--models=[lambda_16]",
+        "--policy=[predictor.hidden_dim=32,planner.control.rounds=1,planner.control.refine_rounds=1]",
+        "--eval_episodes=2",
+        "--eval_batch_size=2",
+        "--eval_steps=10",
+        "--goal25_episodes=4",
+        "--goal25_pairs=2",
+    ]
+    run_cli("lerobot-orbit-bench", "fixed_goal", *budget, timeout=900)
+    results = json.loads((out / "results.json").read_text())
+    stages = list(results["stage_seconds"])
+    assert stages[:4] == [
+        "collect_pusht_ctrl_scripted",
+        "collect_pusht_ctrl_pose",
+        "merge_pusht_ctrl_mix",
+        "collect_pusht_goal25_eval",
+    ]
+    assert {"train_lambda_16", "tail_lambda_16", "lerobot_eval_lambda_16_rel", "goal25_seed1"} <= set(stages)
+    merged = json.loads((out / "data" / "pusht_ctrl_mix" / "meta" / "info.json").read_text())
+    assert merged["total_episodes"] == 4  # LeRobot's merge_datasets of both collections
+    rel = results["lerobot_eval"]["lambda_16"]["lambda_16_rel"]
+    assert rel["episodes"] == 2 and "delta_success_ci" in rel["vs_lambda_16_abs"]
+    assert set(results["goal25"]["seed0"]["lambda_16"]) == {"abs", "rel"}
+    assert "Paired rel - abs" in (out / "report.md").read_text()
+    again = run_cli("lerobot-orbit-bench", "fixed_goal", *budget)  # resumes: every stage skipped
+    assert again.stdout.count("skipped") == len(stages)
+    changed = run_cli(
+        "lerobot-orbit-bench", "fixed_goal", *budget[:2], "--steps=11", *budget[3:], check=False
+    )
+    assert (
+        changed.returncode != 0 and "train_lambda_16" in changed.stderr and "its own --out" in changed.stderr
+    )

@@ -10,7 +10,7 @@ DEMO_OUT ?= outputs/demo
 PYTHON312 := $(shell for p in python3.12 $$HOME/.pyenv/versions/3.12*/bin/python3.12 /usr/local/bin/python3.12 /usr/bin/python3.12; do \
 	command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; assert sys.version_info[:2] == (3, 12)' >/dev/null 2>&1 && { command -v $$p; break; }; done)
 
-.PHONY: venv test demo bench appendix lint clean
+.PHONY: venv test test-fast demo bench appendix lint clean
 
 venv: $(STAMP)
 
@@ -25,6 +25,10 @@ $(STAMP): pyproject.toml
 
 test: $(STAMP)
 	$(PY) -m pytest -q -p no:cacheprovider --durations=10 tests
+
+# The fast tier: every test but those marked slow (they start CLIs or train); a few minutes.
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -p no:cacheprovider --durations=10 -m "not slow" tests
 
 demo: $(STAMP)
 	$(PY) scripts/demo.py --out $(DEMO_OUT)

@@ -24,6 +24,7 @@ def aloha_state(tmp_path_factory):
     return root, stats
 
 
+@pytest.mark.slow
 def test_state_only_collection_loads_and_moves_the_cube(aloha_state):
     root, stats = aloha_state
     ds = LeRobotDataset("local/aloha_state", root=root)
@@ -42,6 +43,7 @@ def test_state_only_collection_loads_and_moves_the_cube(aloha_state):
     assert spread[:6].max() > 0.05 and spread[7:13].max() > 0.05
 
 
+@pytest.mark.slow
 def test_collection_with_frames_stores_the_top_camera(tmp_path):
     root = tmp_path / "aloha_frames"
     collect_aloha(
@@ -60,6 +62,7 @@ def test_collection_with_frames_stores_the_top_camera(tmp_path):
     assert tuple(frame.shape) == (3, 48, 64) and float(frame.std()) > 0.01  # a rendered scene, not blank
 
 
+@pytest.mark.slow
 def test_grippers_stay_absolute_in_the_rel_view(aloha_state):
     root, _ = aloha_state
     ds = LeRobotDataset("local/aloha_state", root=root)
@@ -70,6 +73,7 @@ def test_grippers_stay_absolute_in_the_rel_view(aloha_state):
     torch.testing.assert_close(rel[:, joints], (batch["action"] - batch["observation.state"])[:, joints])
 
 
+@pytest.mark.slow
 def test_ablate_runs_on_aloha(aloha_state, tmp_path):
     from lerobot_orbit.cli import ablate
 

@@ -117,6 +117,7 @@ def test_repair_trains_on_more_than_two_views():
     assert model.views == views and model.view_mean.shape[0] == 4
 
 
+@pytest.mark.slow
 def test_axes_cli_writes_every_notation(tiny_dataset, tmp_path):
     from lerobot_orbit.cli.axes import AxesConfig, run
     from lerobot_orbit.cli.common import DatasetArgs

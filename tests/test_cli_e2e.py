@@ -27,6 +27,7 @@ def load(path):
     return json.loads(path.read_text())
 
 
+@pytest.mark.slow
 def test_results_json_shape_and_report(ablated):
     out, _ = ablated
     res = load(out / "a" / "results.json")
@@ -74,6 +75,7 @@ def assert_same_results(a, b, path: str = "") -> None:
         assert a == b, path
 
 
+@pytest.mark.slow
 def test_same_seed_gives_identical_results(ablated):
     out, _ = ablated
     a, b = load(out / "a" / "results.json"), load(out / "b" / "results.json")
@@ -82,6 +84,7 @@ def test_same_seed_gives_identical_results(ablated):
     assert seed0 != seed1  # different seeds, different splits
 
 
+@pytest.mark.slow
 def test_audit_a_checkpoint_against_the_teacher(ablated, tiny_dataset, tmp_path):
     out, cache = ablated
     ck = out / "a" / "checkpoints"
@@ -108,6 +111,7 @@ def test_audit_a_checkpoint_against_the_teacher(ablated, tiny_dataset, tmp_path)
     assert "## Orbit dispersion of the audited model" in report and "## Make/break" in report
 
 
+@pytest.mark.slow
 def test_audit_refuses_another_policy_type(tmp_path, tiny_dataset):
     (tmp_path / "config.json").write_text(json.dumps({"type": "act"}))
     proc = run_cli(
@@ -120,6 +124,7 @@ def test_audit_refuses_another_policy_type(tmp_path, tiny_dataset):
     assert proc.returncode != 0 and "'act' policy" in proc.stderr
 
 
+@pytest.mark.slow
 def test_plan_eval_smoke_and_determinism(ablated, tiny_dataset, tmp_path):
     out, _ = ablated
     ck = out / "a" / "checkpoints"
@@ -164,6 +169,7 @@ def test_plan_eval_smoke_and_determinism(ablated, tiny_dataset, tmp_path):
     assert list((tmp_path / "x" / "videos").glob("*.gif"))
 
 
+@pytest.mark.slow
 def test_stock_lerobot_eval_runs_the_planner(ablated, tmp_path):
     out, _ = ablated
     info = run_lerobot_eval(out / "a" / "checkpoints" / "lambda_16", tmp_path, steps=20)

@@ -36,6 +36,7 @@ def test_dataset_loads_with_stock_lerobot(tiny_dataset):
         assert key in ds.meta.features
 
 
+@pytest.mark.slow
 def test_scripted_policy_moves_the_block(tmp_path):
     stats = collect(
         "local/t", tmp_path / "d", num_episodes=4, seed=3, min_steps=100, max_steps=100, use_videos=False
@@ -46,6 +47,7 @@ def test_scripted_policy_moves_the_block(tmp_path):
     assert s["block_displacement_px_mean"] > 20
 
 
+@pytest.mark.slow
 def test_same_seed_same_data(tmp_path):
     cols = []
     for name in ("a", "b"):
@@ -63,6 +65,7 @@ def test_same_seed_same_data(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_refuses_to_overwrite_without_flag(tiny_dataset):
     proc = run_cli(
         "lerobot-orbit-collect", f"--root={tiny_dataset}", "--num_episodes=1", check=False, timeout=120
@@ -71,6 +74,7 @@ def test_refuses_to_overwrite_without_flag(tiny_dataset):
     assert LeRobotDataset("local/pusht_tiny", root=tiny_dataset).num_episodes == 8  # untouched
 
 
+@pytest.mark.slow
 def test_killed_collect_leaves_no_complete_dataset(tmp_path):
     root = tmp_path / "killed"
     proc = subprocess.Popen(
@@ -98,6 +102,7 @@ def test_pose_recovered_from_keypoints():
         np.testing.assert_allclose(pose_from_keypoints(keypoints(env)), sim_state(env)[2:], atol=1e-3)
 
 
+@pytest.mark.slow
 def test_hub_id_offline_names_the_root_flag(tmp_path):
     proc = run_cli(
         "lerobot-orbit-encode",
@@ -158,6 +163,7 @@ def test_replay_reproduces_the_recorded_windows(tiny_dataset):
     assert np.abs(other["observation.state"] - out["observation.state"]).mean() > 5.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("file_mb", [None, 0.001], ids=["one_video_file", "a_file_per_episode"])
 def test_video_frames_decode_per_episode_as_the_dataset_gives_them(tmp_path, monkeypatch, file_mb):
     """iter_frames decodes each episode of an mp4 dataset in one pass; the frames must be the
@@ -235,28 +241,12 @@ def test_near_starts_put_the_block_near_the_target_and_the_agent_clear():
         assert np.linalg.norm(state[:2] - centre) >= 100
 
 
-def test_jittered_goal_targets_lie_around_the_goal_pose_not_on_it():
-    plain = ScriptedPusher(np.random.default_rng(3), goal_pose_share=1.0)
-    np.testing.assert_array_equal(plain.draw_target(None), GOAL_POSE)
-    pusher = ScriptedPusher(
-        np.random.default_rng(3), goal_pose_share=1.0, goal_pose_jitter_px=4.0, goal_pose_jitter_rad=0.05
-    )
-    offsets = np.stack([pusher.draw_target(None) - np.array(GOAL_POSE) for _ in range(2000)])
-    assert (np.abs(offsets) > 0).all()
-    assert (np.abs(offsets.mean(0)) < [0.4, 0.4, 0.005]).all(), offsets.mean(0)
-    np.testing.assert_allclose(offsets.std(0), [4.0, 4.0, 0.05], rtol=0.1)
+def test_goal_pose_share_draws_gym_pushts_goal_pose_itself():
+    pusher = ScriptedPusher(np.random.default_rng(3), goal_pose_share=1.0)
+    np.testing.assert_array_equal(pusher.draw_target(None), GOAL_POSE)
     state = pusher.near_start()  # a near start's anchor is such a target, and becomes the target
-    assert np.linalg.norm(pusher._target[:2] - np.array(GOAL_POSE[:2])) < 5 * 4.0
+    np.testing.assert_array_equal(pusher._target, GOAL_POSE)
     assert np.linalg.norm(state[2:4] - pusher._target[:2]) < 4 * pusher.pose_offset_px / 2
-
-
-def test_collect_refuses_a_negative_goal_pose_jitter(tmp_path):
-    from lerobot_orbit.cli.collect import CollectConfig, resolve
-
-    for name in ("goal_pose_jitter_px", "goal_pose_jitter_rad"):
-        with pytest.raises(SystemExit, match=f"--{name}"):
-            resolve(CollectConfig(root=tmp_path / "d", **{name: -1.0}))
-    assert not (tmp_path / "d").exists()
 
 
 def test_pose_push_collection_records_its_mix_and_defaults_replay(tmp_path):
@@ -277,6 +267,7 @@ def test_pose_push_collection_records_its_mix_and_defaults_replay(tmp_path):
     assert np.linalg.norm(first[:2] - GOAL_POSE[:2]) < 50  # a near start: the block begins by the goal
 
 
+@pytest.mark.slow
 def test_collect_cli_refuses_pose_pushes_out_of_range(tmp_path):
     for flag in ("--pose_push_prob=1.5", "--near_start_prob=-0.1"):
         proc = run_cli(

@@ -9,9 +9,28 @@ from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_orbit.envs.pusht.collect import collect
 from lerobot_orbit.models.predictor import PredictorConfig
-from lerobot_orbit.planning import PlannerConfig
-from lerobot_orbit.planning.control import ControlConfig, end_on, hold_after, plan_control
+from lerobot_orbit.planning import PlannerConfig, PlanRequest, make_planner
+from lerobot_orbit.planning.config import AlignConfig, ControlConfig
+from lerobot_orbit.planning.control import end_on, hold_after
 from lerobot_orbit.planning.planner import sample_smooth
+
+
+def plan_control(outcome, cost, state, cfg, steps, remaining, bank=None, generator=None) -> dict:
+    """One decision of the control planner on a toy world, through its `PlanRequest`."""
+    request = PlanRequest(
+        torch.zeros(2),
+        torch.zeros(2),
+        state,
+        torch.arange(steps),
+        state.shape[-1],
+        generator or torch.Generator().manual_seed(cfg.seed),
+        bank,
+        outcome=outcome,
+        cost=cost,
+        steps=steps,
+        remaining=remaining,
+    )
+    return make_planner(cfg).plan(request)
 
 
 def toy_world(window: torch.Tensor) -> torch.Tensor:
@@ -45,36 +64,13 @@ def test_free_search_is_fooled_and_the_guarded_planner_is_not():
         num_candidates=32, mode="control", control=ControlConfig(rounds=8, refine_rounds=4, wander_reach=60.0)
     )
     outcome = lambda z, w: exploitable_model(z, w, "abs")  # noqa: E731
-    res = plan_control(outcome, torch.zeros(2), cost, start, cfg, steps, steps, None)
+    res = plan_control(outcome, cost, start, cfg, steps, steps)
     guarded_real = float(cost(toy_world(res["window_abs"][None])))
     guarded_gap = guarded_real - float(res["cost"])
     free_gap = free_real - float(cost(exploitable_model(None, chosen[None], "abs")))
     assert free_gap > 100, free_gap  # the free search executes a jump the model got wrong
     assert abs(guarded_gap) < 1e-3, guarded_gap  # on the manifold, predicted cost is the real cost
     assert guarded_real < float(cost(start[None])) - 100  # and it still makes progress
-
-
-def test_extra_windows_are_scored_with_the_rounds_and_win_when_best():
-    """Windows a caller proposes (the fixed goal's push windows) join the first pass: when one of
-    them is the only way to the goal, the search picks it; none, and it plans as before."""
-    from lerobot_orbit.planning.control import control_search, in_lockstep
-
-    start, goal, steps = torch.tensor([100.0, 100.0]), torch.tensor([300.0, 100.0]), 10
-    cfg = PlannerConfig(
-        num_candidates=32, mode="control", control=ControlConfig(rounds=2, refine_rounds=0, wander_reach=5.0)
-    )
-    cost = lambda p: (p - goal).norm(dim=-1)  # noqa: E731
-
-    def score(_rows, cands):
-        return [(cost(toy_world(cands[0])), toy_world(cands[0]))]
-
-    extra = torch.stack([start + (goal - start) * (t + 1) / steps for t in range(steps)])[None]
-    gen = lambda: torch.Generator().manual_seed(0)  # noqa: E731
-    with_extra = in_lockstep([control_search(cfg, start, steps, steps, None, gen(), extra=extra)], score)[0]
-    assert float(with_extra["cost"]) == pytest.approx(0.0, abs=1e-4)
-    torch.testing.assert_close(with_extra["window_abs"], extra[0])
-    alone = in_lockstep([control_search(cfg, start, steps, steps, None, gen())], score)[0]
-    assert float(alone["cost"]) > 150.0  # the local wanders reach 15 px at most
 
 
 def test_end_on_reaches_the_goal_by_the_deadline_and_holds():
@@ -100,6 +96,7 @@ def test_state_only_collection_writes_a_frame_free_dataset(tmp_path):
     assert item["observation.environment_state"].shape == (16,) and item["action"].shape == (2,)
 
 
+@pytest.mark.slow
 def test_control_preset_trains_and_runs_in_lerobot_eval(tiny_dataset, tmp_path):
     run = tmp_path / "run"
     run_cli(
@@ -181,10 +178,10 @@ def test_multi_hop_outcome_anchors_each_hop_at_its_own_start(tiny_dataset):
     windows = torch.rand(4, 15, 2) * 512
     state = torch.rand(4, 2) * 512
     with torch.no_grad():
-        got = policy.outcome(z, windows, state, "rel", hops=2)
+        got = policy.world.outcome(z, windows, state, "rel", hops=2)
         first = policy.predict(z, to_view(windows[:, :5], state, "rel"), "rel")
-        want = policy.predict(first, to_view(windows[:, 5:10], policy.state_of(first), "rel"), "rel")
-        full = policy.outcome(z, windows, state, "rel")
+        want = policy.predict(first, to_view(windows[:, 5:10], policy.world.state_of(first), "rel"), "rel")
+        full = policy.world.outcome(z, windows, state, "rel")
     torch.testing.assert_close(got, want)
     assert not torch.allclose(full, got)  # the default rolls out all three hops
 
@@ -204,25 +201,6 @@ def test_view_token_tells_the_predictor_the_notation():
     assert not torch.allclose(m(z, w[0], "abs"), m(z, w[0], "rel"))
 
 
-def test_ensemble_members_train_apart_and_their_spread_is_penalised(tiny_dataset):
-    """Members start from their own weights; a window they disagree on costs its spread."""
-    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import ensemble_cost
-
-    policy = control_policy(tiny_dataset, velocity=False, hops=1, ensemble=3)
-    assert len(policy.ensemble) == 3
-    assert len(list(policy.get_optim_params())) == 3 * len(list(policy.predictor.parameters()))
-    z, w = torch.randn(4, 18), torch.rand(4, 5, 2) * 512
-    with torch.no_grad():
-        preds = [policy.predict(z, w, "abs", k) for k in range(3)]
-    assert not torch.allclose(preds[0], preds[1])  # own initialisation
-    # Two candidates with the same mean member cost: the one the members disagree on loses.
-    cost = ensemble_cost(lambda p: p[:, 0], std_weight=1.0)
-    agree = torch.tensor([[2.0], [2.0], [2.0]])
-    disagree = torch.tensor([[0.0], [2.0], [4.0]])
-    combined = cost(torch.stack([agree, disagree]))
-    torch.testing.assert_close(combined, torch.tensor([2.0, 4.0]))
-
-
 def test_refinement_around_elites_never_loses_the_best_proposal():
     """Refinement rounds (around the best k so far) only ever lower the chosen window's cost."""
     from dataclasses import replace
@@ -234,7 +212,6 @@ def test_refinement_around_elites_never_loses_the_best_proposal():
     def decide(cfg):
         out = plan_control(
             lambda z, w: w[:, -1] + 0.01 * w.sum(1),
-            torch.zeros(4),
             lambda p: (p - goal).norm(dim=-1),
             torch.tensor([100.0, 100.0]),
             cfg,
@@ -252,22 +229,6 @@ def test_refinement_around_elites_never_loses_the_best_proposal():
             decide(replace(base, control=replace(base.control, refine_rounds=6, refine_elites=k)))
             <= proposals_only
         )
-
-
-def test_retrieval_picks_the_bank_windows_whose_effect_fits_the_goal(tiny_dataset):
-    policy = control_policy(tiny_dataset)
-    n = int(policy.window_bank_count)
-    context = policy.window_bank_context[:n]
-    assert n > 10 and context.abs().sum() > 0  # cut from the dataset with what each window did
-    # A state and goal equal to window 7's recorded start and end: window 7 comes first.
-    raw = torch.rand(2, 18) * 512
-    raw[:, 16:] = 256.0  # the agent at the workspace centre, now and at the goal
-    raw[0, :16] = context[7, :16] + 256.0
-    raw[1, :16] = context[7, 16:] + 256.0
-    frames = {"observation.environment_state": raw[:, :16], "observation.state": raw[:, 16:]}
-    z, goal = policy.predictor.embed(policy.encoder(frames))
-    got = policy.retrieved_bank(policy.window_bank[:n], torch.cat([z, torch.zeros(18)]), goal, 3)
-    assert torch.equal(got[0], policy.window_bank[7])
 
 
 def test_fixed_goal_cost_is_zero_at_the_goal_pose_and_grows_with_pose_error():
@@ -366,20 +327,15 @@ def test_alignment_coverage_term_is_zero_at_the_goal_and_grows_with_pose_error()
     assert 0 < turned[0] < turned[1] < turned[2]
 
 
-@pytest.mark.parametrize("every_hop,reach", [(False, 0.0), (True, 0.0), (True, 20.0)])
-def test_batch_rows_are_searched_in_lockstep_with_the_decisions_each_row_makes_alone(
-    tiny_dataset, every_hop, reach
-):
+@pytest.mark.parametrize("every_hop", [False, True])
+def test_batch_rows_are_searched_in_lockstep_with_the_decisions_each_row_makes_alone(tiny_dataset, every_hop):
     """A vector env's rows planned side by side (one model pass per round for all rows) choose
     what each row chooses planned alone with its own random stream (seed + row), also when the
-    row near the goal scores every hop and the others their last, and when its predictions pass
-    the contact gate."""
+    row near the goal scores every hop and the others their last."""
     from dataclasses import replace
 
-    from lerobot_orbit.planning.subgoals import SubgoalConfig
-
-    subgoals = SubgoalConfig(align_steps=10, align_every_hop=every_hop, align_contact_reach=reach)
-    control = ControlConfig(rounds=2, refine_rounds=2, subgoals=subgoals)
+    align = AlignConfig(steps=10, every_hop=every_hop)
+    control = ControlConfig(rounds=2, refine_rounds=2, align=align)
     policy = control_policy(tiny_dataset, planner=PlannerConfig(mode="control", control=control))
     raw_goal = policy.predictor.unembed(policy.goal_for({"observation.state": torch.zeros(1, 2)})[0])
     shifts = torch.tensor([100.0, 5.0, -60.0])  # row 1 is near the goal: its cost is read closer in
@@ -412,13 +368,11 @@ def test_batch_rows_are_searched_in_lockstep_with_the_decisions_each_row_makes_a
     assert not torch.allclose(together[0], together[2])  # rows at other states choose other windows
 
 
+@pytest.mark.slow
 def test_decision_time_benchmark_replays_each_episode_and_tells_when_a_replay_differs(tiny_dataset):
-    """benchmarks/decision_time.py takes each decision at its fastest over repeats only where every
+    """bench/decision_time.py takes each decision at its fastest over repeats only where every
     repeat played the same decisions, and counts the episodes that did."""
-    import sys
-
-    sys.path.insert(0, str(REPO / "benchmarks"))
-    from decision_time import RecordingAgent, measure
+    from lerobot_orbit.bench.decision_time import RecordingAgent, measure
 
     control = ControlConfig(rounds=2, refine_rounds=1)
     policy = control_policy(tiny_dataset, planner=PlannerConfig(mode="control", control=control))

@@ -125,6 +125,7 @@ CASES = {
 }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("case", list(CASES))
 def test_damaged_input_gets_one_error_naming_the_file(fixtures, tmp_path, case):
     what, name, damage, command, flags = CASES[case]
@@ -170,6 +171,7 @@ def test_damaged_input_gets_one_error_naming_the_file(fixtures, tmp_path, case):
     assert files_under(work[what]) == before  # nothing written next to the damaged input
 
 
+@pytest.mark.slow
 def test_debug_switch_shows_the_traceback(fixtures, tmp_path):
     """LEROBOT_ORBIT_DEBUG=1 re-raises: the traceback a bug report needs, kept off the default screen."""
     import os

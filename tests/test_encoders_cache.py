@@ -148,6 +148,7 @@ def _build_in_process(args):
     return hit, float(cache.latents.mean())
 
 
+@pytest.mark.slow
 def test_two_processes_building_one_cache_do_not_corrupt_it(tmp_path):
     fp = {"dataset": "x", "encoder": "y"}
     with mp.get_context("spawn").Pool(2) as pool:

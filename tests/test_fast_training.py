@@ -38,6 +38,7 @@ def test_column_reader_matches_lerobot_items(tiny_dataset):
         assert "observation.image" not in got
 
 
+@pytest.mark.slow
 def test_sampler_anchors_all_have_their_future_frame(tiny_dataset):
     config = OrbitWMConfig(device="cpu")
     ds = windowed(tiny_dataset, config)
@@ -85,6 +86,7 @@ finally:
 """
 
 
+@pytest.mark.slow
 def test_training_on_a_video_dataset_decodes_no_frame(video_dataset, tmp_path):
     args = [
         "--dataset.repo_id=local/pusht_video",
@@ -108,6 +110,7 @@ def test_training_on_a_video_dataset_decodes_no_frame(video_dataset, tmp_path):
     assert (tmp_path / "run" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
 
 
+@pytest.mark.slow
 def test_stock_lerobot_train_takes_orbit_flags(tiny_dataset, tmp_path):
     proc = run_cli(
         "lerobot-train",
@@ -143,6 +146,7 @@ def test_hook_leaves_other_lerobot_clis_alone(monkeypatch):
     assert "--policy.orbit.lambda_=4" in sys.argv and "--policy.type=orbit_wm" in sys.argv
 
 
+@pytest.mark.slow
 def test_import_lerobot_orbit_registers_steps_and_policy():
     code = (
         "import lerobot_orbit\n"

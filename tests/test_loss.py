@@ -6,6 +6,7 @@ from hypothesis import strategies as st
 from torch import nn
 from torch.testing import assert_close
 
+from lerobot_orbit.core.config import OrbitConfig
 from lerobot_orbit.core.loss import (
     OrbitLoss,
     info_nce,
@@ -81,9 +82,11 @@ def test_negative_lambda_and_bad_mode():
     with pytest.raises(ValueError, match="lambda"):
         orbit_consistency_loss(torch.stack([unit(2, 2)] * 2), unit(2, 2), lambda_=-1)
     with pytest.raises(ValueError, match="orbit.mode"):
-        orbit_objective(lambda v: unit(2, 2), unit(2, 2), ["abs", "rel"], "abs", "median", 0.0)
+        orbit_objective(lambda v: unit(2, 2), unit(2, 2), orbit=OrbitConfig(mode="median", lambda_=0.0))
     with pytest.raises(ValueError, match="canonical"):
-        orbit_objective(lambda v: unit(2, 2), unit(2, 2), ["abs", "rel"], "xyz", "pooled", 0.0)
+        orbit_objective(
+            lambda v: unit(2, 2), unit(2, 2), orbit=OrbitConfig(canonical="xyz", mode="pooled", lambda_=0)
+        )
 
 
 class UserWorldModel(nn.Module):

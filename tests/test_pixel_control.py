@@ -74,7 +74,7 @@ def test_pixel_mode_policy_reads_only_the_camera_and_the_robot_state(tiny_datase
     }
     action = policy.select_action(batch)
     assert action.shape == (1, 2) and torch.isfinite(action).all()
-    torch.testing.assert_close(policy.goal_agent(policy.goal_latent), goal["observation.state"][0])
+    torch.testing.assert_close(policy.world.agent_of(policy.goal_latent), goal["observation.state"][0])
 
 
 def test_latent_cost_is_zero_at_the_goal_and_counts_both_terms(tiny_dataset, tiny_encoder):
@@ -86,7 +86,7 @@ def test_latent_cost_is_zero_at_the_goal_and_counts_both_terms(tiny_dataset, tin
     }
     policy.set_goal(frames)
     goal = policy.goal_latent
-    cost = policy.cost_fn(goal)
+    cost = policy.world.cost(goal, policy.config.planner.control, with_agent=True)
     assert float(cost(goal[None])) == pytest.approx(0.0, abs=1e-4)
     # The agent 30 px off: 2 x 30; the camera dims 1 standardised unit off each: 10 x 1.
     moved = policy.encode({**frames, "observation.state": torch.tensor([[330.0, 200.0]])})
@@ -95,9 +95,10 @@ def test_latent_cost_is_zero_at_the_goal_and_counts_both_terms(tiny_dataset, tin
     seen[: policy.encoder.visual_dim] += 1.0
     assert float(cost(seen[None])) == pytest.approx(10.0, rel=1e-3)
     # The multi-hop rollout reads the agent off the proprioception dims.
-    torch.testing.assert_close(policy.state_of(moved), torch.tensor([[330.0, 200.0]]))
+    torch.testing.assert_close(policy.world.state_of(moved), torch.tensor([[330.0, 200.0]]))
 
 
+@pytest.mark.slow
 def test_pixel_checkpoint_runs_in_stock_lerobot_eval_with_pixels_agent_pos(
     tiny_dataset, tiny_encoder, tmp_path
 ):
@@ -138,7 +139,7 @@ def test_pixel_checkpoint_runs_in_stock_lerobot_eval_with_pixels_agent_pos(
 
 def test_balanced_task_loss_weighs_the_camera_and_the_robot_state_alike(tiny_dataset, tiny_encoder):
     policy = pixel_policy(tiny_dataset, tiny_encoder, balance_proprio=True)
-    loss = policy.task_loss()
+    loss = policy.world.task_loss()
     d = policy.encoder.latent_dim  # 32 camera dims + 2 state dims, and their velocities
     target = torch.zeros(4, 2 * d)
     camera_off, state_off = target.clone(), target.clone()
@@ -147,4 +148,4 @@ def test_balanced_task_loss_weighs_the_camera_and_the_robot_state_alike(tiny_dat
     assert float(loss(camera_off, target)) == pytest.approx(float(loss(state_off, target)))
     # a quarter: the camera half of the latent, which itself weighs half beside its velocity
     assert float(loss(camera_off, target)) == pytest.approx(0.25)
-    assert pixel_policy(tiny_dataset, tiny_encoder).task_loss() == "mse"  # off by default
+    assert pixel_policy(tiny_dataset, tiny_encoder).world.task_loss() is None  # off by default: orbit.task

@@ -7,8 +7,8 @@ from torch.testing import assert_close
 
 from lerobot_orbit.core.views import from_view, to_view
 from lerobot_orbit.planning import PlannerConfig
+from lerobot_orbit.planning.config import SelectConfig
 from lerobot_orbit.planning.planner import (
-    SelectConfig,
     interpolate_window,
     plan,
     score_candidates,

@@ -1,3 +1,5 @@
+import logging
+
 import numpy as np
 import pytest
 import torch
@@ -123,7 +125,7 @@ def test_checkpoint_with_the_flat_legacy_config_loads_and_migrates(policy_and_ba
     assert loaded.config.predictor == policy.config.predictor
     assert loaded.config.encoder == policy.config.encoder
     assert (loaded.config.planner.control.rounds, loaded.config.planner.select.sampler) == (3, "data")
-    assert loaded.config.planner.control.subgoals == policy.config.planner.control.subgoals
+    assert loaded.config.planner.control.align == policy.config.planner.control.align
     processed = pre(batch)
     z, _, _ = policy.eval().training_latents(processed)
     assert_close(
@@ -135,6 +137,54 @@ def test_checkpoint_with_the_flat_legacy_config_loads_and_migrates(policy_and_ba
     migrated = PreTrainedConfig.from_pretrained(tmp_path)
     assert migrated.predictor == policy.config.predictor and migrated.planner.control.rounds == 3
     assert migrate_checkpoint(tmp_path) == []  # already current
+
+
+def test_checkpoint_naming_removed_options_loads_without_them_and_says_so(policy_and_batch, tmp_path, caplog):
+    """Options whose experiments lost (docs/log/) are gone: a checkpoint saved with them loads,
+    the alignment settings that sat under `subgoals` land in `control.align`, the removed keys
+    and buffers are dropped with a warning, and the predictions are the checkpoint's."""
+    import json
+
+    from lerobot.configs.policies import PreTrainedConfig
+    from safetensors.torch import load_file, save_file
+
+    from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
+    from lerobot_orbit.policies.orbit_wm.migrate import migrate_checkpoint
+
+    policy, pre, batch = policy_and_batch
+    policy.save_pretrained(tmp_path)
+    raw = json.loads((tmp_path / "config.json").read_text())
+    raw["ensemble"] = 1
+    raw["predictor"]["dropout"] = 0.0
+    control = raw["planner"]["control"]
+    del control["align"]
+    control.update(retrieve=0, block_frame=0, ensemble_std=1.0)
+    control["subgoals"] = {
+        "states": 0,
+        "stride": 10,
+        "reach_px": 30.0,
+        "align_steps": 7,
+        "align_every_hop": True,
+    }
+    (tmp_path / "config.json").write_text(json.dumps(raw))
+    weights = load_file(tmp_path / "model.safetensors")
+    weights.update(window_bank_context=torch.zeros(4, 32), subgoal_bank=torch.zeros(0, 18))
+    save_file(weights, tmp_path / "model.safetensors")
+    with caplog.at_level(logging.WARNING):
+        loaded = load_orbit_checkpoint(tmp_path)
+    align = loaded.config.planner.control.align
+    assert (align.reach_px, align.steps, align.every_hop) == (30.0, 7, True)
+    said = caplog.text
+    assert (
+        "dropped ensemble=1" in said and "planner.control.retrieve" in said and "window_bank_context" in said
+    )
+    processed = pre(batch)
+    z, _, _ = policy.eval().training_latents(processed)
+    assert_close(
+        loaded.predict(z, processed["action.rel"], "rel"), policy.predict(z, processed["action.rel"], "rel")
+    )
+    assert migrate_checkpoint(tmp_path) == ["config.json"]  # stock from_pretrained reads it then
+    assert PreTrainedConfig.from_pretrained(tmp_path).planner.control.align.steps == 7
 
 
 def test_planner_takes_bounds_and_goal_from_the_environment_adapter():

@@ -184,6 +184,7 @@ def pretrain(tiny_dataset, out, *extra):
     )
 
 
+@pytest.mark.slow
 def test_pretrain_writes_an_encoder_that_make_encoder_loads(tiny_dataset, tmp_path):
     out = tmp_path / "enc"
     pretrain(tiny_dataset, out)
@@ -206,6 +207,7 @@ def test_pretrain_writes_an_encoder_that_make_encoder_loads(tiny_dataset, tmp_pa
     assert proc.returncode != 0 and "--overwrite=true" in proc.stderr
 
 
+@pytest.mark.slow
 def test_retrained_encoder_gets_a_new_fingerprint_and_the_cache_refuses_it(tiny_dataset, tmp_path):
     out = tmp_path / "enc"
     pretrain(tiny_dataset, out)
@@ -221,6 +223,7 @@ def test_retrained_encoder_gets_a_new_fingerprint_and_the_cache_refuses_it(tiny_
         load_cache(cache.path, {**cache.fingerprint, "encoder": second.fingerprint()})
 
 
+@pytest.mark.slow
 def test_pretraining_continues_from_a_saved_encoder(tiny_dataset, tmp_path):
     first, same, more = tmp_path / "enc", tmp_path / "enc_same", tmp_path / "enc_more"
     pretrain(tiny_dataset, first)

@@ -80,6 +80,7 @@ def bad_datasets(tmp_path_factory):
         ),
     ],
 )
+@pytest.mark.slow
 def test_bad_dataset_input_is_named(bad_datasets, tmp_path, case, args, message):
     root = bad_datasets[case]
     out = [] if args[0] == "lerobot-orbit-encode" else ["--output_dir=" + str(tmp_path / "out")]
@@ -132,6 +133,7 @@ def test_short_episodes_are_skipped_with_a_count(caplog):
     assert "1 episode(s) are not longer than Delta" in caplog.text
 
 
+@pytest.mark.slow
 def test_killed_training_keeps_last_checkpoint_and_resumes(tiny_dataset, tmp_path):
     out = tmp_path / "run"
     cmd = [
@@ -167,6 +169,7 @@ def test_killed_training_keeps_last_checkpoint_and_resumes(tiny_dataset, tmp_pat
     assert int((out / "checkpoints" / "last").resolve().name) == step + 5
 
 
+@pytest.mark.slow
 def test_killed_cache_build_is_detected_and_rebuilt(tmp_path):
     script = textwrap.dedent(f"""
         import time, numpy as np

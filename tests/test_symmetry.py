@@ -50,6 +50,7 @@ def test_dispersions_by_hand():
     assert_close(tv_dispersion(probs), torch.tensor([2.0 / 3.0]))  # pairs: 1, 0, 1
 
 
+@pytest.mark.slow
 def test_repair_reduces_dispersion_against_the_teacher():
     torch.set_grad_enabled(False)  # as an evaluation CLI earlier in the same process leaves it
     x, y = data(800)
@@ -95,6 +96,7 @@ def run_example(name, tmp_path, *args):
         ("node_permutation", ["--n", "2400", "--steps", "50"], "quotient"),
     ],
 )
+@pytest.mark.slow
 def test_appendix_axis_verdicts(name, args, verdict, tmp_path):
     result = run_example(name, tmp_path, *args)
     assert result["verdict"] == verdict, result["per_seed"][0]
@@ -105,6 +107,7 @@ def test_appendix_axis_verdicts(name, args, verdict, tmp_path):
         assert dispersion > 1e-4, dispersion
 
 
+@pytest.mark.slow
 def test_lennard_jones_rdf_makes_and_flatten_breaks(tmp_path):
     # at fewer configurations the accuracy CI of the RDF student is wider than epsilon (0.02)
     result = run_example("lennard_jones", tmp_path, "--n", "900", "--sweeps", "20", "--steps", "300")

@@ -116,6 +116,7 @@ def test_rel_anchor_step_writes_each_action_against_its_own_state(state_dataset)
         OrbitWMConfig(device="cpu", orbit=OrbitConfig(rel_anchor="step"))
 
 
+@pytest.mark.slow
 def test_lambda_16_brings_the_rollouts_together(state_dataset):
     """Same seed, same batches: lambda 16 ends with less disagreement than lambda 0 (pooled)."""
     ends = {}
@@ -155,6 +156,7 @@ def test_effect_disagreement_does_not_fall_when_the_actions_are_ignored(state_da
     assert abs(effect_1 - float((apart / effect).mean())) < 1e-4 * effect_1
 
 
+@pytest.mark.slow
 def test_counterfactual_supervision_adds_the_replayed_consistency(state_dataset):
     """--orbit.counterfactual=pusht adds TD-MPC's consistency on the swapped commands' rollout
     against their replay in gym-pusht (a stock TD-MPC can take it too), and trained with it the
@@ -203,6 +205,7 @@ def test_effect_and_counterfactual_are_checked(state_dataset):
         make(state_dataset, OrbitConfig(views=["rel", "milli"], canonical="rel", disagreement="effect"))
 
 
+@pytest.mark.slow
 def test_cli_checkpoint_is_a_plain_tdmpc(state_dataset, tmp_path, monkeypatch):
     from lerobot_orbit.cli import train as train_cli
 
@@ -245,6 +248,7 @@ def test_cli_checkpoint_is_a_plain_tdmpc(state_dataset, tmp_path, monkeypatch):
     assert 0.0 <= info["avg_max_reward"] <= 1.0
 
 
+@pytest.mark.slow
 def test_audit_reports_per_hop_agreement(state_dataset, tmp_path, monkeypatch):
     """lerobot-orbit-audit on a stock TD-MPC checkpoint: per-hop numbers for both views."""
     from lerobot_orbit.cli import audit
@@ -318,6 +322,7 @@ def test_audit_action_effect_exposes_a_model_that_ignores_its_actions(state_data
     assert all(np.isnan(f) for f in dead["disagreement_fraction"])
 
 
+@pytest.mark.slow
 def test_replay_targets_are_the_target_encoders_latents_of_what_the_simulator_does(state_dataset):
     """Replaying a window's own commands lands where the data went, in the model's latent space;
     the swapped commands land elsewhere."""
@@ -374,6 +379,7 @@ def test_mppi_acts_in_gym_pusht_in_both_notations(state_dataset):
     env.close()
 
 
+@pytest.mark.slow
 def test_stock_lerobot_train_spelling(state_dataset, tmp_path):
     """`lerobot-train --policy.type=tdmpc --orbit.lambda=16`: the plugin takes the orbit flags."""
     out = tmp_path / "stock_spelling"
@@ -412,6 +418,7 @@ def test_audit_table_gives_abs_consistency_against_the_reference():
     assert "(x stock)" not in tdmpc_audit_table(models)
 
 
+@pytest.mark.slow
 def test_orbit_flags_train_a_tdmpc_that_reads_the_camera(tiny_dataset, tmp_path):
     """A dataset with frames: TD-MPC reads its camera, so the orbit run must serve it (it once got
     the frame-free column reader and stopped on KeyError 'observation.image')."""

@@ -62,6 +62,7 @@ def trained(tiny_dataset, tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_loss_falls_and_checkpoint_reloads(trained, tiny_dataset):
     for lam, (d, log) in trained.items():
         values = losses(log)
@@ -73,6 +74,7 @@ def test_loss_falls_and_checkpoint_reloads(trained, tiny_dataset):
         assert policy.config.push_to_hub is False
 
 
+@pytest.mark.slow
 def test_lambda_16_agrees_more_than_lambda_0(trained, tiny_dataset):
     ckpt = {lam: d / "checkpoints" / "last" / "pretrained_model" for lam, (d, _) in trained.items()}
     a0, a16 = agreement(ckpt["0"], tiny_dataset), agreement(ckpt["16"], tiny_dataset)
@@ -80,6 +82,7 @@ def test_lambda_16_agrees_more_than_lambda_0(trained, tiny_dataset):
     assert a16 > 0.95
 
 
+@pytest.mark.slow
 def test_stock_lerobot_train_discovers_the_plugin(tiny_dataset, tmp_path):
     proc = run_cli(
         "lerobot-train",
@@ -100,6 +103,7 @@ def test_stock_lerobot_train_discovers_the_plugin(tiny_dataset, tmp_path):
     assert (tmp_path / "run" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
 
 
+@pytest.mark.slow
 def test_accelerate_launch_trains_with_two_cpu_processes(tiny_dataset, tmp_path):
     """LeRobot's multi-process path: two gloo ranks on CPU, one checkpoint that reloads."""
     run = tmp_path / "run"
@@ -143,6 +147,7 @@ def test_accelerate_launch_trains_with_two_cpu_processes(tiny_dataset, tmp_path)
         ("--orbit.mode=orbit_mean", "--orbit.mode=orbit_mean needs --orbit.teacher_path"),
     ],
 )
+@pytest.mark.slow
 def test_invalid_orbit_flags_fail_before_work(tiny_dataset, tmp_path, flag, message):
     proc = run_cli(
         "lerobot-orbit-train",
@@ -158,6 +163,7 @@ def test_invalid_orbit_flags_fail_before_work(tiny_dataset, tmp_path, flag, mess
     assert not (tmp_path / "run").exists()
 
 
+@pytest.mark.slow
 def test_missing_dataset_root_names_the_path(tmp_path):
     missing = tmp_path / "nowhere"
     proc = run_cli(

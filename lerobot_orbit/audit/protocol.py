@@ -24,7 +24,8 @@ from lerobot_orbit.audit.metrics import (
     retrieval_ranks,
     rollout_agreement,
 )
-from lerobot_orbit.core.loss import TEMPERATURE, orbit_objective
+from lerobot_orbit.core.config import TEMPERATURE, OrbitConfig
+from lerobot_orbit.core.loss import orbit_objective
 from lerobot_orbit.core.views import HORIZON_S, VIEWS, WINDOW_POINTS, to_view  # noqa: F401  (re-exported)
 from lerobot_orbit.models.predictor import LR, OrbitPredictor, PredictorConfig, view_statistics
 
@@ -203,7 +204,6 @@ def new_predictor(train: Pairs, settings: TrainSettings, seed: int, views=VIEWS)
         settings.predictor.hidden_dim,
         settings.predictor.depth,
         settings.predictor.activation,
-        dropout=settings.predictor.dropout,
     )
     model.set_statistics(train.z.mean(0), *view_statistics(train.windows, train.state, views))
     return model
@@ -215,17 +215,14 @@ def batch_objective(
     z: Tensor,
     y: Tensor,
     w: Tensor,
-    views: list[str],
-    mode: str,
-    lambda_: float,
-    temperature: float,
+    orbit: OrbitConfig,
 ) -> Tensor:
     """Eq. (repair) on one batch; all trained views go through the MLP in one batched pass.
 
     w: (K, B, T, A) windows written in the model's view order (`model.views`).
     """
-    order = model.views
-    if mode == "teacher":
+    order, views = model.views, orbit.views
+    if orbit.mode == "teacher":
 
         def predict(v):
             return model(z, w[order.index(v)], v)
@@ -236,9 +233,7 @@ def batch_objective(
             return preds[views.index(v)]
 
     teacher_predict = None if teacher is None else (lambda v: teacher(z, w[order.index(v)], v))
-    loss, _ = orbit_objective(
-        predict, y, views, "abs", mode, lambda_, "infonce", temperature, teacher_predict
-    )
+    loss, _ = orbit_objective(predict, y, orbit=orbit, teacher_predict=teacher_predict)
     return loss
 
 
@@ -260,7 +255,13 @@ def train_predictor(
     """
     all_views = list(views)
     model = new_predictor(train, settings, seed, all_views)
-    views = ["abs"] if mode == "teacher" else all_views
+    orbit = OrbitConfig(
+        views=["abs"] if mode == "teacher" else all_views,
+        mode=mode,
+        lambda_=lambda_,
+        task="infonce",
+        temperature=settings.temperature,
+    )
     opt = torch.optim.Adam(model.parameters(), lr=settings.lr)
     gen = torch.Generator().manual_seed(seed + 20_000)
     z_all, y_all = model.embed(train.z), model.embed(train.z_next)
@@ -274,10 +275,7 @@ def train_predictor(
             z_all[idx],
             y_all[idx],
             written[:, idx],
-            views,
-            mode,
-            lambda_,
-            settings.temperature,
+            orbit,
         )
         opt.zero_grad(set_to_none=True)
         loss.backward()

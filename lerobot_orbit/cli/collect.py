@@ -59,10 +59,6 @@ class CollectConfig:
     # PushT: share of those target poses that is gym-pusht's goal pose (256, 256, pi/4); 0 keeps
     # the fixed goal out of the targets.
     goal_pose_share: float = 0.0
-    # PushT: jitter those goal-pose targets by these standard deviations (pixels, radians), so they
-    # are random poses around the goal's, not the goal's itself (0: the goal pose exactly).
-    goal_pose_jitter_px: float = 0.0
-    goal_pose_jitter_rad: float = 0.0
     overwrite: bool = False
 
 
@@ -93,12 +89,6 @@ def resolve(cfg: CollectConfig) -> CollectConfig:
         if not 0.0 <= value <= 1.0:
             raise SystemExit(f"error: --{name} is a probability in [0, 1], got {value}.")
         if cfg.env.type == "aloha" and value:
-            raise SystemExit(f"error: --{name} is a PushT behaviour; leave it at 0 with --env.type=aloha.")
-    for name in ("goal_pose_jitter_px", "goal_pose_jitter_rad"):
-        value = getattr(cfg, name)
-        if value < 0:
-            raise SystemExit(f"error: --{name} is a standard deviation, >= 0; got {value}.")
-        if value and cfg.env.type == "aloha":
             raise SystemExit(f"error: --{name} is a PushT behaviour; leave it at 0 with --env.type=aloha.")
     if cfg.num_episodes < 1 or cfg.min_steps < shortest or cfg.max_steps < cfg.min_steps:
         raise SystemExit(
@@ -131,8 +121,6 @@ def run_collect(cfg: CollectConfig, on_episode) -> tuple[list, dict]:
         pose_push_prob=cfg.pose_push_prob,
         near_start_prob=cfg.near_start_prob,
         goal_pose_share=cfg.goal_pose_share,
-        goal_pose_jitter_px=cfg.goal_pose_jitter_px,
-        goal_pose_jitter_rad=cfg.goal_pose_jitter_rad,
         **common,
     )
     return stats, summarize(stats)

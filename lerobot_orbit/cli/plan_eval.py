@@ -131,7 +131,7 @@ def evaluate_row(agent, protocol: str, cfg: PlanEvalConfig, pairs, name: str, ba
 
 def configure(policy, cfg: PlanEvalConfig):
     """The checkpoint's own planner settings with `--planner.FIELD=VALUE` overrides (the one place
-    a planner knob is set from plan-eval; a nested field is dotted, `--planner.control.subgoals.states=0`),
+    a planner knob is set from plan-eval; a nested field is dotted, `--planner.control.align.steps=0`),
     and plan-eval's seed."""
     p = policy.config.planner
     for name, value in cfg.planner.items():

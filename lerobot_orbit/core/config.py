@@ -5,10 +5,40 @@ LeRobot's TD-MPC reads it from the `--orbit.*` flags of the train CLIs (and save
 checkpoint), and `lerobot_orbit.integration` validates a command line with it before any work.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
-from lerobot_orbit.core.loss import PAPER_LAMBDA, TASKS, TEMPERATURE, check_mode
-from lerobot_orbit.core.views import VIEWS, check_view_names
+from lerobot_orbit.core.views import NOTATIONS, VIEWS, check_view_names
+from lerobot_orbit.envs import ENV_ADAPTERS
+
+MODES: tuple[str, ...] = ("teacher", "pooled", "repaired", "orbit_mean")
+TASKS: tuple[str, ...] = ("infonce", "mse")
+# InfoNCE temperature, the paper's; the default of --orbit.temperature and --train.temperature.
+TEMPERATURE = 0.1
+# The paper's operating point for lambda in Eq. (repair); the default of every lambda flag.
+PAPER_LAMBDA = 16.0
+
+
+def check_mode(mode: str, views: Sequence[str], canonical: str, lambda_: float) -> None:
+    """Validate the orbit settings with messages naming the offending flag."""
+    if mode not in MODES:
+        raise ValueError(f"Unknown --orbit.mode={mode!r}; expected one of {list(MODES)}.")
+    check_view_names(list(views), flag="--orbit.views")
+    lossy = [v for v in views if NOTATIONS[v].lossy]
+    if lossy:
+        raise ValueError(
+            f"--orbit.views has lossy notation(s) {lossy}: they are not relabellings of the window "
+            "(the certificate rejects them) and cannot be executed; train on invertible ones."
+        )
+    if canonical not in views:
+        raise ValueError(f"--orbit.canonical={canonical!r} must be one of --orbit.views={list(views)}.")
+    if mode != "teacher" and len(views) < 2:
+        raise ValueError(f"mode {mode!r} needs at least two --orbit.views, got {list(views)}.")
+    if not isinstance(lambda_, (int, float)) or lambda_ != lambda_ or lambda_ < 0:
+        raise ValueError(f"--orbit.lambda must be a number >= 0, got {lambda_!r}.")
+    if mode == "repaired" and lambda_ == 0:
+        raise ValueError("--orbit.mode=repaired needs --orbit.lambda > 0 (use --orbit.mode=pooled for 0).")
+
 
 REL_ANCHORS: tuple[str, ...] = ("start", "step")
 DISAGREEMENTS: tuple[str, ...] = ("auto", "cosine", "sq", "effect")
@@ -87,8 +117,6 @@ class OrbitConfig:
                 "--orbit.counterfactual=pusht as well, or drop the weight."
             )
         if self.counterfactual is not None:
-            from lerobot_orbit.envs import ENV_ADAPTERS
-
             adapter = ENV_ADAPTERS.get(self.counterfactual)
             if adapter is None or adapter.replay is None:
                 with_replay = sorted(k for k, a in ENV_ADAPTERS.items() if a.replay is not None)

@@ -17,23 +17,28 @@ discounted, padding-masked consistency, see `lerobot_orbit.models.tdmpc`) adds a
 `task_loss(pred, target, batch)`, and `OrbitLoss` uses it for `l`.
 """
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from lerobot_orbit.core.views import VIEWS, check_view_names
+from lerobot_orbit.core.config import MODES, PAPER_LAMBDA, TASKS, TEMPERATURE, OrbitConfig, check_mode
 
-MODES: tuple[str, ...] = ("teacher", "pooled", "repaired", "orbit_mean")
-TASKS: tuple[str, ...] = ("infonce", "mse")
-
-
-# InfoNCE temperature, the paper's; the default of --orbit.temperature and --train.temperature.
-TEMPERATURE = 0.1
-# The paper's operating point for lambda in Eq. (repair); the default of every lambda flag.
-PAPER_LAMBDA = 16.0
+__all__ = [
+    "MODES",
+    "PAPER_LAMBDA",
+    "TASKS",
+    "TEMPERATURE",
+    "ActionConditionedWorldModel",
+    "OrbitLoss",
+    "check_mode",
+    "info_nce",
+    "orbit_consistency_loss",
+    "orbit_objective",
+    "pairwise_disagreement",
+]
 
 
 def info_nce(pred: Tensor, target: Tensor, temperature: float = TEMPERATURE) -> Tensor:
@@ -120,22 +125,28 @@ def orbit_mean_target(teacher_preds: Tensor) -> Tensor:
 def orbit_objective(
     predict: Callable[[str], Tensor],
     target: Tensor,
-    views: Sequence[str],
-    canonical: str,
-    mode: str,
-    lambda_: float,
-    task: TaskLoss = "infonce",
-    temperature: float = TEMPERATURE,
+    *,
+    orbit: OrbitConfig,
+    task: TaskLoss | None = None,
     teacher_predict: Callable[[str], Tensor] | None = None,
-    disagreement: str | Callable[[Tensor], Tensor] | None = None,
+    disagreement: Callable[[Tensor], Tensor] | None = None,
 ) -> tuple[Tensor, dict[str, float]]:
-    """The training objective for one batch under `mode`.
+    """Eq. (repair) for one batch under `orbit.mode`: the one entry point every trainer calls
+    (the orbit_wm policy, the audit protocol, `OrbitLoss` around TD-MPC or a user's model).
 
     Args:
         predict: view name -> predictions (B, D) of the model being trained.
         target: (B, D) true future.
+        orbit: views, canonical view, mode, lambda, task, temperature and disagreement.
+        task: a model's own task loss `l(pred, target)` in place of `orbit.task`.
         teacher_predict: view name -> teacher predictions, needed for `orbit_mean`.
+        disagreement: a model's own `d` over stacked predictions (K, ...), in place of
+            `orbit.disagreement` (auto: cosine for InfoNCE, squared distance otherwise).
     """
+    views, canonical, mode, lambda_ = list(orbit.views), orbit.canonical, orbit.mode, orbit.lambda_
+    task, temperature = orbit.task if task is None else task, orbit.temperature
+    if disagreement is None and orbit.disagreement in ("cosine", "sq"):
+        disagreement = orbit.disagreement
     check_mode(mode, views, canonical, lambda_)
     if mode == "teacher":
         pred = predict(canonical)
@@ -156,29 +167,6 @@ def orbit_objective(
     if mode == "pooled":
         lambda_ = 0.0
     return orbit_consistency_loss(preds, target, lambda_, task, temperature, disagreement)
-
-
-def check_mode(mode: str, views: Sequence[str], canonical: str, lambda_: float) -> None:
-    """Validate the orbit settings with messages naming the offending flag."""
-    if mode not in MODES:
-        raise ValueError(f"Unknown --orbit.mode={mode!r}; expected one of {list(MODES)}.")
-    check_view_names(list(views), flag="--orbit.views")
-    from lerobot_orbit.core.views import NOTATIONS
-
-    lossy = [v for v in views if NOTATIONS[v].lossy]
-    if lossy:
-        raise ValueError(
-            f"--orbit.views has lossy notation(s) {lossy}: they are not relabellings of the window "
-            "(the certificate rejects them) and cannot be executed; train on invertible ones."
-        )
-    if canonical not in views:
-        raise ValueError(f"--orbit.canonical={canonical!r} must be one of --orbit.views={list(views)}.")
-    if mode != "teacher" and len(views) < 2:
-        raise ValueError(f"mode {mode!r} needs at least two --orbit.views, got {list(views)}.")
-    if not isinstance(lambda_, (int, float)) or lambda_ != lambda_ or lambda_ < 0:
-        raise ValueError(f"--orbit.lambda must be a number >= 0, got {lambda_!r}.")
-    if mode == "repaired" and lambda_ == 0:
-        raise ValueError("--orbit.mode=repaired needs --orbit.lambda > 0 (use --orbit.mode=pooled for 0).")
 
 
 @runtime_checkable
@@ -202,51 +190,45 @@ class OrbitLoss(nn.Module):
     """Eq. (repair) around any `ActionConditionedWorldModel`.
 
     `forward(batch) -> (loss, info)`; the batch must carry one `action.<view>` key per view (add
-    them with `OrbitActionViewsStep` or `lerobot_orbit.core.views.make_views`).
+    them with `OrbitActionViewsStep` or `lerobot_orbit.core.views.make_views`). The settings are
+    an `OrbitConfig`, or its fields as keywords (`OrbitLoss(model, mode="repaired", lambda_=16)`).
     """
 
     def __init__(
         self,
         model: nn.Module,
-        views: Sequence[str] = VIEWS,
-        canonical: str = "abs",
-        mode: str = "repaired",
-        lambda_: float = PAPER_LAMBDA,
-        task: str = "infonce",
-        temperature: float = TEMPERATURE,
+        orbit: OrbitConfig | None = None,
+        *,
         teacher: nn.Module | None = None,
-        disagreement: str | Callable[[Tensor, dict], Tensor] | None = None,
+        disagreement: Callable[[Tensor, dict], Tensor] | None = None,
+        **fields,
     ) -> None:
         super().__init__()
         if not isinstance(model, ActionConditionedWorldModel):
             raise TypeError(
                 f"{type(model).__name__} does not implement predict(batch, action_view) and target(batch)."
             )
-        check_mode(mode, views, canonical, lambda_)
-        self.model, self.teacher = model, teacher
-        self.views, self.canonical, self.mode = list(views), canonical, mode
-        self.lambda_, self.task, self.temperature = float(lambda_), task, temperature
-        self.disagreement = disagreement
+        if orbit is not None and fields:
+            raise TypeError(f"pass an OrbitConfig or its fields, not both (got {sorted(fields)}).")
+        self.orbit = orbit or OrbitConfig(**fields)
+        check_mode(self.orbit.mode, self.orbit.views, self.orbit.canonical, self.orbit.lambda_)
+        self.model, self.teacher, self.disagreement = model, teacher, disagreement
 
     def forward(self, batch: dict) -> tuple[Tensor, dict[str, float]]:
         teacher_predict = None
         if self.teacher is not None:
             teacher_predict = lambda v: self.teacher.predict(batch, v)  # noqa: E731
-        task = self.task
+        task = None
         if callable(getattr(self.model, "task_loss", None)):
             task = lambda p, t: self.model.task_loss(p, t, batch)  # noqa: E731
-        disagreement = self.disagreement
-        if callable(disagreement):
+        disagreement = None
+        if self.disagreement is not None:
             disagreement = lambda p: self.disagreement(p, batch)  # noqa: E731
         return orbit_objective(
             lambda v: self.model.predict(batch, v),
             self.model.target(batch),
-            self.views,
-            self.canonical,
-            self.mode,
-            self.lambda_,
-            task,
-            self.temperature,
-            teacher_predict,
-            disagreement,
+            orbit=self.orbit,
+            task=task,
+            teacher_predict=teacher_predict,
+            disagreement=disagreement,
         )

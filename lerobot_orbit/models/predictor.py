@@ -20,11 +20,8 @@ from lerobot_orbit.models.frames import FRAMES, KeypointLayout, as_flat, as_poin
 ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU, "silu": nn.SiLU}
 
 
-def mlp(
-    in_dim: int, hidden_dim: int, depth: int, out_dim: int, activation: str = "gelu", dropout: float = 0.0
-) -> nn.Sequential:
-    """`depth` linear layers (depth - 1 hidden layers of width `hidden_dim`, `activation` between,
-    each followed by dropout `dropout` when > 0: active in training, off in eval mode).
+def mlp(in_dim: int, hidden_dim: int, depth: int, out_dim: int, activation: str = "gelu") -> nn.Sequential:
+    """`depth` linear layers (depth - 1 hidden layers of width `hidden_dim`, `activation` between).
 
     The paper's "hidden 1024, depth 2" is read as two linear layers, in -> 1024 -> out; its
     capacity axis "2048/3" is then in -> 2048 -> 2048 -> out.
@@ -37,8 +34,6 @@ def mlp(
         layers.append(nn.Linear(a, b))
         if i < depth - 1:
             layers.append(ACTIVATIONS[activation]())
-            if dropout > 0:
-                layers.append(nn.Dropout(dropout))
     return nn.Sequential(*layers)
 
 
@@ -57,8 +52,6 @@ class PredictorConfig:
     depth: int = 2
     # relu | gelu | silu.
     activation: str = "gelu"
-    # Dropout after each hidden layer in training (off in eval mode, so off when planning).
-    dropout: float = 0.0
     # world: the MLP reads the scene in table coordinates. block: in the block's own frame
     # (models/frames.py), so a contact is one pattern at every pose (keypoint encoder, standardised).
     frame: str = "world"
@@ -70,8 +63,6 @@ class PredictorConfig:
             raise ValueError(
                 f"Unknown {flag}.activation={self.activation!r}; expected one of {list(ACTIVATIONS)}."
             )
-        if not 0.0 <= self.dropout < 1.0:
-            raise ValueError(f"{flag}.dropout must be in [0, 1), got {self.dropout}.")
         if self.frame not in FRAMES:
             raise ValueError(f"Unknown {flag}.frame={self.frame!r}; expected one of {list(FRAMES)}.")
 
@@ -103,7 +94,6 @@ class OrbitPredictor(nn.Module):
         extra_dim: int = 0,
         predict_extra: bool = False,
         view_token: bool = False,
-        dropout: float = 0.0,
         frame: KeypointLayout | None = None,
     ):
         super().__init__()
@@ -120,7 +110,7 @@ class OrbitPredictor(nn.Module):
         # With `predict_extra` the MLP also predicts the context at the horizon (the velocity there),
         # so its output can be fed back in for the next hop.
         out_dim = latent_dim + (extra_dim if predict_extra else 0)
-        self.net = mlp(in_dim, hidden_dim, depth, out_dim, activation, dropout)
+        self.net = mlp(in_dim, hidden_dim, depth, out_dim, activation)
         self.register_buffer("latent_mean", torch.zeros(latent_dim))
         self.register_buffer("latent_std", torch.ones(latent_dim))
         self.register_buffer("view_mean", torch.zeros(len(self.views), action_dim))

@@ -30,7 +30,7 @@ actions (an absolute target, or a delta from the state) and pooled training paid
 """
 
 import json
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from functools import partial
 from pathlib import Path
 
@@ -288,7 +288,7 @@ def orbit_forward(world_model: TDMPCWorldModel, loss_fn: OrbitLoss, batch: dict,
         raise ValueError("the orbit TD-MPC loss is a batch mean; per-sample losses are not supported.")
     policy = world_model.policy
     loss, info = TDMPCPolicy.forward(policy, batch)
-    stock = loss_fn.mode == "teacher" and len(loss_fn.views) == 1
+    stock = loss_fn.orbit.mode == "teacher" and len(loss_fn.orbit.views) == 1
     env = world_model.orbit.counterfactual
     if stock and env is None:
         return loss, info
@@ -298,7 +298,7 @@ def orbit_forward(world_model: TDMPCWorldModel, loss_fn: OrbitLoss, batch: dict,
         if not stock:
             orbit_loss, orbit_info = loss_fn(batch)
             canonical = world_model.task_loss(
-                world_model.predict(batch, loss_fn.canonical), world_model.target(batch), batch
+                world_model.predict(batch, loss_fn.orbit.canonical), world_model.target(batch), batch
             )
             loss = loss + coeff * (orbit_loss - canonical)
             info.update({f"orbit_{k}": v for k, v in orbit_info.items()})
@@ -376,16 +376,10 @@ def attach(
             "which this dataset does not have."
         )
     world_model = TDMPCWorldModel(policy, orbit, dataset_stats, view_mean, view_std, view_band)
-    own = {"auto": "sq", "effect": world_model.effect_disagreement}
-    disagreement = own.get(orbit.disagreement, orbit.disagreement)
-    loss_fn = OrbitLoss(
-        world_model,
-        views=orbit.views,
-        canonical=orbit.canonical,
-        mode=orbit.mode,
-        lambda_=orbit.lambda_,
-        disagreement=disagreement,
-    )
+    # TD-MPC's d: squared distance (the units of its consistency loss) unless asked otherwise.
+    effect = world_model.effect_disagreement if orbit.disagreement == "effect" else None
+    with_d = replace(orbit, disagreement="sq") if orbit.disagreement == "auto" else orbit
+    loss_fn = OrbitLoss(world_model, with_d, disagreement=effect)
     policy.forward = partial(orbit_forward, world_model, loss_fn)
     save = policy._save_pretrained
 

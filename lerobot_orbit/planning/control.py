@@ -18,73 +18,13 @@ the state at the deadline.
 """
 
 from collections.abc import Callable, Generator
-from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
 import torch
 from torch import Tensor
 
 from lerobot_orbit.core.views import from_view
+from lerobot_orbit.planning.config import PlannerConfig
 from lerobot_orbit.planning.planner import interpolate_window
-from lerobot_orbit.planning.subgoals import SubgoalConfig
-
-if TYPE_CHECKING:
-    from lerobot_orbit.planning.request import PlannerConfig
-
-# cost(predictions (N, D)) -> (N,); lower is better.
-CostFn = Callable[[Tensor], Tensor]
-# outcome(z (N, D'), absolute windows (N, T, A)) -> predicted state at the horizon (N, D).
-# The world model's view of the windows (abs, rel, one hop or several) lives in this callable.
-OutcomeFn = Callable[[Tensor, Tensor], Tensor]
-
-
-@dataclass
-class ControlConfig:
-    """`control` (`--policy.planner.control.X`): the search rounds and the cost's weights."""
-
-    # Rounds of `num_candidates` drawn from the data manifold, then rounds of local refinement.
-    rounds: int = 8
-    refine_rounds: int = 4
-    # Standard deviation (action units) of the smooth local perturbations, and the reach of the
-    # local wanders around the agent.
-    refine_std: float = 15.0
-    # Windows the refinement rounds perturb: the best 1 (a local search around the best so far)
-    # or the best k so far, num_candidates / k perturbations each (alternatives stay in play).
-    refine_elites: int = 1
-    wander_reach: float = 80.0
-    # Weight of the agent's distance to its goal against the block's in the cost (pixels).
-    agent_weight: float = 1.0
-    # Fixed goal, keypoint cost: weight of the predicted agent's distance to the block (pixels), so
-    # that far from the block the plans that reach it win (0: off; goal25 never uses it).
-    approach_weight: float = 0.0
-    # Fixed goal: subgoals through recorded states (`--policy.planner.control.subgoals.states=2048`).
-    subgoals: SubgoalConfig = field(default_factory=SubgoalConfig)
-    # Camera encoders with proprioception: weight of the mean squared standardised latent distance
-    # over the camera's dims, against the agent's distance in pixels.
-    latent_weight: float = 100.0
-    # With an ensemble world model: cost = mean over members + ensemble_std x their std.
-    ensemble_std: float = 1.0
-    # Env steps from the episode start at which the goal must be reached (0: the model's horizon).
-    goal_steps: int = 0
-    # Several batch rows (a vector env): search them side by side, one pass of the model per round
-    # for all rows (false: one row after another; the decisions are the same up to float rounding).
-    lockstep: bool = True
-    # Draw the bank half of each round from the `retrieve` bank windows whose recorded effect
-    # (block relative to the agent, at the window's start and end) is nearest to the current state
-    # and the goal; 0 draws from the whole bank. Needs a bank with context.
-    retrieve: int = 0
-    # Fixed goal, close in (within `subgoals.reach_px`): draw the bank half of each round from the
-    # `block_frame` bank windows carried rigidly onto the block where it lies now, those whose
-    # recorded agent lands nearest the agent (`banks.block_frame_windows`); 0: off. Needs a bank
-    # with context.
-    block_frame: int = 0
-
-    def validate(self) -> None:
-        if self.rounds < 1 or self.refine_rounds < 0 or self.refine_elites < 1:
-            raise ValueError(
-                f"need control.rounds >= 1, control.refine_rounds >= 0 and control.refine_elites >= 1, "
-                f"got {self.rounds}, {self.refine_rounds} and {self.refine_elites}."
-            )
 
 
 def hold_after(windows: Tensor, remaining: int) -> Tensor:
@@ -126,7 +66,7 @@ def smooth_noise(n: int, steps: int, a: int, std: float, generator: torch.Genera
 
 
 def propose(
-    cfg: "PlannerConfig",
+    cfg: PlannerConfig,
     state: Tensor,
     steps: int,
     bank_rel: Tensor | None,
@@ -143,7 +83,7 @@ def propose(
     return torch.cat(parts)
 
 
-def finish(candidates: Tensor, cfg: "PlannerConfig", remaining: int, goal_agent: Tensor | None) -> Tensor:
+def finish(candidates: Tensor, cfg: PlannerConfig, remaining: int, goal_agent: Tensor | None) -> Tensor:
     """Clamp to the workspace, hold after the deadline, and end half the candidates on the goal."""
     out = hold_after(candidates.clamp(cfg.action_low, cfg.action_high), remaining)
     if goal_agent is not None:
@@ -152,42 +92,13 @@ def finish(candidates: Tensor, cfg: "PlannerConfig", remaining: int, goal_agent:
     return out
 
 
-def plan_control(
-    outcome: OutcomeFn,
-    z: Tensor,
-    cost: CostFn,
-    state: Tensor,
-    cfg: "PlannerConfig",
-    steps: int,
-    remaining: int,
-    bank_rel: Tensor | None = None,
-    generator: torch.Generator | None = None,
-    warm: Tensor | None = None,
-    goal_agent: Tensor | None = None,
-    refine_std: float | None = None,
-) -> dict[str, Tensor]:
-    """One decision. z: (D',) model input at t; state: (A,) agent at t; `refine_std` overrides
-    `control.refine_std` for this decision (a finer search close to the goal).
-
-    Returns {"window_abs": (T, A), "cost": () predicted cost of it, "prediction": (D,)}.
-    """
-    generator = generator or torch.Generator().manual_seed(cfg.seed)
-
-    def score(_rows: list[int], cands: list[Tensor]) -> list[tuple[Tensor, Tensor]]:
-        pred = outcome(z.expand(cands[0].shape[0], -1), cands[0])
-        return [(cost(pred), pred)]
-
-    search = control_search(cfg, state, steps, remaining, bank_rel, generator, warm, goal_agent, refine_std)
-    return in_lockstep([search], score)[0]
-
-
 # A search yields the candidates (N, T, A) it wants scored and is sent back their
 # (costs (N,), predictions (N, D)); it returns the decision.
 Search = Generator[Tensor, tuple[Tensor, Tensor], dict[str, Tensor]]
 
 
 def control_search(
-    cfg: "PlannerConfig",
+    cfg: PlannerConfig,
     state: Tensor,
     steps: int,
     remaining: int,
@@ -195,13 +106,10 @@ def control_search(
     generator: torch.Generator,
     warm: Tensor | None = None,
     goal_agent: Tensor | None = None,
-    refine_std: float | None = None,
-    extra: Tensor | None = None,
 ) -> Search:
-    """`plan_control`'s search, with the scoring left to whoever drives it (`in_lockstep`), so that
-    the rows of a batch are scored in one pass of the model per round. `extra` (E, T, A): absolute
-    windows the caller proposes besides the rounds' (the fixed goal's push windows), scored with
-    the first pass."""
+    """One decision's search. z is not needed: the scoring is left to whoever drives the search
+    (`in_lockstep`), so that the rows of a batch are scored in one pass of the model per round.
+    state: (A,) agent at t. The decision is {"window_abs": (T, A), "cost": (), "prediction": (D,)}."""
     # The proposal rounds do not depend on each other: draw them in order, score them in one pass
     # (the same candidates and the same pick as round by round, in a fraction of the time).
     ctl = cfg.control
@@ -209,17 +117,14 @@ def control_search(
     if warm is not None:
         rounds[0][0] = warm
     cands = torch.cat([finish(r, cfg, remaining, goal_agent) for r in rounds])
-    if extra is not None and len(extra):
-        cands = torch.cat([cands, hold_after(extra.clamp(cfg.action_low, cfg.action_high), remaining)])
     costs, preds = yield cands
     i = int(costs.argmin())
     best, best_cost, best_pred = cands[i], costs[i], preds[i]
     k = max(1, min(ctl.refine_elites, cfg.num_candidates))
     top = costs.topk(k, largest=False).indices
     elites, elite_costs = cands[top], costs[top]
-    std = refine_std or ctl.refine_std
     for _ in range(ctl.refine_rounds):  # perturb the best k so far (k = 1: the best alone)
-        noise = smooth_noise(cfg.num_candidates, steps, state.shape[-1], std, generator)
+        noise = smooth_noise(cfg.num_candidates, steps, state.shape[-1], ctl.refine_std, generator)
         parents = elites.repeat_interleave(-(-cfg.num_candidates // k), dim=0)[: cfg.num_candidates]
         cands = parents + noise
         cands[0] = best

@@ -9,47 +9,12 @@ Windows are absolute targets internally; `notation` decides how they are written
 scores them, and the state used for that writing is the state at planning time.
 """
 
-from collections.abc import Callable
-from dataclasses import dataclass
-from typing import TYPE_CHECKING
-
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
 from lerobot_orbit.core.views import from_view, to_view
-
-if TYPE_CHECKING:
-    from lerobot_orbit.planning.request import PlannerConfig
-
-# predict(z (N, D), windows (N, T, A), view) -> (N, D)
-PredictFn = Callable[[Tensor, Tensor, str], Tensor]
-SAMPLERS = ("data", "smooth", "mixed")
-
-
-@dataclass
-class SelectConfig:
-    """`select` (`--policy.planner.select.X`): how the candidates are drawn and refined."""
-
-    # data: training windows re-anchored to the current state; smooth: random splines; mixed: half each.
-    sampler: str = "mixed"
-    # CEM refinement rounds after the first draw (0 = plain selection), elites kept per round.
-    cem_iterations: int = 0
-    cem_elites: int = 4
-    # Bounds on the CEM standard deviation, in action units.
-    cem_std_min: float = 2.0
-    cem_std_max: float = 120.0
-    # Knots of the smooth random sampler.
-    smooth_knots: int = 4
-
-    def validate(self, num_candidates: int) -> None:
-        if self.sampler not in SAMPLERS:
-            raise ValueError(f"Unknown planner sampler {self.sampler!r}; expected one of {list(SAMPLERS)}.")
-        if not 1 <= self.cem_elites <= num_candidates:
-            raise ValueError(
-                f"need 1 <= cem_elites <= num_candidates, got cem_elites={self.cem_elites} "
-                f"num_candidates={num_candidates}."
-            )
+from lerobot_orbit.planning.config import PlannerConfig, PredictFn
 
 
 def score_candidates(
@@ -117,7 +82,7 @@ def sample_from_bank(n: int, bank_rel: Tensor, state: Tensor, generator: torch.G
 
 
 def draw_candidates(
-    cfg: "PlannerConfig",
+    cfg: PlannerConfig,
     offsets: Tensor,
     state: Tensor,
     action_dim: int,
@@ -152,7 +117,7 @@ def plan(
     z: Tensor,
     goal: Tensor,
     state: Tensor,
-    cfg: "PlannerConfig",
+    cfg: PlannerConfig,
     offsets: Tensor,
     action_dim: int,
     bank_rel: Tensor | None = None,

@@ -62,7 +62,8 @@ class PlannerAgent:
         if "cost" not in plan or not self.policy.goal_latent.numel():
             return {}
         z = self.policy.encode(observe(env, obs, self.camera_key))[0].cpu()
-        realised = self.policy.cost_fn(self.policy.goal_latent.cpu())(z[None])[0]
+        ctl = self.policy.config.planner.control
+        realised = self.policy.world.cost(self.policy.goal_latent.cpu(), ctl, with_agent=True)(z[None])[0]
         return {"predicted_cost": float(plan["cost"]), "realised_cost": float(realised)}
 
     def act(self, env, obs) -> np.ndarray:

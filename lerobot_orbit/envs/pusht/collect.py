@@ -60,7 +60,7 @@ def rollout_episode(
 
     With chance `near_start_prob` the block starts near a random target pose instead of at
     gym-pusht's reset, and the pusher's pose pushes aim there first (`ScriptedPusher.near_start`);
-    `pusher` holds further `ScriptedPusher` fields (`goal_pose_share`, `goal_pose_jitter_px`, ...).
+    `pusher` holds further `ScriptedPusher` fields (`goal_pose_share`, ...).
     """
     obs, _ = env.reset(seed=seed)
     policy = ScriptedPusher(rng, wander_prob=wander_prob, pose_push_prob=pose_push_prob, **pusher)
@@ -110,8 +110,6 @@ def collect(
     pose_push_prob: float = 0.0,
     near_start_prob: float = 0.0,
     goal_pose_share: float = 0.0,
-    goal_pose_jitter_px: float = 0.0,
-    goal_pose_jitter_rad: float = 0.0,
 ) -> list[EpisodeStats]:
     """Collect `num_episodes` scripted episodes into a LeRobot dataset at `root`, atomically.
 
@@ -120,7 +118,7 @@ def collect(
     smooth random segments around the agent, the kind of window a planner proposes;
     `pose_push_prob` short slow pushes towards random target poses (`ScriptedPusher`), and
     `near_start_prob` starts a share of episodes with the block near such a pose; `goal_pose_share`
-    makes a share of those poses gym-pusht's goal pose, jittered by `goal_pose_jitter_px` / `_rad`.
+    makes a share of those poses gym-pusht's goal pose.
     """
     features = dict(FEATURES)
     if not frames:
@@ -146,8 +144,6 @@ def collect(
                     pose_push_prob,
                     near_start_prob,
                     goal_pose_share=goal_pose_share,
-                    goal_pose_jitter_px=goal_pose_jitter_px,
-                    goal_pose_jitter_rad=goal_pose_jitter_rad,
                 )
             )
             ds.save_episode()

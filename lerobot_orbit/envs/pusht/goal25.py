@@ -113,7 +113,7 @@ def prediction_error(policy, pairs: list[Goal25Pair], notation: str) -> dict[str
     camera models with proprioception: the agent's error in pixels and the camera dims' mean
     squared error in standardised units (the planner's latent term); others return None.
     """
-    if not policy.reads_agent:
+    if not policy.world.reads_agent:
         return None
     steps = (int(policy.window_offsets[-1]) + 1) * policy.config.hops
     keys = policy.encoder.input_keys
@@ -124,11 +124,11 @@ def prediction_error(policy, pairs: list[Goal25Pair], notation: str) -> dict[str
         windows = torch.cat([windows, windows[:, -1:].expand(-1, steps - windows.shape[1], -1)], 1)
     windows = windows[:, :steps] if policy.config.hops > 1 else windows[:, policy.window_offsets.cpu()]
     state = torch.cat([p.start_frames["observation.state"] for p in pairs])
-    pred = policy.outcome(policy.model_input(z, z), windows, state, notation)[:, : z.shape[1]]
+    pred = policy.world.outcome(policy.world.model_input(z, z), windows, state, notation)[:, : z.shape[1]]
     raw_pred, raw_goal = policy.predictor.unembed(pred), policy.predictor.unembed(goal)
     agent = (policy.encoder.agent_of(raw_pred) - policy.encoder.agent_of(raw_goal)).norm(dim=-1)
     out = {"horizon_steps": steps, "agent_err_px": float(agent.mean())}
-    if policy.pixel_cost:
+    if policy.world.pixel_cost:
         px, true = policy.encoder.to_pixels(raw_pred), policy.encoder.to_pixels(raw_goal)
         block = list(policy.encoder.BLOCK_DIMS)
         kp = (px[:, block] - true[:, block]).reshape(len(px), -1, 2).norm(dim=-1).mean(-1)

@@ -90,70 +90,6 @@ def push_point(block_kp: np.ndarray, target_kp: np.ndarray) -> np.ndarray:
     return stand_point(*push_contact(block, target)[:2])
 
 
-def outline_distance(block_kp: np.ndarray, points: torch.Tensor) -> torch.Tensor:
-    """Distance (pixels) of points (..., 2) from the T whose 16 keypoint coordinates are `block_kp`
-    (its two bars' corners in order around each, gym-pusht's keypoints); 0 inside it."""
-    kp = torch.as_tensor(np.asarray(block_kp, dtype=np.float32)).reshape(-1, 2)
-    p = points.float()[..., None, :]  # (..., 1, 2)
-    out = torch.full(points.shape[:-1], float("inf"))
-    for part in ((0, 1, 2, 3), (4, 5, 6, 7)):
-        a = kp[list(part)]
-        edge = a.roll(-1, 0) - a  # (4, 2)
-        rel = p - a  # (..., 4, 2)
-        u = ((rel * edge).sum(-1) / (edge * edge).sum(-1)).clamp(0.0, 1.0)
-        dist = (rel - u[..., None] * edge).norm(dim=-1).amin(-1)
-        cross = edge[:, 0] * rel[..., 1] - edge[:, 1] * rel[..., 0]
-        inside = (cross >= 0).all(-1) | (cross <= 0).all(-1)
-        out = torch.minimum(out, torch.where(inside, torch.zeros_like(dist), dist))
-    return out
-
-
-def first_reach(block_kp: np.ndarray, agent: np.ndarray, windows: torch.Tensor, reach: float) -> torch.Tensor:
-    """The first step (N,) at which each window's target (N, T, 2) comes within `reach` pixels of
-    the block's outline (or inside it): before it the agent cannot have touched the block. 0 for
-    every window when the agent (2,) is that close already; T where no target is."""
-    n, t = windows.shape[:2]
-    if float(outline_distance(block_kp, torch.as_tensor(agent, dtype=torch.float32)[None])[0]) < reach:
-        return torch.zeros(n, dtype=torch.long)
-    near = outline_distance(block_kp, windows[..., :2]) < reach
-    return torch.where(near.any(1), near.int().argmax(1), torch.full((n,), t))
-
-
-def push_windows(
-    block_kp: np.ndarray,
-    target_kp: np.ndarray,
-    agent: np.ndarray,
-    steps: int,
-    n: int,
-    rng: np.random.Generator,
-) -> np.ndarray:
-    """(n, steps, 2) absolute windows of the collector's pose pushes towards the pose of `target_kp`.
-
-    As `ScriptedPusher.new_pose_push` plans them from where the block (16 keypoint coordinates)
-    and the agent (2,) are now: around the block to just outside the contact `push_contact` picks
-    (with the collector's noise in the pick), then a slow push along its normal by a share of
-    what the contact has to move (0.5-1.5 of it, 2-40 px). The targets trace the waypoints at the
-    collector's speed limits (45 px a step, 16 on the last leg, 8 pushing) and hold at the end.
-    """
-    block, target = pose_from_keypoints(block_kp), pose_from_keypoints(target_kp)
-    out = np.empty((n, steps, 2))
-    for i in range(n):
-        contact, normal, along = push_contact(block, target, lambda m: rng.normal(0, 2.0, size=m))
-        pre = stand_point(contact, normal)
-        depth = float(np.clip(along * rng.uniform(0.5, 1.5), 2.0, 40.0))
-        end = contact + normal * (depth - AGENT_RADIUS)
-        legs = [] if np.linalg.norm(agent - pre) < 25 else [(p, 45.0) for _, p in around(block, agent, pre)]
-        legs += [(pre, 16.0), (end, 8.0)]
-        p, t = np.asarray(agent, dtype=np.float64).copy(), 0
-        for point, limit in legs:
-            while t < steps and np.linalg.norm(point - p) > 1e-6:
-                step = point - p
-                p = p + step * min(1.0, limit / float(np.linalg.norm(step)))
-                out[i, t], t = p, t + 1
-        out[i, t:] = p
-    return np.clip(out, 10, WORKSPACE - 10)
-
-
 def around(block: np.ndarray, agent: np.ndarray, point: np.ndarray, radius: float = 130.0) -> list:
     """ "go" waypoints from the agent to `point` that keep clear of the block.
 
@@ -201,6 +137,14 @@ def sim_state(env) -> np.ndarray:
     return np.concatenate([agent_xy(env), block_pose(env)]).astype(np.float64)
 
 
+def copy_state(src, dst) -> None:
+    """Put gym-pusht env `dst` where `src` is, velocities included (pymunk spaces do not deepcopy)."""
+    dst.reset(options={"reset_to_state": reset_request(sim_state(src))})
+    u, v = src.unwrapped, dst.unwrapped
+    v.agent.velocity = u.agent.velocity
+    v.block.velocity, v.block.angular_velocity = u.block.velocity, u.block.angular_velocity
+
+
 @dataclass
 class ScriptedPusher:
     """Approach-and-push data policy with exploration noise and random segments."""
@@ -220,11 +164,6 @@ class ScriptedPusher:
     # pose itself (0: no scripted pushes towards the fixed goal's pose). A target is kept for
     # `pose_chain` segments on average, so the data holds the last small corrections too.
     goal_pose_share: float = 0.0
-    # Those goal-pose targets jittered by these standard deviations (pixels, radians): random poses
-    # around the goal's instead of the goal's itself, so the data covers the last few pixels of a
-    # placement there without a scripted push at the fixed goal (0: the goal pose exactly).
-    goal_pose_jitter_px: float = 0.0
-    goal_pose_jitter_rad: float = 0.0
     pose_offset_px: float = 25.0
     pose_offset_rad: float = 0.35
     pose_chain: float = 3.0
@@ -261,16 +200,12 @@ class ScriptedPusher:
         self._push_steps = int(self.rng.integers(8, 20))
 
     def draw_target(self, block: np.ndarray | None) -> np.ndarray:
-        """A new target pose: gym-pusht's goal pose (`goal_pose_share`, jittered by
-        `goal_pose_jitter_px` / `goal_pose_jitter_rad`), else with even odds one
+        """A new target pose: gym-pusht's goal pose (`goal_pose_share`), else with even odds one
         near `block` or one anywhere in the middle of the table at any angle (always the latter
         without a block)."""
         u = self.rng.random()
         if u < self.goal_pose_share:
-            if not (self.goal_pose_jitter_px or self.goal_pose_jitter_rad):
-                return np.array(GOAL_POSE)  # no draw: older seeds replay
-            jitter = [self.goal_pose_jitter_px, self.goal_pose_jitter_px, self.goal_pose_jitter_rad]
-            return np.array(GOAL_POSE) + self.rng.normal(0, jitter)
+            return np.array(GOAL_POSE)
         if block is not None and u < self.goal_pose_share + (1 - self.goal_pose_share) / 2:
             offset = self.rng.normal(0, [self.pose_offset_px, self.pose_offset_px, self.pose_offset_rad])
             return np.clip(block + offset, [60, 60, -np.inf], [WORKSPACE - 60, WORKSPACE - 60, np.inf])

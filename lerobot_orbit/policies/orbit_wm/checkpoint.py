@@ -2,13 +2,15 @@
 older flat fields migrated), then its weights loaded strictly, or one error naming the file."""
 
 import json
+import tempfile
 from pathlib import Path
-from typing import TYPE_CHECKING
 
+import draccus
+from lerobot.policies.factory import get_policy_class
+from lerobot.policies.pretrained import PreTrainedPolicy
+
+from lerobot_orbit.core.errors import DamagedInputError, OrbitInputError, first_line
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig, migrate_legacy
-
-if TYPE_CHECKING:
-    from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
 REEXPORT = (
     "The checkpoint is damaged or from another model: point the flag at a checkpoint folder a "
@@ -19,10 +21,6 @@ REEXPORT = (
 def decode_config(raw: dict) -> OrbitWMConfig:
     """An orbit_wm `config.json` dict as an `OrbitWMConfig`, as LeRobot decodes it (draccus), with
     flat fields of older checkpoints moved into their groups first (`migrate_legacy`)."""
-    import tempfile
-
-    import draccus
-
     body = {k: v for k, v in migrate_legacy(raw).items() if k != "type"}
     with tempfile.TemporaryDirectory() as tmp:
         file = Path(tmp) / "config.json"
@@ -31,17 +29,14 @@ def decode_config(raw: dict) -> OrbitWMConfig:
             return draccus.parse(OrbitWMConfig, str(file), args=[])
 
 
-def load_orbit_checkpoint(path: str | Path, flag: str = "--policy_path") -> "OrbitWMPolicy":
+def load_orbit_checkpoint(path: str | Path, flag: str = "--policy_path") -> PreTrainedPolicy:
     """Load an orbit_wm checkpoint folder in eval mode, or fail with one message naming the file.
 
     Refuses other policy types, a `config.json` that is not JSON or does not decode into
     `OrbitWMConfig` (a wrong type, an unknown field), and weights that are unreadable or do not
-    match the config's shapes and names (loaded strictly: a partial load is never used).
+    match the config's shapes and names (loaded strictly: a partial load is never used). The
+    policy class is the one LeRobot's registry names for `orbit_wm` (`OrbitWMPolicy`).
     """
-    import draccus
-
-    from lerobot_orbit.core.errors import DamagedInputError, OrbitInputError, first_line
-
     path = Path(path)
     config_file = path / "config.json"
     if not config_file.is_file():
@@ -66,9 +61,7 @@ def load_orbit_checkpoint(path: str | Path, flag: str = "--policy_path") -> "Orb
     if not weights.is_file():
         raise FileNotFoundError(f"no weights at {flag}={path} (missing {weights}).")
     try:
-        from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
-
-        return OrbitWMPolicy.from_pretrained(str(path), config=config, strict=True).eval()
+        return get_policy_class("orbit_wm").from_pretrained(str(path), config=config, strict=True).eval()
     except OrbitInputError:
         raise
     except Exception as e:  # safetensors header errors, size mismatches, missing or unexpected keys

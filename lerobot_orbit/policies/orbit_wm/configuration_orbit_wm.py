@@ -1,5 +1,6 @@
 """Configuration of `orbit_wm`, the latent world model trained with Eq. (repair)."""
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -12,7 +13,9 @@ from lerobot_orbit.core.errors import OrbitInputError
 from lerobot_orbit.core.views import HORIZON_S, WINDOW_POINTS, window_indices
 from lerobot_orbit.latents.encoders import EncoderConfig
 from lerobot_orbit.models.predictor import LATENT_SPACES, LR, PredictorConfig
-from lerobot_orbit.planning.request import PlannerConfig
+from lerobot_orbit.planning.config import PlannerConfig
+
+log = logging.getLogger(__name__)
 
 
 @PreTrainedConfig.register_subclass("orbit_wm")
@@ -39,9 +42,6 @@ class OrbitWMConfig(PreTrainedConfig):
 
     # Predictor MLP (`--policy.predictor.hidden_dim=512 --policy.predictor.depth=3`).
     predictor: PredictorConfig = field(default_factory=PredictorConfig)
-    # Predictors trained side by side from their own initialisation (a deep ensemble); the
-    # control planner penalises their disagreement (planner.control.ensemble_std). 1 = one predictor.
-    ensemble: int = 1
     # sphere: centred, l2-normalised latents (the paper's, InfoNCE); standardised: per-dim
     # standardised latents with a residual prediction (control; pair with --orbit.task=mse).
     latent_space: str = "sphere"
@@ -109,8 +109,6 @@ class OrbitWMConfig(PreTrainedConfig):
             )
         if self.hops < 1:
             raise ValueError(f"--policy.hops must be >= 1, got {self.hops=}.")
-        if self.ensemble < 1:
-            raise ValueError(f"--policy.ensemble must be >= 1, got {self.ensemble=}.")
         if self.predictor.frame == "block" and self.latent_space != "standardised":
             raise ValueError(
                 "--policy.predictor.frame=block needs --policy.latent_space=standardised "
@@ -218,7 +216,6 @@ LEGACY_FIELDS: dict[str, tuple[str, str]] = {
     "hidden_dim": ("predictor", "hidden_dim"),
     "depth": ("predictor", "depth"),
     "activation": ("predictor", "activation"),
-    "dropout": ("predictor", "dropout"),
 }
 
 
@@ -241,9 +238,52 @@ LEGACY_PLANNER_GROUPS: dict[str, tuple[str, ...]] = {
     ),
 }
 
+# The alignment settings that sat in `planner.control.subgoals` and their names in `control.align`.
+LEGACY_ALIGN: dict[str, str] = {
+    "reach_px": "reach_px",
+    "align_steps": "steps",
+    "align_coverage": "coverage",
+    "align_push_weight": "push_weight",
+    "align_every_hop": "every_hop",
+}
+
+# Options whose experiments did not earn them a place (docs/log/): a checkpoint that still names
+# them loads without them, and says so. Each is a path of keys in config.json.
+REMOVED_FIELDS: tuple[tuple[str, ...], ...] = (
+    ("dropout",),
+    ("ensemble",),
+    ("predictor", "dropout"),
+    ("planner", "control", "retrieve"),
+    ("planner", "control", "block_frame"),
+    ("planner", "control", "ensemble_std"),
+    ("planner", "control", "subgoals"),
+)
+
+
+def pop_path(raw: dict, path: tuple[str, ...]) -> tuple[dict, bool, object]:
+    """A copy of `raw` without the key at `path`, whether it was there, and its value."""
+    key, rest = path[0], path[1:]
+    if key not in raw or (rest and not isinstance(raw[key], dict)):
+        return raw, False, None
+    if not rest:
+        out = dict(raw)
+        return out, True, out.pop(key)
+    child, found, value = pop_path(raw[key], rest)
+    return {**raw, key: child}, found, value
+
+
+def drop_removed(raw: dict) -> dict:
+    """A copy of `raw` without the REMOVED_FIELDS, logging each one it held."""
+    for path in REMOVED_FIELDS:
+        raw, found, value = pop_path(raw, path)
+        if found:
+            log.warning("orbit_wm config: dropped %s=%r, an option no longer offered.", ".".join(path), value)
+    return raw
+
 
 def migrate_legacy(raw: dict) -> dict:
-    """An orbit_wm config dict with any flat legacy field moved into its group (a copy)."""
+    """An orbit_wm config dict with any flat legacy field moved into its group and the removed
+    options dropped (a copy)."""
     if not isinstance(raw, dict):
         return raw
     out = dict(raw)
@@ -258,5 +298,14 @@ def migrate_legacy(raw: dict) -> dict:
             moved = {n: planner.pop(n) for n in names if n in planner}
             if moved:
                 planner[group] = {**(planner.get(group) or {}), **moved}
+        control = planner.get("control")
+        if isinstance(control, dict) and isinstance(control.get("subgoals"), dict):
+            subgoals = dict(control["subgoals"])
+            align = {new: subgoals.pop(old) for old, new in LEGACY_ALIGN.items() if old in subgoals}
+            planner["control"] = {
+                **control,
+                "subgoals": subgoals,
+                "align": {**(control.get("align") or {}), **align},
+            }
         out["planner"] = planner
-    return out
+    return drop_removed(out)

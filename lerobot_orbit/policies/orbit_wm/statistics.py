@@ -10,10 +10,12 @@ import logging
 
 import numpy as np
 import torch
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
+from lerobot.utils.constants import ACTION, OBS_STATE
 from torch import Tensor
 
 from lerobot_orbit.core.views import VIEWS, anchor_state, from_view
+from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns, sample_anchors
+from lerobot_orbit.models.predictor import view_statistics
 
 log = logging.getLogger(__name__)
 
@@ -24,14 +26,10 @@ def model_views(config) -> list[str]:
     return list(dict.fromkeys([*VIEWS, *config.orbit.views, config.planner.notation]))
 
 
-def training_columns(dataset_meta, with_env_state: bool) -> tuple[dict, np.ndarray]:
-    """The action, state and episode columns of the dataset (and the environment state, for the
-    banks' context), and each row's episode's last index."""
-    from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns
-
+def training_columns(dataset_meta) -> tuple[dict, np.ndarray]:
+    """The action, state and episode columns of the dataset, and each row's episode's last index."""
     ds = open_dataset(dataset_meta.repo_id, dataset_meta.root)
-    keys = [ACTION, OBS_STATE, "episode_index"] + ([OBS_ENV_STATE] if with_env_state else [])
-    cols = read_columns(ds, keys)
+    cols = read_columns(ds, [ACTION, OBS_STATE, "episode_index"])
     return cols, episode_last_index(cols["episode_index"].reshape(-1))
 
 
@@ -39,9 +37,6 @@ def view_stats_from_windows(
     cols: dict, last: np.ndarray, config, window_offsets: Tensor, max_windows: int = 50_000
 ) -> tuple[dict, dict]:
     """Per-view window mean and std from up to `max_windows` training windows of the columns."""
-    from lerobot_orbit.datasets.reading import sample_anchors
-    from lerobot_orbit.models.predictor import view_statistics
-
     orbit = config.orbit
     anchors = sample_anchors(last, config.horizon_steps, max_windows, seed=0)
     actions = torch.from_numpy(cols[ACTION]).float()

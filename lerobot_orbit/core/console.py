@@ -6,13 +6,20 @@
 - pygame (gym-pusht's renderer) warns that `pkg_resources` is deprecated on every import.
 
 The CLIs also call `quiet_cli_noise`: the SVT-AV1 video encoder's per-episode `Svt[info]`
-lines (`SVT_LOG=1` keeps its errors), FFmpeg's info lines, and the `datasets` library's
-`Map`/`Filter` bars while LeRobot loads a dataset; the project's own bars and warnings stay.
+lines (`SVT_LOG=1` keeps its errors), FFmpeg's info lines (the mp4 muxer's "Starting second
+pass", printed by FFmpeg's own callback once LeRobot restores it after each encode), the
+`datasets` library's `Map`/`Filter` bars while LeRobot loads a dataset, and `transformers`'
+"Loading weights" / "Writing model shards" bars; the project's own bars and warnings stay.
 """
 
+import ctypes
+import glob
 import logging
 import os
 import warnings
+
+# FFmpeg's AV_LOG_ERROR: errors still print.
+AV_LOG_ERROR = 16
 
 TORCHCODEC_HINT = "'torchcodec' is installed but cannot be loaded"
 
@@ -52,9 +59,24 @@ def quiet_cli_noise() -> None:
         disable_progress_bar()
     except ImportError:
         pass
-    try:  # FFmpeg's own info lines ("[mp4 @ 0x...] Starting second pass ...")
-        import av.logging
+    try:
+        from transformers.utils import logging as transformers_logging
 
-        av.logging.set_level(av.logging.ERROR)
+        transformers_logging.disable_progress_bar()
     except ImportError:
         pass
+    quiet_ffmpeg()
+
+
+def quiet_ffmpeg() -> None:
+    """FFmpeg's info lines off at their source: PyAV's level applies to its own callback only,
+    and LeRobot restores FFmpeg's default callback after every encode, so the level is set in the
+    libavutil that PyAV ships (`av_log_set_level`)."""
+    try:
+        import av.logging
+    except ImportError:
+        return
+    av.logging.set_level(av.logging.ERROR)
+    libs = os.path.join(os.path.dirname(av.__file__), os.pardir, "av.libs")
+    for path in glob.glob(os.path.join(libs, "libavutil*.so*")):
+        ctypes.CDLL(path).av_log_set_level(AV_LOG_ERROR)

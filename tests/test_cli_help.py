@@ -18,3 +18,14 @@ def test_help_exits_cleanly(name, capsys):
     assert "usage" in out.out.lower()
     options = [line.split()[0] for line in out.out.splitlines() if line.startswith("  --")]
     assert len(options) == len(set(options)), sorted(o for o in options if options.count(o) > 1)
+
+
+@pytest.mark.parametrize("headline", ["fixed_goal", "goal25", "goal25_pixels"])
+def test_every_headline_answers_help_and_a_bare_call_lists_them(headline, capsys):
+    from lerobot_orbit.cli.bench import main
+
+    with pytest.raises(SystemExit) as stop:
+        main([headline, "--help"])
+    assert stop.value.code == 0 and "--out" in capsys.readouterr().out
+    with pytest.raises(SystemExit, match="fixed_goal,goal25,goal25_pixels"):
+        main([])

@@ -30,9 +30,9 @@ MODES = {"teacher": "teacher", "lambda_16": "repaired"}
 
 @dataclass
 class StateControlConfig:
-    """`lerobot-orbit-bench fixed_goal|goal25 --out=...`: the budget of one headline."""
+    """`lerobot-orbit-bench fixed_goal --out=...`: the budget of the fixed-goal headline."""
 
-    out: str = "outputs/headline"
+    out: str = "outputs/headline/fixed_goal"
     # State-only training episodes per collection; fixed_goal merges two collections.
     episodes: int = 10000
     scripted_seed: int = 1
@@ -62,6 +62,16 @@ class StateControlConfig:
             raise ValueError(
                 "--episodes, --steps, --eval_episodes, --eval_batch_size, --goal25_pairs must be >= 1."
             )
+
+
+@dataclass
+class Goal25StateConfig(StateControlConfig):
+    """`lerobot-orbit-bench goal25 --out=...`: goal25 from state, the table of docs/control.md
+    (10,000 scripted episodes of collect seed 21, 40,000 steps, no tail)."""
+
+    out: str = "outputs/headline/goal25"
+    scripted_seed: int = 21
+    tail_steps: int = 0
 
 
 def collect(stages: Stages, name: str, root: Path, n: int, seed: int, *behaviour: str) -> None:
@@ -163,7 +173,7 @@ def run_fixed_goal(cfg: StateControlConfig) -> dict:
     return results
 
 
-def run_goal25(cfg: StateControlConfig) -> dict:
+def run_goal25(cfg: Goal25StateConfig) -> dict:
     cfg.validate()
     out, stages = Path(cfg.out), Stages(Path(cfg.out))
     train_data, held_out = out / "data" / "pusht_ctrl_scripted", out / "data" / "pusht_goal25_eval"

@@ -14,12 +14,17 @@ from collections.abc import Sequence
 
 from lerobot_orbit.bench.pixels import PixelsConfig, run_pixels
 from lerobot_orbit.bench.stages import StageFailed, StageSettingsChanged
-from lerobot_orbit.bench.state_control import StateControlConfig, run_fixed_goal, run_goal25
+from lerobot_orbit.bench.state_control import (
+    Goal25StateConfig,
+    StateControlConfig,
+    run_fixed_goal,
+    run_goal25,
+)
 from lerobot_orbit.cli.common import parse, setup_logging
 
 HEADLINES = {
     "fixed_goal": (StateControlConfig, run_fixed_goal),
-    "goal25": (StateControlConfig, run_goal25),
+    "goal25": (Goal25StateConfig, run_goal25),
     "goal25_pixels": (PixelsConfig, run_pixels),
 }
 

@@ -5,6 +5,9 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.orbit-installed
 DEMO_OUT ?= outputs/demo
+# The project's thread policy (docs/performance.md): OpenMP's idle threads sleep after 1,000 spins,
+# so a job sharing the cores with another is not starved by the other's spinning threads.
+export GOMP_SPINCOUNT ?= 1000
 
 # Python 3.12 is required (lerobot 0.6 does not install on 3.11). Look on PATH, then in pyenv.
 PYTHON312 := $(shell for p in python3.12 $$HOME/.pyenv/versions/3.12*/bin/python3.12 /usr/local/bin/python3.12 /usr/bin/python3.12; do \

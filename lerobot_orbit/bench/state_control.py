@@ -163,11 +163,12 @@ def run_fixed_goal(cfg: StateControlConfig) -> dict:
         name: stock_eval.report({k: runs[k] for k in (f"{name}_abs", f"{name}_rel")}, f"{name}_abs")
         for name in ckpts
     }
+    draws = goal25(stages, cfg, ckpts, held_out)
     results = {
         "config": asdict(cfg),
         "stage_seconds": stages.seconds(),
         "lerobot_eval": figures,
-        "goal25": goal25(stages, cfg, ckpts, held_out),
+        "goal25": draws,
     }
     write(out, results, "gym-pusht's fixed goal from state", figures)
     return results
@@ -180,11 +181,8 @@ def run_goal25(cfg: Goal25StateConfig) -> dict:
     collect(stages, train_data.name, train_data, cfg.episodes, cfg.scripted_seed, "--wander_prob=0.3")
     collect(stages, held_out.name, held_out, cfg.goal25_episodes, 2)
     ckpts = {name: train(stages, cfg, train_data, name) for name in cfg.models}
-    results = {
-        "config": asdict(cfg),
-        "stage_seconds": stages.seconds(),
-        "goal25": goal25(stages, cfg, ckpts, held_out),
-    }
+    draws = goal25(stages, cfg, ckpts, held_out)
+    results = {"config": asdict(cfg), "stage_seconds": stages.seconds(), "goal25": draws}
     write(out, results, "goal25 from state", {})
     return results
 

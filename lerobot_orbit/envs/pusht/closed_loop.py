@@ -12,6 +12,7 @@ Agents: the world-model planner (through the policy's `select_action`, the same 
 What reaches the env is always an absolute target.
 """
 
+import hashlib
 import math
 import time
 
@@ -160,16 +161,24 @@ def fixed_goal_episode(
         agent.reset(None, row=row)  # the baselines draw no planner stream
     else:
         agent.reset(None)
-    max_cov, success, t = 0.0, False, 0
+    max_cov, success, t, actions = 0.0, False, 0, hashlib.sha256()
     for t in range(max_steps):  # noqa: B007
-        obs, _, terminated, _, info = env.step(agent.act(env, obs))
+        action = agent.act(env, obs)
+        actions.update(np.asarray(action, dtype=np.float32).tobytes())
+        obs, _, terminated, _, info = env.step(action)
         max_cov = max(max_cov, float(info["coverage"]))
         if frames is not None:
             frames.append(env.render())
         if terminated:
             success = True
             break
-    return {"success": success, "max_coverage": max_cov, "steps": t + 1, "seed": seed}
+    return {
+        "success": success,
+        "max_coverage": max_cov,
+        "steps": t + 1,
+        "seed": seed,
+        "actions_sha256": actions.hexdigest(),
+    }
 
 
 def goal25_episode(agent, env, start_state, goal_state, goal_frames, replay, budget, frames=None) -> dict:
@@ -179,13 +188,22 @@ def goal25_episode(agent, env, start_state, goal_state, goal_frames, replay, bud
         budget = len(replay)
     else:
         agent.reset(goal_frames, budget) if isinstance(agent, PlannerAgent) else agent.reset(None)
+    actions = hashlib.sha256()
     for _ in range(budget):
-        obs, *_ = env.step(agent.act(env, obs))
+        action = agent.act(env, obs)
+        actions.update(np.asarray(action, dtype=np.float32).tobytes())
+        obs, *_ = env.step(action)
         if frames is not None:
             frames.append(env.render())
     errors = goal_errors(env, goal_state)
     extra = agent.exploitation(env, obs) if isinstance(agent, PlannerAgent) else {}
-    return {"success": reached(errors), "steps": budget, **errors, **extra}
+    return {
+        "success": reached(errors),
+        "steps": budget,
+        **errors,
+        **extra,
+        "actions_sha256": actions.hexdigest(),
+    }
 
 
 def summarise(episodes: list[dict], decision_ms: list[float], seed: int) -> dict:
@@ -213,8 +231,16 @@ def summarise(episodes: list[dict], decision_ms: list[float], seed: int) -> dict
             "angle": float(np.mean([e["angle_err_rad"] >= SUCCESS_ANGLE for e in episodes])),
             "agent_xy": float(np.mean([e["agent_err_px"] >= SUCCESS_XY_PX for e in episodes])),
         }
-        keys = ("success", "block_err_px", "angle_err_rad", "agent_err_px", "predicted_cost")
+        keys = (
+            "success",
+            "block_err_px",
+            "angle_err_rad",
+            "agent_err_px",
+            "predicted_cost",
+            "actions_sha256",
+        )
         out["per_episode"] = [{k: e[k] for k in keys if k in e} for e in episodes]
     if all("seed" in e for e in episodes):  # fixed_goal: the env seed, as lerobot-eval reports it
-        out["per_episode"] = [{k: e[k] for k in ("seed", "success", "max_coverage")} for e in episodes]
+        keys = ("seed", "success", "max_coverage", "actions_sha256")
+        out["per_episode"] = [{k: e[k] for k in keys} for e in episodes]
     return out

@@ -43,3 +43,20 @@ def test_the_muxers_and_weight_loaders_lines_are_off_in_the_clis(tmp_path):
     assert "Starting second pass" in loud and "Loading weights" in loud  # what a CLI would print
     assert "Starting second pass" not in quiet and "Loading weights" not in quiet
     assert "Writing model shards" not in quiet
+
+
+def spin_count(argv0: str, env: dict) -> str:
+    code = f"import sys; sys.argv[0] = {argv0!r}; import lerobot_orbit, os"
+    code += "; print(os.environ.get('GOMP_SPINCOUNT'))"
+    return subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True
+    ).stdout
+
+
+def test_the_project_scripts_set_the_thread_policy_and_a_library_import_does_not():
+    import os
+
+    env = {k: v for k, v in os.environ.items() if k != "GOMP_SPINCOUNT"}
+    assert spin_count("/venv/bin/lerobot-orbit-train", env).strip() == "1000"
+    assert spin_count("my_script.py", env).strip() == "None"  # a user's process is left as it is
+    assert spin_count("/venv/bin/lerobot-orbit-train", {**env, "GOMP_SPINCOUNT": "5"}).strip() == "5"

@@ -21,6 +21,10 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from lerobot_orbit.core.config import OrbitConfig
+from lerobot_orbit.datasets.reading import check_dataset_files
+from lerobot_orbit.datasets.windows import ColumnWindowDataset
+from lerobot_orbit.models.tdmpc import VIEW_BAND, attach, read_sidecar, window_view_statistics
+from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 
 
 def flag_value(args: Sequence[str], name: str) -> str | None:
@@ -166,8 +170,6 @@ def reads_no_frames(policy_cfg, camera_keys: Sequence[str] = ()) -> bool:
     """
     from lerobot.policies.tdmpc.configuration_tdmpc import TDMPCConfig
 
-    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
-
     if isinstance(policy_cfg, TDMPCConfig):
         return not (policy_cfg.image_features if policy_cfg.input_features else camera_keys)
     return isinstance(policy_cfg, OrbitWMConfig) and not policy_cfg.reads_frames
@@ -187,8 +189,6 @@ def install_tdmpc_orbit() -> None:
 
     def make_policy(cfg, ds_meta=None, **kwargs):
         from lerobot.policies.tdmpc.configuration_tdmpc import TDMPCConfig
-
-        from lerobot_orbit.models.tdmpc import VIEW_BAND, attach, read_sidecar, window_view_statistics
 
         policy = original(cfg=cfg, ds_meta=ds_meta, **kwargs)
         if not TDMPC_ORBIT or not isinstance(cfg, TDMPCConfig):
@@ -231,8 +231,6 @@ def install_column_reader() -> None:
         return
 
     def make_train_eval_datasets(cfg):
-        from lerobot_orbit.datasets.reading import check_dataset_files
-        from lerobot_orbit.datasets.windows import ColumnWindowDataset
 
         info = None if cfg.dataset.root is None else Path(cfg.dataset.root) / "meta" / "info.json"
         if info is not None and info.is_file():

@@ -7,8 +7,10 @@ evaluates them; the sweeps reuse the same pairs, so latents are identical across
 
 import logging
 import re
+import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -34,6 +36,8 @@ from lerobot_orbit.core.views import to_view
 from lerobot_orbit.datasets.reading import read_columns
 from lerobot_orbit.latents.cache import LatentCache
 from lerobot_orbit.latents.encoders import EncoderConfig
+from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
+from lerobot_orbit.policies.orbit_wm.processor_orbit_wm import make_orbit_wm_pre_post_processors
 
 log = logging.getLogger(__name__)
 HEADLINE_MODELS = ("teacher", "orbit_mean", "lambda_0", "lambda_1", "lambda_4", "lambda_16")
@@ -299,12 +303,8 @@ def export_policy(
 
     The checkpoint is written to a temporary folder and renamed into place.
     """
-    import shutil
-    from pathlib import Path
 
     from lerobot.policies.factory import make_policy
-
-    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
 
     config = OrbitWMConfig(
         device="cpu",
@@ -320,7 +320,6 @@ def export_policy(
     tmp = path.with_name(path.name + ".tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     policy.save_pretrained(tmp)
-    from lerobot_orbit.policies.orbit_wm.processor_orbit_wm import make_orbit_wm_pre_post_processors
 
     for pipeline in make_orbit_wm_pre_post_processors(config):
         pipeline.save_pretrained(tmp)
@@ -333,7 +332,6 @@ SPLIT_FILE = "orbit_split.json"
 
 def write_training_split(path, ds_meta, train_episodes) -> None:
     """Record which episodes of which dataset a checkpoint trained on (plan-eval holds them out)."""
-    from pathlib import Path
 
     info = {
         "repo_id": ds_meta.repo_id,

@@ -40,6 +40,9 @@ from lerobot_orbit.audit.experiments import make_break_table
 from lerobot_orbit.audit.protocol import split_episodes
 from lerobot_orbit.core.errors import OrbitInputError
 from lerobot_orbit.core.views import VIEWS
+from lerobot_orbit.datasets.windows import ColumnWindowDataset
+from lerobot_orbit.models.tdmpc import TDMPCWorldModel, read_sidecar, window_view_statistics
+from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig
 
 
 def load_tdmpc(path: Path, dataset, flag: str = "--policy_path", rel_anchor: str | None = None):
@@ -53,9 +56,6 @@ def load_tdmpc(path: Path, dataset, flag: str = "--policy_path", rel_anchor: str
     """
     from lerobot.policies.factory import make_pre_post_processors
     from lerobot.policies.tdmpc.modeling_tdmpc import TDMPCPolicy
-
-    from lerobot_orbit.models.tdmpc import TDMPCWorldModel, read_sidecar, window_view_statistics
-    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig
 
     try:
         policy = TDMPCPolicy.from_pretrained(str(path))
@@ -101,8 +101,6 @@ def window_pool(dataset, policy, n: int, seed: int, episodes: str = "test") -> d
     """A batch of `n` horizon windows from held-out episodes (no padded frame), preprocessed later."""
     from lerobot.datasets.factory import resolve_delta_timestamps
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
-
-    from lerobot_orbit.datasets.windows import ColumnWindowDataset
 
     deltas = resolve_delta_timestamps(policy.config, dataset.meta)
     ds = ColumnWindowDataset(

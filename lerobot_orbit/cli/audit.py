@@ -29,6 +29,7 @@ from lerobot_orbit.audit.experiments import (
     run_certificate,
 )
 from lerobot_orbit.audit.protocol import N_TEST, N_TRAIN, Pairs, evaluate, per_sample, split_episodes
+from lerobot_orbit.audit.tdmpc import audit_tdmpc
 from lerobot_orbit.cli.common import (
     DatasetArgs,
     config_record,
@@ -91,7 +92,6 @@ def checkpoint_type(path: Path) -> str | None:
 
 
 def run_tdmpc(cfg: AuditConfig) -> dict:
-    from lerobot_orbit.audit.tdmpc import audit_tdmpc
 
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
     results = audit_tdmpc(

@@ -48,6 +48,7 @@ from lerobot_orbit.core.loss import PAPER_LAMBDA
 from lerobot_orbit.core.views import window_indices
 from lerobot_orbit.datasets.reading import open_dataset
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder, reads_frames
+from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 from lerobot_orbit.report.tables import table
 
 log = logging.getLogger(__name__)
@@ -121,8 +122,6 @@ def run(cfg: AxesConfig) -> dict:
     names = candidate_notations(cfg.notations)
     policy = None
     if cfg.policy_path is not None:
-        from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
-
         policy = load_orbit_checkpoint(cfg.policy_path)
     encoder = policy.encoder if policy is not None else make_encoder(cfg.encoder)
     encoder_name = policy.config.encoder.name if policy is not None else cfg.encoder.name

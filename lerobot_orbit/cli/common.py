@@ -3,6 +3,7 @@ writing, the encode step with its progress bar."""
 
 import json
 import logging
+import os
 import platform
 import sys
 from collections.abc import Sequence
@@ -13,6 +14,11 @@ from typing import TypeVar
 import draccus
 import numpy as np
 import torch
+
+from lerobot_orbit.core.console import quiet_cli_noise
+from lerobot_orbit.core.errors import debug_enabled
+from lerobot_orbit.core.io import atomic_write, atomic_write_json
+from lerobot_orbit.latents.encode import encode_dataset
 
 T = TypeVar("T")
 
@@ -56,7 +62,6 @@ def run_or_exit(run, cfg):
 
     The traceback goes to the log at DEBUG level; `LEROBOT_ORBIT_DEBUG=1` re-raises it instead.
     """
-    from lerobot_orbit.core.errors import debug_enabled
 
     try:
         return run(cfg)
@@ -71,8 +76,6 @@ def run_or_exit(run, cfg):
 def setup_logging(level: int = logging.INFO) -> None:
     """LeRobot's `init_logging` (its console format), with known library noise condensed."""
     from lerobot.utils.utils import init_logging
-
-    from lerobot_orbit.core.console import quiet_cli_noise
 
     quiet_cli_noise()
     init_logging(console_level=logging.getLevelName(level))
@@ -124,7 +127,6 @@ def dataset_record(args: DatasetArgs, dataset) -> dict:
 
 def write_results(out_dir, results: dict, report: str) -> None:
     """results.json and report.md in `out_dir`, each written atomically."""
-    from lerobot_orbit.core.io import atomic_write, atomic_write_json
 
     out = Path(out_dir)
     atomic_write_json(out / "results.json", results)
@@ -134,8 +136,6 @@ def write_results(out_dir, results: dict, report: str) -> None:
 def encode_with_progress(dataset, encoder, cache_dir):
     """The dataset's latent cache (built or reused), with a progress bar over its frames."""
     from tqdm import tqdm
-
-    from lerobot_orbit.latents.encode import encode_dataset
 
     with tqdm(total=dataset.num_frames, desc="encode", unit="frame", leave=False) as bar:
         cache, _ = encode_dataset(dataset, encoder, cache_dir, progress=bar.update)
@@ -159,7 +159,6 @@ def wandb_cell(
     """Log one grid cell as its own wandb run (offline unless asked otherwise)."""
     if not args.enable:
         return
-    import os
 
     import wandb
 

@@ -17,6 +17,7 @@ reads it through the same code path as a hub encoder, and its fingerprint covers
 
 import json
 import logging
+import os
 import shutil
 import time
 from dataclasses import asdict, dataclass, field
@@ -124,7 +125,6 @@ def load_start(model: PixelJEPA, cfg: PretrainConfig, train_eps: set[int]) -> di
 def log_wandb(cfg: PretrainConfig, history: list[dict], summary: dict) -> None:
     if not cfg.wandb.enable:
         return
-    import os
 
     import wandb
 

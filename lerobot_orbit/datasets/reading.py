@@ -1,6 +1,7 @@
 """Reading LeRobot datasets: opening with clear errors, columns, episodes, frames, fingerprints."""
 
 import hashlib
+import json
 import logging
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -84,7 +85,6 @@ def check_dataset_files(root: Path, videos: bool = False) -> None:
 
 
 def read_json_file(path: Path):
-    import json
 
     try:
         return json.loads(path.read_text())

@@ -12,6 +12,7 @@ from torch import Tensor
 from lerobot_orbit.datasets.reading import dataset_fingerprint, episode_last_index, iter_frames, read_columns
 from lerobot_orbit.latents.cache import LatentCache, get_or_build
 from lerobot_orbit.latents.encoders import FrozenEncoder
+from lerobot_orbit.latents.pretrain import decoded_frames
 
 
 def cache_fingerprint(dataset: LeRobotDataset, encoder: FrozenEncoder) -> dict[str, Any]:
@@ -34,7 +35,6 @@ def frame_batches(
     if frames_dir is None or len(cameras) != 1 or size > KEEP_FRAMES_MAX_BYTES:
         yield from iter_frames(dataset, keys, batch_size)
         return
-    from lerobot_orbit.latents.pretrain import decoded_frames
 
     frames = decoded_frames(dataset, cameras[0], frames_dir)
     rest = [k for k in keys if k not in cameras]  # proprioception beside the camera

@@ -24,7 +24,9 @@ Each encoder exposes `input_keys` (the batch keys it reads), `latent_dim`, `fing
 """
 
 import hashlib
-from dataclasses import dataclass
+import json
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
 from typing import Any
 
 import torch
@@ -396,9 +398,6 @@ def with_saved_settings(cfg: EncoderConfig) -> EncoderConfig:
     """`cfg` with the preprocessing a pretrained folder was trained with (`orbit_encoder.json`:
     camera, resize, pooling) filled in where `cfg` keeps the default; a value set to something
     else is refused, since the latents would not be the ones the encoder learned."""
-    import json
-    from dataclasses import fields, replace
-    from pathlib import Path
 
     path = Path(cfg.name_or_path or "") / ENCODER_SETTINGS
     if not cfg.name_or_path or not path.is_file():

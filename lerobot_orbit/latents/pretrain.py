@@ -23,15 +23,20 @@ Plain functions and one module; the CLI (`lerobot-orbit-pretrain`) draws the pro
 to wandb and saves the backbone with `save_pretrained`.
 """
 
+import hashlib
+import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from lerobot_orbit.core.io import atomic_write
+from lerobot_orbit.datasets.reading import dataset_fingerprint, iter_frames, read_columns
 from lerobot_orbit.latents.encoders import IMAGENET_MEAN, IMAGENET_STD, spatial_softmax
 
 OBJECTIVES: tuple[str, ...] = ("jepa", "contrast", "masked", "none")
@@ -417,12 +422,6 @@ def decoded_frames(
     the kept file), decoded once: with `cache_dir`, kept
     there as `frames-<key>.npy`, keyed by the dataset's fingerprint and the camera, written
     atomically, so a later run (another objective, another seed) skips the decoding."""
-    import hashlib
-    import json
-    from pathlib import Path
-
-    from lerobot_orbit.core.io import atomic_write
-    from lerobot_orbit.datasets.reading import dataset_fingerprint, iter_frames
 
     if camera_key not in dataset.meta.camera_keys:
         raise KeyError(
@@ -455,7 +454,6 @@ def load_frame_data(
 ) -> FrameData:
     """The camera's frames (see `decoded_frames`) with the action, state and episode columns, and
     the simulator state when the dataset has it (for the probe only)."""
-    from lerobot_orbit.datasets.reading import read_columns
 
     frames = torch.as_tensor(np.asarray(decoded_frames(dataset, camera_key, cache_dir, progress)))
     keys = ["action", "observation.state", "episode_index"]

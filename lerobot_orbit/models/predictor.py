@@ -15,6 +15,7 @@ import torch.nn.functional as F
 from einops import rearrange
 from torch import Tensor, nn
 
+from lerobot_orbit.core.views import to_view
 from lerobot_orbit.models.frames import FRAMES, KeypointLayout, as_flat, as_points, block_pose, pose_weights
 
 ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU, "silu": nn.SiLU}
@@ -289,7 +290,6 @@ def view_statistics(
 
     The one place both the offline protocol and the `orbit_wm` policy get their view statistics.
     """
-    from lerobot_orbit.core.views import to_view
 
     stats = {v: window_statistics(to_view(windows_abs, state, v, **view_kwargs)) for v in views}
     return {v: s[0] for v, s in stats.items()}, {v: s[1] for v, s in stats.items()}

@@ -44,6 +44,8 @@ from lerobot_orbit.core.errors import OrbitInputError
 from lerobot_orbit.core.io import atomic_write_json
 from lerobot_orbit.core.loss import OrbitLoss
 from lerobot_orbit.core.views import from_view, to_view
+from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns, sample_anchors
+from lerobot_orbit.envs import env_adapter
 from lerobot_orbit.models.predictor import view_statistics
 
 SIDECAR = "orbit_tdmpc.json"
@@ -241,7 +243,6 @@ class TDMPCWorldModel:
         """A function: actions (B, H, A) in the model's abs input space -> the target encoder's
         latents (B, H, D) of the frames the simulator of `env` reaches from each window's first
         frame under them."""
-        from lerobot_orbit.envs import env_adapter
 
         adapter = env_adapter(env)
         if adapter.replay is None:
@@ -317,7 +318,6 @@ def window_view_statistics(dataset_root: Path, repo_id: str, horizon: int, orbit
     Each window is written against its first state (`--orbit.rel_anchor=start`), or each of its
     actions against the state of its own step (`step`).
     """
-    from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns, sample_anchors
 
     ds = open_dataset(repo_id, dataset_root)
     cols = read_columns(ds, [ACTION, OBS_STATE, "episode_index"])

@@ -5,7 +5,9 @@ module of the same name; importing the policy configuration registers `orbit_wm`
 `PreTrainedConfig` and the processor steps with `ProcessorStepRegistry`. Under stock
 `lerobot-train` the import also rewrites `--orbit.*` flags (see
 `lerobot_orbit.integration.hook_stock_lerobot_train`), which is why `lerobot-train
---orbit.lambda=16 ...` works once the package is installed.
+--orbit.lambda=16 ...` works once the package is installed. It also pins gym-pusht's coverage to
+one order of the block's shapes (`lerobot_orbit/envs/pusht/coverage.py`), so a seeded
+`lerobot-eval` episode reports the same max reward on every run.
 """
 
 from lerobot_orbit.core.processor import OrbitAbsoluteActionsStep, OrbitActionViewsStep  # noqa: F401
@@ -13,3 +15,10 @@ from lerobot_orbit.integration import hook_stock_lerobot_train
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig  # noqa: F401
 
 hook_stock_lerobot_train()
+
+try:  # stock lerobot-eval on gym-pusht: the same coverage on every run of an episode
+    from lerobot_orbit.envs.pusht.coverage import pin_coverage_order
+
+    pin_coverage_order()
+except ImportError:  # gym-pusht is not installed: nothing to pin
+    pass

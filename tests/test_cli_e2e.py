@@ -149,23 +149,17 @@ def test_plan_eval_smoke_and_determinism(ablated, tiny_dataset, tmp_path):
     assert x["goal25"]["replay"]["abs"]["episodes"] == 2 and "random" in x["fixed_goal"]
     assert x["goal25"]["hold"]["abs"]["episodes"] == 2 and "hold" in x["fixed_goal"]
 
-    def strip(r):  # decision times differ run to run; outcomes must not (rendering GIFs aside, to 1e-9)
+    def strip(r):  # decision times differ run to run; outcomes, to the bit, must not
         return {
             p: {
-                m: {
-                    n: {
-                        k: (round(v, 9) if isinstance(v, float) else v)
-                        for k, v in row.items()
-                        if k != "decision_ms"
-                    }
-                    for n, row in d.items()
-                }
+                m: {n: {k: v for k, v in row.items() if k != "decision_ms"} for n, row in d.items()}
                 for m, d in r[p].items()
             }
             for p in ("fixed_goal", "goal25")
         }
 
-    assert strip(x) == strip(y)  # same seed, same closed-loop outcome
+    assert strip(x) == strip(y)  # same seed: the same actions (hashed per episode), the same outcome
+    assert all("actions_sha256" in e for e in x["fixed_goal"]["lambda_16"]["rel"]["per_episode"])
     assert list((tmp_path / "x" / "videos").glob("*.gif"))
 
 

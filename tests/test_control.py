@@ -125,6 +125,16 @@ def test_control_preset_trains_and_runs_in_lerobot_eval(tiny_dataset, tmp_path):
     # decides alone as it does in the batch is test_batch_rows_are_searched_in_lockstep_...'s.
     steps = 40
     stock = run_lerobot_eval(ckpt, tmp_path / "eval1", steps, 2, "environment_state_agent_pos", "--seed=0")
+    again = run_lerobot_eval(ckpt, tmp_path / "eval2", steps, 2, "environment_state_agent_pos", "--seed=0")
+    per_task = [
+        [
+            {k: v for k, v in task["metrics"].items() if k != "video_paths"}
+            for task in json.loads(next((tmp_path / d).rglob("eval_info.json")).read_text())["per_task"]
+        ]
+        for d in ("eval1", "eval2")
+    ]
+    same = all(stock[k] == again[k] for k in ("pc_success", "avg_max_reward", "avg_sum_reward"))
+    assert per_task[0] == per_task[1] and same  # the same command twice: the same episodes, to the bit
     run_cli(
         "lerobot-orbit-plan-eval",
         f"--checkpoints.lambda_16={ckpt}",

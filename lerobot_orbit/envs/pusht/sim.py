@@ -22,6 +22,10 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from lerobot_orbit.envs.pusht.coverage import pin_coverage_order
+
+pin_coverage_order()  # the same coverage on every run of an episode (coverage.py)
+
 ENV_ID = "gym_pusht/PushT-v0"
 WORKSPACE = 512.0
 TASK = "Push the T-shaped block onto the T-shaped target."

@@ -20,6 +20,9 @@ import tempfile
 from collections.abc import Sequence
 from pathlib import Path
 
+import draccus
+import yaml
+
 from lerobot_orbit.core.config import OrbitConfig
 from lerobot_orbit.datasets.reading import check_dataset_files
 from lerobot_orbit.datasets.windows import ColumnWindowDataset
@@ -62,8 +65,6 @@ def orbit_defaults(args: Sequence[str]) -> dict:
     group of the checkpoint `--policy.path` names; empty for a plain command line."""
     preset, path = flag_value(args, "config_path"), flag_value(args, "policy.path")
     if preset is not None and Path(preset).is_file():
-        import yaml
-
         return ((yaml.safe_load(Path(preset).read_text()) or {}).get("policy") or {}).get("orbit") or {}
     if path is not None and (Path(path) / "config.json").is_file():
         return json.loads((Path(path) / "config.json").read_text()).get("orbit") or {}
@@ -74,9 +75,6 @@ def orbit_config_from_args(args: Sequence[str]) -> OrbitConfig:
     """The `OrbitConfig` a command line spells (its `--policy.orbit.*` flags over its preset's or
     checkpoint's orbit group), validated by `OrbitConfig.validate`: the one place orbit settings
     are checked. Bad values exit before any work, naming the flag."""
-    import draccus
-    import yaml
-
     flags = ["--" + a[len(ORBIT_PREFIX) :] for a in args if a.startswith(ORBIT_PREFIX)]
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "orbit.yaml"
@@ -132,8 +130,6 @@ def policy_type(args: Sequence[str]) -> str | None:
     if kind is None and path is not None and (Path(path) / "config.json").is_file():
         kind = json.loads((Path(path) / "config.json").read_text()).get("type")
     if kind is None and preset is not None and Path(preset).is_file():
-        import yaml
-
         kind = ((yaml.safe_load(Path(preset).read_text()) or {}).get("policy") or {}).get("type")
     return kind
 

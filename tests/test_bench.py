@@ -30,6 +30,7 @@ def test_a_stage_runs_once_is_skipped_when_done_and_refused_with_other_settings(
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(1500)  # a dozen CLI starts; about 160 s on 2 idle cores
 def test_fixed_goal_headline_runs_end_to_end_and_resumes(tmp_path):
     out = tmp_path / "fixed_goal"
     budget = [

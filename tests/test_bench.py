@@ -68,6 +68,5 @@ def test_fixed_goal_headline_runs_end_to_end_and_resumes(tmp_path):
     changed = run_cli(
         "lerobot-orbit-bench", "fixed_goal", *budget[:2], "--steps=11", *budget[3:], check=False
     )
-    assert (
-        changed.returncode != 0 and "train_lambda_16" in changed.stderr and "their own --out" in changed.stderr
-    )
+    assert changed.returncode != 0
+    assert "train_lambda_16" in changed.stderr and "their own --out" in changed.stderr

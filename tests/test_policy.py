@@ -139,7 +139,9 @@ def test_checkpoint_with_the_flat_legacy_config_loads_and_migrates(policy_and_ba
     assert migrate_checkpoint(tmp_path) == []  # already current
 
 
-def test_checkpoint_naming_removed_options_loads_without_them_and_says_so(policy_and_batch, tmp_path, caplog):
+def test_checkpoint_naming_removed_options_loads_without_them_and_says_so(
+    policy_and_batch, tmp_path, caplog, capsys
+):
     """Options whose experiments lost (docs/log/) are gone: a checkpoint saved with them loads,
     the alignment settings that sat under `subgoals` land in `control.align`, the removed keys
     and buffers are dropped with a warning, and the predictions are the checkpoint's."""
@@ -170,8 +172,10 @@ def test_checkpoint_naming_removed_options_loads_without_them_and_says_so(policy
     weights = load_file(tmp_path / "model.safetensors")
     weights.update(window_bank_context=torch.zeros(4, 32), subgoal_bank=torch.zeros(0, 18))
     save_file(weights, tmp_path / "model.safetensors")
+    capsys.readouterr()
     with caplog.at_level(logging.WARNING):
         loaded = load_orbit_checkpoint(tmp_path)
+    assert "Loading weights" not in capsys.readouterr().out  # LeRobot's print stays off the console
     align = loaded.config.planner.control.align
     assert (align.reach_px, align.steps, align.every_hop) == (30.0, 7, True)
     said = caplog.text

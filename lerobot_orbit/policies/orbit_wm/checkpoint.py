@@ -1,6 +1,8 @@
 """Reading an orbit_wm checkpoint folder: its `config.json` decoded as LeRobot decodes it (with
 older flat fields migrated), then its weights loaded strictly, or one error naming the file."""
 
+import contextlib
+import io
 import json
 import tempfile
 from pathlib import Path
@@ -61,7 +63,11 @@ def load_orbit_checkpoint(path: str | Path, flag: str = "--policy_path") -> PreT
     if not weights.is_file():
         raise FileNotFoundError(f"no weights at {flag}={path} (missing {weights}).")
     try:
-        return get_policy_class("orbit_wm").from_pretrained(str(path), config=config, strict=True).eval()
+        # LeRobot prints "Loading weights from local directory" on every load; a CLI's console is
+        # its stage, its bar and its table.
+        with contextlib.redirect_stdout(io.StringIO()):
+            policy = get_policy_class("orbit_wm").from_pretrained(str(path), config=config, strict=True)
+        return policy.eval()
     except OrbitInputError:
         raise
     except Exception as e:  # safetensors header errors, size mismatches, missing or unexpected keys

@@ -17,8 +17,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from lerobot_orbit.bench.stages import Stages, cli
-from lerobot_orbit.core.io import atomic_write_json, atomic_write_text
+from lerobot_orbit.bench.stages import Stages, cli, write_report
 
 REPO = Path(__file__).resolve().parents[2]
 MODES = {"teacher": "teacher", "lambda_16": "repaired"}
@@ -126,17 +125,4 @@ def write(out: Path, results: dict) -> None:
         "",
         f"Encoder probe (held-out episodes): random init {enc['probe_random_init']}, trained {enc['probe']}",
     ]
-    for draw, rows in results["goal25"].items():
-        lines += [
-            "",
-            f"## goal25, plan-eval {draw}",
-            "",
-            "| model | notation | success | 95% CI |",
-            "|---|---|---|---|",
-        ]
-        for model, by_notation in rows.items():
-            for notation, row in by_notation.items():
-                lo, hi = row["success_ci"]
-                lines.append(f"| {model} | {notation} | {row['success']:.2f} | [{lo:.2f}, {hi:.2f}] |")
-    atomic_write_json(out / "results.json", results, sort_keys=False)
-    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
+    write_report(out, results, lines)

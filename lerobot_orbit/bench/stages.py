@@ -15,7 +15,7 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from lerobot_orbit.core.io import atomic_write_json
+from lerobot_orbit.core.io import atomic_write_json, atomic_write_text
 
 BIN = Path(sys.executable).parent
 
@@ -86,3 +86,22 @@ class Stages:
     def seconds(self) -> dict[str, float]:
         """Every recorded stage's wall time, in the order they first ran."""
         return {name: r["seconds"] for name, r in self.record.items()}
+
+
+def write_report(out: Path, results: dict, lines: list[str]) -> None:
+    """`results.json`, and `report.md`: `lines`, then each goal25 draw's success table."""
+    lines = list(lines)
+    for draw, rows in results["goal25"].items():
+        lines += [
+            "",
+            f"## goal25, plan-eval {draw}",
+            "",
+            "| model | notation | success | 95% CI |",
+            "|---|---|---|---|",
+        ]
+        for model, by_notation in rows.items():
+            for notation, row in by_notation.items():
+                lo, hi = row["success_ci"]
+                lines.append(f"| {model} | {notation} | {row['success']:.2f} | [{lo:.2f}, {hi:.2f}] |")
+    atomic_write_json(out / "results.json", results, sort_keys=False)
+    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")

@@ -19,8 +19,7 @@ from lerobot.datasets.dataset_tools import merge_datasets
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_orbit.bench import stock_eval
-from lerobot_orbit.bench.stages import Stages, cli
-from lerobot_orbit.core.io import atomic_write_json, atomic_write_text
+from lerobot_orbit.bench.stages import Stages, cli, write_report
 
 REPO = Path(__file__).resolve().parents[2]
 PRESET = REPO / "configs" / "train_control_pusht.yaml"
@@ -197,17 +196,4 @@ def write(out: Path, results: dict, title: str, stock_figures: dict) -> None:
         lines += ["", f"## {name}: stock lerobot-eval", "", stock_eval.table(figures), ""]
         points = f"{100 * delta['delta_success']:+.1f} points [{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]"
         lines.append(f"Paired rel - abs: {points}")
-    for draw, rows in results["goal25"].items():
-        lines += [
-            "",
-            f"## goal25, plan-eval {draw}",
-            "",
-            "| model | notation | success | 95% CI |",
-            "|---|---|---|---|",
-        ]
-        for model, by_notation in rows.items():
-            for notation, row in by_notation.items():
-                lo, hi = row["success_ci"]
-                lines.append(f"| {model} | {notation} | {row['success']:.2f} | [{lo:.2f}, {hi:.2f}] |")
-    atomic_write_json(out / "results.json", results, sort_keys=False)
-    atomic_write_text(out / "report.md", "\n".join(lines) + "\n")
+    write_report(out, results, lines)

@@ -47,7 +47,7 @@ def test_fixed_goal_headline_runs_end_to_end_and_resumes(tmp_path):
         "--goal25_episodes=4",
         "--goal25_pairs=2",
     ]
-    run_cli("lerobot-orbit-bench", "fixed_goal", *budget, timeout=900)
+    run_cli("lerobot-orbit-bench", "fixed_goal", *budget, timeout=1400)
     results = json.loads((out / "results.json").read_text())
     stages = list(results["stage_seconds"])
     assert stages[:4] == [

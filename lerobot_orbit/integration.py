@@ -26,7 +26,13 @@ import yaml
 from lerobot_orbit.core.config import OrbitConfig
 from lerobot_orbit.datasets.reading import check_dataset_files
 from lerobot_orbit.datasets.windows import ColumnWindowDataset
-from lerobot_orbit.models.tdmpc import VIEW_BAND, attach, read_sidecar, window_view_statistics
+from lerobot_orbit.models.tdmpc import (
+    VIEW_BAND,
+    TDMPCOrbitConfig,
+    attach,
+    read_sidecar,
+    window_view_statistics,
+)
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 
 
@@ -58,6 +64,8 @@ def rewrite_orbit_args(args: Sequence[str]) -> list[str]:
 
 
 ORBIT_PREFIX = "--policy.orbit."
+# The fields TD-MPC's orbit group adds to the shared one.
+TDMPC_ONLY = sorted(set(TDMPCOrbitConfig.__dataclass_fields__) - set(OrbitConfig.__dataclass_fields__))
 
 
 def orbit_defaults(args: Sequence[str]) -> dict:
@@ -71,19 +79,27 @@ def orbit_defaults(args: Sequence[str]) -> dict:
     return {}
 
 
-def orbit_config_from_args(args: Sequence[str]) -> OrbitConfig:
-    """The `OrbitConfig` a command line spells (its `--policy.orbit.*` flags over its preset's or
-    checkpoint's orbit group), validated by `OrbitConfig.validate`: the one place orbit settings
-    are checked. Bad values exit before any work, naming the flag."""
+def orbit_config_from_args(args: Sequence[str], kind: type[OrbitConfig] = OrbitConfig) -> OrbitConfig:
+    """The orbit config a command line spells (its `--policy.orbit.*` flags over its preset's or
+    checkpoint's orbit group), validated by its `validate`: the one place orbit settings are
+    checked. `kind` is `OrbitConfig`, or `TDMPCOrbitConfig` for a TD-MPC run. Bad values exit
+    before any work, naming the flag."""
     flags = ["--" + a[len(ORBIT_PREFIX) :] for a in args if a.startswith(ORBIT_PREFIX)]
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "orbit.yaml"
         base.write_text(yaml.safe_dump(orbit_defaults(args)))
+        shown = " ".join(f"--orbit.{f[2:]}".replace("orbit.lambda_", "orbit.lambda") for f in flags)
+        tdmpc_only = [f for f in flags if f[2:].split("=")[0] in TDMPC_ONLY and kind is OrbitConfig]
+        if tdmpc_only:
+            named = ", ".join("--orbit." + f[2:].split("=")[0] for f in tdmpc_only)
+            raise SystemExit(
+                f"error: {named}: TD-MPC's orbit settings ({', '.join(TDMPC_ONLY)}); "
+                f"they need --policy.type=tdmpc (orbit flags: {shown})"
+            )
         try:
-            orbit = draccus.parse(OrbitConfig, config_path=base, args=flags, exit_on_error=False)
+            orbit = draccus.parse(kind, config_path=base, args=flags, exit_on_error=False)
             orbit.validate()
-        except (ValueError, TypeError, draccus.utils.ParsingError, draccus.utils.DecodingError) as e:
-            shown = " ".join(f"--orbit.{f[2:]}".replace("orbit.lambda_", "orbit.lambda") for f in flags)
+        except (ValueError, TypeError, draccus.utils.DraccusException) as e:
             message = str(e).replace("`lambda_`", "--orbit.lambda")
             raise SystemExit(f"error: {message} (orbit flags: {shown})") from None
     return orbit
@@ -143,10 +159,11 @@ def build_argv(argv: Sequence[str]) -> list[str]:
     """
     args = rewrite_orbit_args(argv)
     resuming = flag_value(args, "resume") in ("true", "True", "1")
-    orbit = None if resuming else orbit_config_from_args(args)
+    tdmpc = policy_type(args) == "tdmpc"
+    orbit = None if resuming else orbit_config_from_args(args, TDMPCOrbitConfig if tdmpc else OrbitConfig)
     fps = check_dataset_args(args)
     TDMPC_ORBIT.clear()
-    if policy_type(args) == "tdmpc":
+    if tdmpc:
         fps = None  # TD-MPC's config has no fps field
         if any(a.startswith(ORBIT_PREFIX) for a in args):  # a stock TD-MPC run keeps its flags
             args = [a for a in args if not a.startswith(ORBIT_PREFIX)]

@@ -17,7 +17,7 @@ from lerobot.policies.tdmpc.modeling_tdmpc import TDMPCPolicy
 from lerobot.utils.feature_utils import dataset_to_policy_features
 
 from lerobot_orbit.datasets.windows import ColumnWindowDataset
-from lerobot_orbit.models.tdmpc import SIDECAR, VIEW_BAND, attach, window_view_statistics
+from lerobot_orbit.models.tdmpc import SIDECAR, VIEW_BAND, TDMPCOrbitConfig, attach, window_view_statistics
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig
 
 TINY = {"latent_dim": 16, "mlp_dim": 64, "state_encoder_hidden_dim": 64, "q_ensemble_size": 2}
@@ -103,17 +103,15 @@ def test_abs_view_is_what_stock_reads_and_rel_executes_back(state_dataset):
 
 
 def test_rel_anchor_step_writes_each_action_against_its_own_state(state_dataset):
-    _, batches, world = make(state_dataset, OrbitConfig(lambda_=16.0, rel_anchor="step"))
+    _, batches, world = make(state_dataset, TDMPCOrbitConfig(lambda_=16.0, rel_anchor="step"))
     batch = batches[0]
     h = batch["action"].shape[1]
     raw_abs = world.action_scale.raw(batch["action"])
     state = world.step_states(batch, h)
     moved = world.from_model_input(world.view_actions(batch, "rel"), "rel")  # raw rel actions
     torch.testing.assert_close(moved, raw_abs - state[..., :2], atol=1e-3, rtol=0)
-    with pytest.raises(ValueError, match="rel_anchor='step' is for TD-MPC"):
-        from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
-
-        OrbitWMConfig(device="cpu", orbit=OrbitConfig(rel_anchor="step"))
+    with pytest.raises(TypeError, match="rel_anchor"):  # TD-MPC's field, not the shared group's
+        OrbitConfig(rel_anchor="step")
 
 
 @pytest.mark.slow
@@ -132,7 +130,7 @@ def test_effect_disagreement_does_not_fall_when_the_actions_are_ignored(state_da
     """The squared disagreement falls with the square of the action effect (ignoring the actions
     pays); the effect-relative one does not move (it is the same disagreement, measured in
     action effects)."""
-    _, batches, world = make(state_dataset, OrbitConfig(lambda_=0.01, disagreement="effect"))
+    _, batches, world = make(state_dataset, TDMPCOrbitConfig(lambda_=0.01, disagreement="effect"))
     batch = batches[0]
     with torch.no_grad():
         counterfactual = world.rollout(batch, "abs", world.swapped_actions(batch))
@@ -162,7 +160,7 @@ def test_counterfactual_supervision_adds_the_replayed_consistency(state_dataset)
     against their replay in gym-pusht (a stock TD-MPC can take it too), and trained with it the
     model predicts those commands better than stock trained from the same start."""
     stock, batches, plain = make(state_dataset, OrbitConfig(mode="teacher", views=["abs"]))
-    orbit = OrbitConfig(mode="teacher", views=["abs"], counterfactual="pusht")
+    orbit = TDMPCOrbitConfig(mode="teacher", views=["abs"], counterfactual="pusht")
     supervised, _, world = make(state_dataset, orbit)
     supervised.load_state_dict(stock.state_dict())
     a, _ = stock.forward(dict(batches[0]))
@@ -190,19 +188,22 @@ def test_effect_and_counterfactual_are_checked(state_dataset):
     from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 
     with pytest.raises(ValueError, match="disagreement='ratio'.*effect"):
-        OrbitConfig(disagreement="ratio").validate()
+        TDMPCOrbitConfig(disagreement="ratio").validate()
     with pytest.raises(ValueError, match="counterfactual='aloha' needs .*replay.*pusht"):
-        OrbitConfig(counterfactual="aloha").validate()
+        TDMPCOrbitConfig(counterfactual="aloha").validate()
     with pytest.raises(ValueError, match="counterfactual_weight must be >= 0"):
-        OrbitConfig(counterfactual="pusht", counterfactual_weight=-1.0).validate()
+        TDMPCOrbitConfig(counterfactual="pusht", counterfactual_weight=-1.0).validate()
     with pytest.raises(ValueError, match="set --orbit.counterfactual=pusht as well"):
-        OrbitConfig(counterfactual_weight=16.0).validate()
-    with pytest.raises(ValueError, match="effect and --orbit.counterfactual .* for TD-MPC"):
+        TDMPCOrbitConfig(counterfactual_weight=16.0).validate()
+    # effect needs TD-MPC's action effect: the shared group (orbit_wm's) does not offer it
+    with pytest.raises(
+        ValueError, match="disagreement='effect'; expected one of \\['auto', 'cosine', 'sq'\\]"
+    ):
         OrbitWMConfig(device="cpu", orbit=OrbitConfig(disagreement="effect"))
     from lerobot_orbit.core.errors import OrbitInputError
 
     with pytest.raises(OrbitInputError, match="put abs in --orbit.views"):
-        make(state_dataset, OrbitConfig(views=["rel", "milli"], canonical="rel", disagreement="effect"))
+        make(state_dataset, TDMPCOrbitConfig(views=["rel", "milli"], canonical="rel", disagreement="effect"))
 
 
 @pytest.mark.slow
@@ -440,3 +441,33 @@ def test_orbit_flags_train_a_tdmpc_that_reads_the_camera(tiny_dataset, tmp_path)
     config = json.loads((ckpt / "config.json").read_text())
     assert config["type"] == "tdmpc" and "observation.image" in config["input_features"]
     assert json.loads((ckpt / SIDECAR).read_text())["orbit"]["lambda_"] == 16.0
+
+
+def test_tdmpc_orbit_fields_are_refused_for_orbit_wm_and_read_for_tdmpc():
+    from lerobot_orbit.integration import TDMPC_ORBIT, build_argv
+
+    with pytest.raises(
+        SystemExit, match="--orbit.rel_anchor: TD-MPC's orbit settings .* need --policy.type=tdmpc"
+    ):
+        build_argv(["--orbit.rel_anchor=step"])
+    with pytest.raises(SystemExit, match="effect is TD-MPC's"):
+        build_argv(["--orbit.disagreement=effect"])
+    args = build_argv(["--policy.type=tdmpc", "--orbit.rel_anchor=step", "--orbit.lambda=0.5"])
+    assert not any(a.startswith("--policy.orbit.") for a in args)  # the checkpoint stays a plain tdmpc
+    assert isinstance(TDMPC_ORBIT[0], TDMPCOrbitConfig)
+    assert (TDMPC_ORBIT[0].rel_anchor, TDMPC_ORBIT[0].lambda_) == ("step", 0.5)
+    TDMPC_ORBIT.clear()
+
+
+def test_old_orbit_wm_config_with_tdmpc_defaults_loads_without_them():
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import migrate_legacy
+
+    raw = {
+        "orbit": {
+            "lambda_": 16.0,
+            "rel_anchor": "start",
+            "counterfactual": None,
+            "counterfactual_weight": 1.0,
+        }
+    }
+    assert migrate_legacy(raw) == {"orbit": {"lambda_": 16.0}}

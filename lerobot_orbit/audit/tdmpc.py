@@ -41,8 +41,7 @@ from lerobot_orbit.audit.protocol import split_episodes
 from lerobot_orbit.core.errors import OrbitInputError
 from lerobot_orbit.core.views import VIEWS
 from lerobot_orbit.datasets.windows import ColumnWindowDataset
-from lerobot_orbit.models.tdmpc import TDMPCWorldModel, read_sidecar, window_view_statistics
-from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig
+from lerobot_orbit.models.tdmpc import TDMPCOrbitConfig, TDMPCWorldModel, read_sidecar, window_view_statistics
 
 
 def load_tdmpc(path: Path, dataset, flag: str = "--policy_path", rel_anchor: str | None = None):
@@ -65,7 +64,7 @@ def load_tdmpc(path: Path, dataset, flag: str = "--policy_path", rel_anchor: str
     pre, post = make_pre_post_processors(policy.config, pretrained_path=str(path))
     saved = read_sidecar(path)
     if saved is not None:
-        orbit = OrbitConfig(**saved["orbit"])
+        orbit = TDMPCOrbitConfig(**saved["orbit"])
         means, stds, band = saved["view_mean"], saved["view_std"], saved.get("view_band", 0.0)
         if rel_anchor is not None and orbit.rel_anchor != rel_anchor:
             raise OrbitInputError(
@@ -73,7 +72,7 @@ def load_tdmpc(path: Path, dataset, flag: str = "--policy_path", rel_anchor: str
                 f"the audited model with {rel_anchor}: compare checkpoints of the same rel notation."
             )
     else:
-        orbit = OrbitConfig(mode="teacher", views=list(VIEWS), rel_anchor=rel_anchor or "start")
+        orbit = TDMPCOrbitConfig(mode="teacher", views=list(VIEWS), rel_anchor=rel_anchor or "start")
         means, stds = window_view_statistics(dataset.root, dataset.repo_id, policy.config.horizon, orbit)
         band = 0.0  # a stock model is fed rel on the range it was trained on
     world = TDMPCWorldModel(policy, orbit, trained_stats(pre) or dataset.meta.stats, means, stds, band)

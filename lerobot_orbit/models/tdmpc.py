@@ -30,9 +30,10 @@ actions (an absolute target, or a delta from the state) and pooled training paid
 """
 
 import json
-from dataclasses import asdict, replace
+from dataclasses import asdict, dataclass, replace
 from functools import partial
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 import torch
@@ -40,15 +41,70 @@ from lerobot.configs import NormalizationMode
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor
 
+from lerobot_orbit.core.config import DISAGREEMENTS, OrbitConfig
 from lerobot_orbit.core.errors import OrbitInputError
 from lerobot_orbit.core.io import atomic_write_json
 from lerobot_orbit.core.loss import OrbitLoss
 from lerobot_orbit.core.views import from_view, to_view
 from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns, sample_anchors
-from lerobot_orbit.envs import env_adapter
+from lerobot_orbit.envs import ENV_ADAPTERS, env_adapter
 from lerobot_orbit.models.predictor import view_statistics
 
 SIDECAR = "orbit_tdmpc.json"
+REL_ANCHORS: tuple[str, ...] = ("start", "step")
+
+
+@dataclass
+class TDMPCOrbitConfig(OrbitConfig):
+    """The orbit group of a TD-MPC run (`--orbit.*` with `--policy.type=tdmpc`): the shared
+    fields plus the three that only TD-MPC's per-step latent rollout and its simulator-backed
+    supervision read."""
+
+    # Which state `rel` is written against. start: every action of a horizon against the state
+    # at its start (the paper's, and orbit_wm's). step: each action against the state at its own
+    # step (TD-MPC's latent rollout reads one action per step).
+    rel_anchor: str = "start"
+    # An environment adapter with a simulator replay (pusht). Each batch's swapped commands are
+    # replayed from the window's first frame and their rollout is trained with TD-MPC's
+    # consistency loss (counterfactual supervision). Needs the simulator while training.
+    counterfactual: str | None = None
+    # Weight of that supervision against the data's own consistency loss (both also scaled by
+    # TD-MPC's consistency_coeff; 1: a swapped window counts as much as a recorded one).
+    counterfactual_weight: float = 1.0
+
+    # effect: the views' squared distance as a fraction of the action effect, how far the abs
+    # rollout moves when the window's commands are swapped for another window's. Ignoring the
+    # actions then no longer pays. It is scale-free, so it wants a lambda near 0.01, not 16.
+    disagreements: ClassVar[tuple[str, ...]] = (*DISAGREEMENTS, "effect")
+
+    def validate(self) -> None:
+        super().validate()
+        if self.rel_anchor not in REL_ANCHORS:
+            raise ValueError(
+                f"Unknown --orbit.rel_anchor={self.rel_anchor!r}; expected one of {list(REL_ANCHORS)}."
+            )
+        if self.counterfactual_weight < 0:
+            raise ValueError(f"--orbit.counterfactual_weight must be >= 0, got {self.counterfactual_weight}.")
+        if self.counterfactual is None and self.counterfactual_weight != 1.0:
+            raise ValueError(
+                "--orbit.counterfactual_weight weights the counterfactual supervision; set "
+                "--orbit.counterfactual=pusht as well, or drop the weight."
+            )
+        if self.counterfactual is not None:
+            adapter = ENV_ADAPTERS.get(self.counterfactual)
+            if adapter is None or adapter.replay is None:
+                with_replay = sorted(k for k, a in ENV_ADAPTERS.items() if a.replay is not None)
+                raise ValueError(
+                    f"--orbit.counterfactual={self.counterfactual!r} needs an environment adapter with a "
+                    f"simulator replay; these have one: {with_replay}."
+                )
+
+
+def tdmpc_orbit(orbit: OrbitConfig) -> TDMPCOrbitConfig:
+    """`orbit` as TD-MPC's group: a shared `OrbitConfig` gets TD-MPC's defaults for the rest."""
+    return orbit if isinstance(orbit, TDMPCOrbitConfig) else TDMPCOrbitConfig(**asdict(orbit))
+
+
 # Offset between the views' input bands in TD-MPC's normalised action space (abs: [-1, 1]).
 VIEW_BAND = 3.0
 
@@ -86,7 +142,7 @@ class TDMPCWorldModel:
 
     Args:
         policy: the TD-MPC policy being trained (its modules and config are used as they are).
-        orbit: the `OrbitConfig` (views, exclude_dims, action_to_state, ...).
+        orbit: the `TDMPCOrbitConfig` (views, exclude_dims, action_to_state, rel_anchor, ...).
         dataset_stats: the dataset's per-feature statistics (what TD-MPC's normaliser uses).
         view_mean, view_std: per-view raw window statistics {view: (A,)}.
         view_band: offset between the views' input bands (0: every view on abs's range, as
@@ -102,7 +158,7 @@ class TDMPCWorldModel:
         view_std: dict,
         view_band: float = VIEW_BAND,
     ):
-        self.policy, self.orbit, self.view_band = policy, orbit, float(view_band)
+        self.policy, self.orbit, self.view_band = policy, tdmpc_orbit(orbit), float(view_band)
         self.dataset_stats = dataset_stats
         norm = policy.config.normalization_mapping
         self.action_scale = FeatureScale(NormalizationMode(norm["ACTION"]), dataset_stats[ACTION])
@@ -318,7 +374,7 @@ def window_view_statistics(dataset_root: Path, repo_id: str, horizon: int, orbit
     Each window is written against its first state (`--orbit.rel_anchor=start`), or each of its
     actions against the state of its own step (`step`).
     """
-
+    orbit = tdmpc_orbit(orbit)
     ds = open_dataset(repo_id, dataset_root)
     cols = read_columns(ds, [ACTION, OBS_STATE, "episode_index"])
     last = episode_last_index(cols["episode_index"].reshape(-1))
@@ -365,6 +421,7 @@ def attach(
     Both are instance attributes that are not modules, so `state_dict()`, `config.json` and the
     saved weights stay those of a stock TD-MPC.
     """
+    orbit = tdmpc_orbit(orbit)
     orbit.validate()
     if orbit.disagreement == "effect" and "abs" not in orbit.views:
         raise OrbitInputError(

@@ -4,6 +4,8 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import draccus
+from draccus.parsers.decoding import decode_dataclass
 from lerobot.configs import NormalizationMode, PreTrainedConfig
 from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
 from lerobot.utils.constants import OBS_STATE
@@ -86,16 +88,6 @@ class OrbitWMConfig(PreTrainedConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         self.orbit.validate()
-        if self.orbit.rel_anchor != "start":
-            raise ValueError(
-                "orbit_wm reads one window per horizon, written against the state at its start: "
-                f"--orbit.rel_anchor={self.orbit.rel_anchor!r} is for TD-MPC (--policy.type=tdmpc)."
-            )
-        if self.orbit.disagreement == "effect" or self.orbit.counterfactual is not None:
-            raise ValueError(
-                "--orbit.disagreement=effect and --orbit.counterfactual need an action effect to "
-                "measure and a simulator to replay it in: they are for TD-MPC (--policy.type=tdmpc)."
-            )
         self.encoder.validate("--policy.encoder")
         self.predictor.validate("--policy.predictor")
         if self.optimizer_decay_steps is not None and self.optimizer_decay_steps < 1:
@@ -259,6 +251,23 @@ REMOVED_FIELDS: tuple[tuple[str, ...], ...] = (
     ("planner", "control", "subgoals"),
 )
 
+# TD-MPC's own orbit fields, which configs written before `TDMPCOrbitConfig` held at their
+# defaults (orbit_wm refused any other value): dropped without a word, they never acted here.
+TDMPC_ONLY_FIELDS: tuple[tuple[str, ...], ...] = (
+    ("orbit", "rel_anchor"),
+    ("orbit", "counterfactual"),
+    ("orbit", "counterfactual_weight"),
+)
+
+
+@draccus.decode.register(OrbitConfig)
+def decode_orbit(raw, path=()) -> OrbitConfig:
+    """The orbit group of a config.json, without the TD-MPC fields older files hold at their
+    defaults: stock LeRobot (`--policy.path=`, `from_pretrained`) reads those files as they are."""
+    if isinstance(raw, dict):
+        raw = {k: v for k, v in raw.items() if ("orbit", k) not in TDMPC_ONLY_FIELDS}
+    return decode_dataclass(OrbitConfig, raw, path)
+
 
 def pop_path(raw: dict, path: tuple[str, ...]) -> tuple[dict, bool, object]:
     """A copy of `raw` without the key at `path`, whether it was there, and its value."""
@@ -278,6 +287,8 @@ def drop_removed(raw: dict) -> dict:
         raw, found, value = pop_path(raw, path)
         if found:
             log.warning("orbit_wm config: dropped %s=%r, an option no longer offered.", ".".join(path), value)
+    for path in TDMPC_ONLY_FIELDS:
+        raw = pop_path(raw, path)[0]
     return raw
 
 

@@ -257,3 +257,39 @@ def test_every_encoder_has_a_provenance_note():
     from lerobot_orbit.latents.encoders import ENCODERS
 
     assert set(ENCODERS) <= set(ENCODER_NOTES)
+
+
+def test_pose_objective_regresses_the_recorded_keypoints():
+    settings = PretrainSettings(objective="pose", horizon=2, hidden_sizes=(8, 16), embed_dim=8)
+    model = PixelJEPA(settings, 2, 32)
+    frames = torch.randint(0, 255, (4, 3, 32, 32), dtype=torch.uint8)
+    keypoints = 256 + 100 * torch.randn(4, 16)
+    loss, info = model.loss(frames, frames.flip(0), torch.randn(4, 2, 2), keypoints=keypoints)
+    loss.backward()
+    assert next(model.backbone.parameters()).grad.abs().sum() > 0
+    assert info["keypoint_px"] > 0
+    # the loss is the head's error on these targets, not on any others
+    far, _ = model.loss(frames, frames, torch.randn(4, 2, 2), keypoints=keypoints + 1000)
+    assert far > loss
+    with pytest.raises(ValueError, match="has none"):
+        model.loss(frames, frames, torch.randn(4, 2, 2))
+
+
+def test_state_only_pusht_dataset_has_its_frames_drawn_from_its_states(tmp_path):
+    from lerobot_orbit.envs.pusht.collect import collect
+    from lerobot_orbit.latents.pretrain import load_frame_data
+
+    collect("local/imgs", tmp_path / "imgs", 2, seed=5, min_steps=30, max_steps=30, use_videos=False)
+    collect("local/bare", tmp_path / "bare", 2, seed=5, min_steps=30, max_steps=30, frames=False)
+    recorded = load_frame_data(open_dataset("local/imgs", tmp_path / "imgs"), "observation.image")
+    drawn = load_frame_data(
+        open_dataset("local/bare", tmp_path / "bare"), "observation.image", tmp_path / "c"
+    )
+    assert drawn.frames.shape == recorded.frames.shape == (60, 3, 96, 96)
+    assert_close(drawn.env_state, recorded.env_state)  # the same episodes
+    differing = (drawn.frames.int() - recorded.frames.int()).abs().amax(1).gt(0).sum((1, 2))
+    assert differing.max() <= 8, differing  # edge pixels of float32-rounded poses at most
+    again = load_frame_data(
+        open_dataset("local/bare", tmp_path / "bare"), "observation.image", tmp_path / "c"
+    )
+    assert torch.equal(torch.as_tensor(np.asarray(again.frames)), drawn.frames)  # from the cache

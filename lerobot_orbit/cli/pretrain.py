@@ -3,8 +3,12 @@
     lerobot-orbit-pretrain --dataset.repo_id=local/pusht_orbit --dataset.root=outputs/data/pusht_orbit \\
         --output_dir=outputs/encoders/pusht_jepa --train.steps=1500
 
-Self-supervised (an action-conditioned JEPA with SIGReg, `lerobot_orbit.latents.pretrain`): no
-simulator state enters the loss. A fifth of the episodes (by `--seed`) is held out; the linear
+Self-supervised by default (an action-conditioned JEPA with SIGReg, `lerobot_orbit.latents.pretrain`):
+no simulator state enters the loss. `--train.objective=pose` is the supervised exception: it
+regresses the block keypoints the dataset records with each frame. A state-only PushT dataset
+(collected with `--frames=false`) has its frames drawn again from its recorded states
+(`lerobot_orbit.envs.pusht.render`), so an encoder trains on thousands of episodes without a
+collection with frames. A fifth of the episodes (by `--seed`) is held out; the linear
 probe of the block keypoints and the agent on them is reported for the trained encoder and for
 the same architecture at random initialisation. The folder holds a `transformers` ResNet
 (`save_pretrained`) and `orbit_encoder.json` (camera, resize, pooling, settings, split, probe):
@@ -149,7 +153,10 @@ def run(cfg: PretrainConfig) -> dict:
     seed_everything(cfg.seed)
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root, videos=True)
     start = time.perf_counter()
-    with tqdm(total=dataset.num_frames, desc="decode frames", unit="frame") as bar:
+    drawn = cfg.camera_key not in dataset.meta.camera_keys
+    with tqdm(
+        total=dataset.num_frames, desc="draw frames" if drawn else "decode frames", unit="frame"
+    ) as bar:
         data = load_frame_data(dataset, cfg.camera_key, cfg.frames_cache_dir, progress=bar.update)
     decode_s = time.perf_counter() - start
     train_eps, test_eps = split_episodes(data.episode, cfg.holdout, cfg.seed)
@@ -173,7 +180,15 @@ def run(cfg: PretrainConfig) -> dict:
     probe_trained = probe_encoder(model, data, train_eps)
     frames_per_s = 2 * cfg.train.batch_size * len(history) / train_s if history else None
     summary = {
-        "encoder": "resnet (trained here on the dataset's own frames, self-supervised)",
+        "encoder": "resnet (trained here on the dataset's own frames, "
+        + (
+            "supervised by its recorded block keypoints)"
+            if cfg.train.objective == "pose"
+            else "self-supervised)"
+        ),
+        "frames": "drawn from the recorded states"
+        if cfg.camera_key not in dataset.meta.camera_keys
+        else "decoded",
         "camera_key": cfg.camera_key,
         "image_size": cfg.image_size,
         "pooling": "spatial_softmax",

@@ -13,7 +13,11 @@ Two other objectives share the network: `contrast`, temporal InfoNCE between a f
 frame `horizon` steps on, and `masked`, masked latent prediction (the whole frame's embedding
 predicted from the frame with random patches hidden, as I-JEPA does with patch tokens, here on
 the pooled embedding of a CNN).
-No simulator state enters the loss: the frames, the actions and `observation.state` only.
+No simulator state enters those losses: the frames, the actions and `observation.state` only.
+The fourth, `pose`, is supervised: a linear head on `z` regresses the block keypoints the dataset
+records with each frame (`observation.environment_state`), the way a simulator hands a camera
+model its labels for free. The trained encoder still reads only the camera; its latent is what
+the probe scores.
 
 `probe` is the diagnostic: a ridge map from the frozen latent to PushT's block keypoints and
 agent position on held-out episodes (R^2 and error in workspace pixels); it reads the simulator
@@ -39,7 +43,9 @@ from lerobot_orbit.core.io import atomic_write
 from lerobot_orbit.datasets.reading import dataset_fingerprint, iter_frames, read_columns
 from lerobot_orbit.latents.encoders import IMAGENET_MEAN, IMAGENET_STD, spatial_softmax
 
-OBJECTIVES: tuple[str, ...] = ("jepa", "contrast", "masked", "none")
+OBJECTIVES: tuple[str, ...] = ("jepa", "contrast", "masked", "pose", "none")
+# pose: the keypoint targets, centred and scaled as the keypoint encoder writes them.
+POSE_CENTER, POSE_SCALE = 256.0, 100.0
 REGULARISERS: tuple[str, ...] = ("sigreg", "vicreg")
 
 
@@ -50,8 +56,9 @@ class PretrainSettings:
     # jepa: the action-conditioned prediction objective; contrast: temporal InfoNCE (a frame and
     # the frame `horizon` steps on are positives, the batch's other frames negatives); masked:
     # masked latent prediction (the embedding of the whole frame predicted from the frame with
-    # random patches hidden, against the same anti-collapse term); none: keep the random
-    # initialisation (the baseline every probe is read against).
+    # random patches hidden, against the same anti-collapse term); pose: regress the recorded
+    # block keypoints (observation.environment_state) from the frame, supervised; none: keep the
+    # random initialisation (the baseline every probe is read against).
     objective: str = "jepa"
     # contrast: the InfoNCE temperature.
     temperature: float = 0.1
@@ -159,6 +166,8 @@ class PixelJEPA(nn.Module):
         width = settings.embed_dim + settings.horizon * action_dim + self.state_dim
         if settings.objective == "masked":  # the predictor reads the masked frame's embedding only
             width = settings.embed_dim
+        if settings.objective == "pose":  # block keypoints (16) read linearly off the latent
+            self.pose_head = nn.Linear(latent, 16)
         self.predictor = nn.Sequential(
             nn.Linear(width, 256),
             nn.GELU(),
@@ -176,13 +185,21 @@ class PixelJEPA(nn.Module):
         return spatial_softmax(self.backbone(pixel_values=x).last_hidden_state)
 
     def loss(
-        self, frames: Tensor, future: Tensor, actions: Tensor, states: Tensor | None = None
+        self,
+        frames: Tensor,
+        future: Tensor,
+        actions: Tensor,
+        states: Tensor | None = None,
+        keypoints: Tensor | None = None,
     ) -> tuple[Tensor, dict[str, float]]:
         """Prediction + anti-collapse (+ proprioception complement) loss on frames (B, 3, H, W),
         their futures k steps on, the relative action windows (B, k, A) between them and, for the
-        complement, the robot states (2B, S) of frames then futures."""
+        complement, the robot states (2B, S) of frames then futures; `pose` reads the frames and
+        their block keypoints (B, 16) only."""
         if self.settings.objective == "masked":
             return self.masked_loss(frames)
+        if self.settings.objective == "pose":
+            return self.pose_loss(frames, keypoints)
         e = self.projector(self.latent(torch.cat([frames, future])))
         if self.settings.objective == "contrast":
             return self.contrast_loss(e)
@@ -219,6 +236,19 @@ class PixelJEPA(nn.Module):
             "contrast": float(loss.detach()),
             "accuracy": float(accuracy),
         }
+
+    def pose_loss(self, frames: Tensor, keypoints: Tensor | None) -> tuple[Tensor, dict[str, float]]:
+        """Squared error of the keypoints (B, 16) read off the latent, in units of 100 px; the
+        info also reports the mean keypoint error in workspace pixels."""
+        if keypoints is None:
+            raise ValueError(
+                "--train.objective=pose regresses observation.environment_state: this dataset has none."
+            )
+        pred = self.pose_head(self.latent(frames))
+        target = (keypoints - POSE_CENTER) / POSE_SCALE
+        loss = F.mse_loss(pred, target)
+        error = ((pred.detach() - target).reshape(len(pred), 8, 2).norm(dim=-1).mean()) * POSE_SCALE
+        return loss, {"loss": float(loss.detach()), "keypoint_px": float(error)}
 
     def masked_loss(self, frames: Tensor) -> tuple[Tensor, dict[str, float]]:
         """Masked latent prediction: the embedding of each whole frame (B, 3, H, W), its gradient
@@ -357,7 +387,8 @@ def train_encoder(
         picked = draw_anchors(rows, data.episode, s.batch_size, s.per_episode, rng)
         frames, future, actions = data.windows(picked, s.horizon)
         states = data.state[np.concatenate([picked, picked + s.horizon])]
-        loss, info = model.loss(frames, future, actions, states)
+        keypoints = None if data.env_state is None else data.env_state[picked]
+        loss, info = model.loss(frames, future, actions, states, keypoints)
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -415,22 +446,46 @@ def probe_aloha(
     return {"cube_r2": cube_r2, "cube_cm": 100 * cube_m, "joints_r2": joints_r2, "joints_err": joints_err}
 
 
+def can_draw_frames(dataset) -> bool:
+    """A state-only PushT dataset: its camera frames can be drawn again from what it records."""
+    features = dataset.meta.features
+    return (
+        dataset.meta.robot_type == "pusht"
+        and tuple(features.get("observation.environment_state", {}).get("shape", ())) == (16,)
+        and tuple(features.get("observation.state", {}).get("shape", ())) == (2,)
+    )
+
+
+def drawn_frames(dataset, progress: Callable[[int], None] | None = None) -> Tensor:
+    """uint8 (N, 3, 96, 96) frames of a state-only PushT dataset, drawn from its recorded agent
+    positions and block keypoints (`lerobot_orbit.envs.pusht.render`): what the camera showed."""
+    from lerobot_orbit.envs.pusht.render import render_rows  # gym-pusht, for PushT datasets only
+
+    cols = read_columns(dataset, ["observation.state", "observation.environment_state"])
+    step = (lambda i: progress(1)) if progress else None
+    frames = render_rows(cols["observation.state"], cols["observation.environment_state"], 96, step)
+    return torch.from_numpy(frames).permute(0, 3, 1, 2).contiguous()
+
+
 def decoded_frames(
     dataset, camera_key: str, cache_dir=None, progress: Callable[[int], None] | None = None
 ) -> Tensor | np.ndarray:
     """Every frame of `camera_key` as uint8 (N, 3, H, W) (a tensor, or a read-only memory map of
-    the kept file), decoded once: with `cache_dir`, kept
+    the kept file), decoded once (drawn from the recorded states for a state-only PushT dataset,
+    `drawn_frames`): with `cache_dir`, kept
     there as `frames-<key>.npy`, keyed by the dataset's fingerprint and the camera, written
     atomically, so a later run (another objective, another seed) skips the decoding."""
 
-    if camera_key not in dataset.meta.camera_keys:
+    drawn = camera_key not in dataset.meta.camera_keys
+    if drawn and not can_draw_frames(dataset):
         raise KeyError(
             f"camera {camera_key!r} is not in the dataset (cameras: {dataset.meta.camera_keys}); "
             "pass --camera_key, or collect with frames (lerobot-orbit-collect --frames=true)."
         )
     path = None
     if cache_dir is not None:
-        key = json.dumps({"dataset": dataset_fingerprint(dataset), "camera": camera_key}, sort_keys=True)
+        key = {"dataset": dataset_fingerprint(dataset), "camera": camera_key}
+        key = json.dumps({**key, "drawn": True} if drawn else key, sort_keys=True)
         path = Path(cache_dir) / f"frames-{hashlib.sha256(key.encode()).hexdigest()[:16]}.npy"
         if path.is_file():
             frames = np.load(path, mmap_mode="r")  # read as needed: a large dataset stays on disk
@@ -438,6 +493,11 @@ def decoded_frames(
                 if progress:
                     progress(len(frames))
                 return frames
+    if drawn:
+        frames = drawn_frames(dataset, progress)
+        if path is not None:
+            atomic_write(path, lambda f: np.save(f, frames.numpy()))
+        return frames
     chunks = []
     for batch in iter_frames(dataset, [camera_key], 64):
         chunks.append((batch[camera_key] * 255).round().clamp(0, 255).to(torch.uint8))

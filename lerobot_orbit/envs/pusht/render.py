@@ -1,0 +1,84 @@
+"""gym-pusht's camera frame drawn again from a recorded state, without stepping the simulator.
+
+A state-only collection (`--frames=false`, about 0.1 s an episode) records the agent position and
+the block's keypoints of every frame. `FrameRenderer` draws the frame gym-pusht's camera showed
+in that state, byte for byte: the same pygame drawing as `PushTEnv._draw` and the same
+`cv2.resize`, with the surface and the goal's polygons made once instead of every frame and the
+pixels read with one `tobytes` copy instead of a transposed `surfarray` view (that copy was
+three quarters of gym-pusht's render time). `tests/test_render.py` holds it to the simulator's
+own frames; `benchmarks/render.py` prints its speed against gym-pusht's `render`.
+"""
+
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+import pygame
+import pymunk.pygame_util
+from gym_pusht.envs.pymunk_override import DrawOptions
+
+from lerobot_orbit.envs.pusht.sim import GOAL_POSE, make_env, pose_from_keypoints
+
+SCREEN = 512
+
+
+class FrameRenderer:
+    """Draws gym-pusht frames (H, W, 3) uint8 from agent positions and block poses."""
+
+    def __init__(self, image_size: int = 96, goal_pose=GOAL_POSE):
+        self.env = make_env("state", image_size=image_size).unwrapped
+        self.env.reset(seed=0)
+        self.size = image_size
+        self.screen = pygame.Surface((SCREEN, SCREEN))
+        self.options = DrawOptions(self.screen)
+        goal = self.env.get_goal_pose_body(np.asarray(goal_pose, dtype=np.float64))
+        self.goal_polygons = []
+        for shape in self.env.block.shapes:
+            points = [
+                pymunk.pygame_util.to_pygame(goal.local_to_world(v), self.screen)
+                for v in shape.get_vertices()
+            ]
+            self.goal_polygons.append([*points, points[0]])
+        self.goal_colour = pygame.Color("LightGreen")
+
+    def __call__(self, agent_xy, block_pose) -> np.ndarray:
+        """The frame with the agent at `agent_xy` and the block's body at `block_pose` (x, y, angle)."""
+        env = self.env
+        env.agent.position = (float(agent_xy[0]), float(agent_xy[1]))
+        # the angle first: pymunk turns a body about its centre of gravity, so the position set
+        # after it is where the body's origin ends up
+        env.block.angle = float(block_pose[2])
+        env.block.position = (float(block_pose[0]), float(block_pose[1]))
+        for body in (env.agent, env.block):
+            for shape in body.shapes:
+                shape.cache_bb()  # the world-space vertices debug_draw reads
+        self.screen.fill((255, 255, 255))
+        for polygon in self.goal_polygons:
+            pygame.draw.polygon(self.screen, self.goal_colour, polygon)
+        env.space.debug_draw(self.options)
+        full = np.frombuffer(pygame.image.tobytes(self.screen, "RGB"), np.uint8).reshape(SCREEN, SCREEN, 3)
+        return cv2.resize(full, (self.size, self.size))
+
+    def from_keypoints(self, agent_xy, keypoints) -> np.ndarray:
+        """The frame of a dataset row: `observation.state` and `observation.environment_state`."""
+        return self(agent_xy, pose_from_keypoints(keypoints))
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def render_rows(
+    agent: np.ndarray,
+    keypoints: np.ndarray,
+    image_size: int = 96,
+    on_frame: Callable[[int], None] | None = None,
+) -> np.ndarray:
+    """(N, H, W, 3) uint8 frames of N dataset rows (agent (N, 2), keypoints (N, 16))."""
+    renderer = FrameRenderer(image_size)
+    out = np.empty((len(agent), image_size, image_size, 3), np.uint8)
+    for i in range(len(agent)):
+        out[i] = renderer.from_keypoints(agent[i], keypoints[i])
+        if on_frame is not None:
+            on_frame(i)
+    renderer.close()
+    return out

@@ -1,0 +1,43 @@
+"""FrameRenderer draws what gym-pusht's camera showed, from what a state-only collection records."""
+
+import numpy as np
+
+from lerobot_orbit.envs.pusht.render import FrameRenderer, render_rows
+from lerobot_orbit.envs.pusht.sim import ScriptedPusher, agent_xy, keypoints, make_env
+
+
+def played_frames(steps: int = 80):
+    env = make_env("pixels_agent_pos", 96)
+    obs, _ = env.reset(seed=3)
+    pusher = ScriptedPusher(np.random.default_rng(3))
+    frames, agent, kp = [], [], []
+    for _ in range(steps):
+        frames.append(obs["pixels"])
+        agent.append(agent_xy(env))
+        kp.append(keypoints(env))
+        obs, *_ = env.step(pusher(env))
+    env.close()
+    return np.stack(frames), np.stack(agent), np.stack(kp)
+
+
+def test_frames_drawn_from_recorded_keypoints_match_the_simulators():
+    frames, agent, kp = played_frames()
+    moved = np.abs(np.diff(kp, axis=0)).max()
+    assert moved > 5, "the pusher never moved the block: the test would not see the block's pose"
+    drawn = render_rows(agent, kp)
+    assert drawn.shape == frames.shape and drawn.dtype == np.uint8
+    differing = (np.abs(drawn.astype(int) - frames).max(-1) > 0).sum(axis=(1, 2))
+    # a dataset keeps float32 keypoints: the last bits of the pose are gone, so an edge pixel of
+    # the 512 px raster may flip; a wrong pose (the block turned about its centre of gravity
+    # after being placed) moves ~100 pixels of a frame
+    assert differing.max() <= 8, differing
+    assert (differing == 0).mean() >= 0.5, differing
+
+
+def test_renderer_is_stateless_between_frames():
+    _, agent, kp = played_frames(30)
+    renderer = FrameRenderer(96)
+    first = renderer.from_keypoints(agent[20], kp[20])
+    for i in range(20):
+        renderer.from_keypoints(agent[i], kp[i])
+    assert np.array_equal(renderer.from_keypoints(agent[20], kp[20]), first)

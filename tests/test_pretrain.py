@@ -293,3 +293,50 @@ def test_state_only_pusht_dataset_has_its_frames_drawn_from_its_states(tmp_path)
         open_dataset("local/bare", tmp_path / "bare"), "observation.image", tmp_path / "c"
     )
     assert torch.equal(torch.as_tensor(np.asarray(again.frames)), drawn.frames)  # from the cache
+
+
+@pytest.mark.slow
+def test_pose_encoder_trains_on_a_state_only_dataset_and_loads_as_keypoints(tmp_path):
+    from lerobot_orbit.envs.pusht.collect import collect
+    from lerobot_orbit.envs.pusht.render import render_rows
+    from lerobot_orbit.latents.encoders import KeypointEncoder
+
+    root = tmp_path / "bare"
+    collect("local/bare", root, 4, seed=2, min_steps=40, max_steps=40, frames=False)
+    out = tmp_path / "pose"
+    run_cli(
+        "lerobot-orbit-pretrain",
+        "--dataset.repo_id=local/bare",
+        f"--dataset.root={root}",
+        f"--output_dir={out}",
+        f"--frames_cache_dir={tmp_path / 'frames'}",
+        "--train.objective=pose",
+        "--train.steps=40",
+        "--train.batch_size=16",
+        "--train.hidden_sizes=[8,16]",
+        "--wandb.enable=false",
+    )
+    saved = json.loads((out / "orbit_encoder.json").read_text())
+    assert saved["frames"] == "drawn from the recorded states" and "supervised" in saved["encoder"]
+    history = json.loads((out / "history.json").read_text())
+    assert history[-1]["keypoint_px"] < history[0]["keypoint_px"]  # it learns to read the block
+    headless = tmp_path / "headless"
+    shutil.copytree(out, headless)
+    (headless / "pretrain_heads.safetensors").unlink()
+    with pytest.raises(FileNotFoundError, match="--train.objective=pose"):
+        make_encoder(EncoderConfig(name="pose", name_or_path=str(headless)))
+    encoder = make_encoder(EncoderConfig(name="pose", name_or_path=str(out)))
+    assert isinstance(encoder, KeypointEncoder) and encoder.latent_dim == 18
+    assert encoder.input_keys == ("observation.image", "observation.state")
+    ds = open_dataset("local/bare", root)
+    cols = {k: ds.hf_dataset[k][:5] for k in ("observation.state", "observation.environment_state")}
+    agent = torch.stack(cols["observation.state"]).numpy()
+    frames = torch.from_numpy(render_rows(agent, torch.stack(cols["observation.environment_state"]).numpy()))
+    z = encoder(
+        {
+            "observation.image": frames.permute(0, 3, 1, 2) / 255.0,
+            "observation.state": torch.from_numpy(agent),
+        }
+    )
+    assert_close(encoder.agent_of(z), torch.from_numpy(agent))  # the agent comes from the robot state
+    assert encoder.fingerprint()["encoder"] == "pose" and len(encoder.fingerprint()["head_sha256"]) == 64

@@ -43,7 +43,7 @@ from lerobot_orbit.cli.common import (
 )
 from lerobot_orbit.core.io import atomic_write, atomic_write_json, replace_dir
 from lerobot_orbit.datasets.reading import dataset_fingerprint, open_dataset
-from lerobot_orbit.latents.encoders import ENCODER_SETTINGS
+from lerobot_orbit.latents.encoders import ENCODER_SETTINGS, PRETRAIN_HEADS
 from lerobot_orbit.latents.pretrain import (
     PixelJEPA,
     PretrainSettings,
@@ -54,7 +54,7 @@ from lerobot_orbit.latents.pretrain import (
 
 log = logging.getLogger(__name__)
 # The objective's projector and predictor (not part of the frozen encoder), kept to continue from.
-HEADS_FILE = "pretrain_heads.safetensors"
+HEADS_FILE = PRETRAIN_HEADS
 
 
 @dataclass
@@ -229,8 +229,9 @@ def main(argv=None) -> None:
             {k: summary[k] for k in ("probe_random_init", "probe", "train_s", "train_frames_per_s")}, indent=2
         )
     )
+    name = "pose" if cfg.train.objective == "pose" else "resnet"
     print(
-        f"encoder saved to {cfg.output_dir}; use it with --encoder.name=resnet "
+        f"encoder saved to {cfg.output_dir}; use it with --encoder.name={name} "
         f"--encoder.name_or_path={cfg.output_dir}"
     )
 

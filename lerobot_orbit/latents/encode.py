@@ -12,7 +12,7 @@ from torch import Tensor
 from lerobot_orbit.datasets.reading import dataset_fingerprint, episode_last_index, iter_frames, read_columns
 from lerobot_orbit.latents.cache import LatentCache, get_or_build
 from lerobot_orbit.latents.encoders import FrozenEncoder
-from lerobot_orbit.latents.pretrain import decoded_frames
+from lerobot_orbit.latents.pretrain import can_draw_frames, decoded_frames
 
 
 def cache_fingerprint(dataset: LeRobotDataset, encoder: FrozenEncoder) -> dict[str, Any]:
@@ -30,6 +30,10 @@ def frame_batches(
     """Batches of the encoder's inputs in index order. A single camera is read from the decoded
     frames kept in `frames_dir` (decoded and kept there on first use, up to
     `KEEP_FRAMES_MAX_BYTES`), not decoded again; state keys beside it come from the table."""
+    drawn = [k for k in keys if k not in dataset.meta.features and can_draw_frames(dataset)]
+    if drawn:
+        yield from drawn_frame_batches(dataset, keys, drawn[0], batch_size, frames_dir)
+        return
     cameras = [k for k in keys if k in dataset.meta.camera_keys]
     size = dataset.num_frames * int(np.prod(dataset.meta.features[cameras[0]]["shape"])) if cameras else 0
     if frames_dir is None or len(cameras) != 1 or size > KEEP_FRAMES_MAX_BYTES:
@@ -42,6 +46,41 @@ def frame_batches(
     for start in range(0, len(frames), batch_size):
         stop = start + batch_size
         batch = {cameras[0]: torch.as_tensor(np.asarray(frames[start:stop])).float() / 255.0}
+        yield {**batch, **{k: torch.from_numpy(v[start:stop]) for k, v in table.items()}}
+
+
+def drawn_frame_batches(
+    dataset: LeRobotDataset,
+    keys: tuple[str, ...],
+    camera: str,
+    batch_size: int,
+    frames_dir: str | Path | None,
+) -> Iterator[dict[str, Tensor]]:
+    """Batches for a camera a state-only PushT dataset does not store: its frames drawn from the
+    recorded states (`decoded_frames` keeps them in `frames_dir` up to `KEEP_FRAMES_MAX_BYTES`;
+    a larger dataset is drawn a batch at a time)."""
+    rest = [k for k in keys if k != camera]
+    table = read_columns(dataset, rest) if rest else {}
+    if frames_dir is not None and dataset.num_frames * 3 * 96 * 96 <= KEEP_FRAMES_MAX_BYTES:
+        frames = decoded_frames(dataset, camera, frames_dir)
+        draw = lambda start, stop: torch.as_tensor(np.asarray(frames[start:stop]))  # noqa: E731
+    else:
+        from lerobot_orbit.envs.pusht.render import FrameRenderer  # gym-pusht, for PushT datasets only
+
+        cols = read_columns(dataset, ["observation.state", "observation.environment_state"])
+        renderer = FrameRenderer(96)
+
+        def draw(start, stop):
+            agent, kp = (
+                cols["observation.state"][start:stop],
+                cols["observation.environment_state"][start:stop],
+            )
+            rows = [renderer.from_keypoints(a, k) for a, k in zip(agent, kp, strict=True)]
+            return torch.from_numpy(np.stack(rows)).permute(0, 3, 1, 2)
+
+    for start in range(0, dataset.num_frames, batch_size):
+        stop = min(start + batch_size, dataset.num_frames)
+        batch = {camera: draw(start, stop).float() / 255.0}
         yield {**batch, **{k: torch.from_numpy(v[start:stop]) for k, v in table.items()}}
 
 

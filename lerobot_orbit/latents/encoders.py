@@ -15,6 +15,13 @@ Registry:
   The encoder `lerobot-orbit-pretrain` trains on a dataset's own frames is one, saved with
   `save_pretrained` and loaded with `--encoder.name=resnet --encoder.name_or_path=<folder>`.
 
+- `pose`: the block's keypoints read from the camera: a ResNet that `lerobot-orbit-pretrain
+  --train.objective=pose` trained to regress the keypoints a dataset records with each frame,
+  with its linear head; the agent from `observation.state`. The latent has the keypoint
+  encoder's layout (16 + 2, same standardisation), so every consumer of `keypoints` (the block
+  frame, the keypoint cost, the fixed goal's close in) reads it unchanged; it reads only the
+  camera and the robot state.
+
 `--encoder.proprio=true` appends the robot's own state (`observation.state`) to a camera
 encoder's latent, as DINO-WM does: the planner then reads the agent from those dims
 (`agent_of`), and the camera has to tell it only what the robot cannot sense (PushT: the block).
@@ -35,7 +42,7 @@ from torch import Tensor, nn
 
 from lerobot_orbit.datasets.hub import hub_error
 
-ENCODERS: tuple[str, ...] = ("keypoints", "aloha_state", "ijepa", "dinov2", "resnet")
+ENCODERS: tuple[str, ...] = ("keypoints", "aloha_state", "ijepa", "dinov2", "resnet", "pose")
 # Encoders that read simulator state columns, never a camera frame.
 STATE_ENCODERS: tuple[str, ...] = ("keypoints", "aloha_state")
 
@@ -59,6 +66,10 @@ POOLINGS: tuple[str, ...] = ("mean_std", "mean", "cls", "spatial_softmax")
 ENCODER_SETTINGS = "orbit_encoder.json"
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
 IMAGENET_STD = (0.229, 0.224, 0.225)
+# A pose encoder's head: its outputs are keypoints (pixels) centred and scaled by these; it is
+# saved with the pretraining heads beside the backbone's weights.
+POSE_CENTER, POSE_SCALE = 256.0, 100.0
+PRETRAIN_HEADS = "pretrain_heads.safetensors"
 
 
 class FrozenEncoder(nn.Module):
@@ -326,6 +337,69 @@ class ProprioEncoder(FrozenEncoder):
         return {**self.visual.fingerprint(), "proprio": self.input_keys[-1], "proprio_version": 1}
 
 
+class CameraKeypointEncoder(KeypointEncoder):
+    """The keypoint encoder's latent (B, 18) with the block's keypoints read from the camera.
+
+    `visual` is a ResNet pooled by a spatial softmax, `head` the linear map its pose training
+    learned from that latent to the 16 keypoint coordinates (in units of POSE_SCALE around
+    POSE_CENTER); the agent comes from `observation.state`, as in the keypoint encoder.
+    """
+
+    def __init__(self, visual: "HFVisionEncoder", head: nn.Linear, state_key: str = "observation.state"):
+        FrozenEncoder.__init__(self)
+        if head.out_features != 16 or head.in_features != visual.latent_dim:
+            raise ValueError(
+                f"a pose head maps the {visual.latent_dim}-d latent to 16 keypoint coordinates, got "
+                f"{head.in_features} -> {head.out_features}."
+            )
+        self.visual, self.head = visual, head
+        self.input_keys = (*visual.input_keys, state_key)
+        self.latent_dim = 18
+        self.freeze()
+
+    @torch.no_grad()
+    def forward(self, frames: dict[str, Tensor]) -> Tensor:
+        keypoints = self.head(self.visual(frames)) * POSE_SCALE + POSE_CENTER
+        state = frames[self.input_keys[-1]].to(keypoints.device, torch.float32)
+        if state.ndim != 2 or state.shape[1] != 2:
+            raise ValueError(
+                f"{self.input_keys[-1]} must be (N, 2) for the pose encoder, got {tuple(state.shape)}."
+            )
+        return (torch.cat([keypoints, state], dim=1) - self.CENTER) / self.SCALE
+
+    def fingerprint(self) -> dict[str, Any]:
+        h = hashlib.sha256()
+        for t in (self.head.weight, self.head.bias):
+            h.update(t.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
+        return {
+            **self.visual.fingerprint(),
+            "encoder": "pose",
+            "head_sha256": h.hexdigest(),
+            "state": self.input_keys[-1],
+            "center": self.CENTER,
+            "scale": self.SCALE,
+        }
+
+
+def load_pose_head(folder: str | Path, latent_dim: int) -> nn.Linear:
+    """The linear head `lerobot-orbit-pretrain --train.objective=pose` saved in `folder`."""
+    from safetensors.torch import load_file
+
+    path = Path(folder) / PRETRAIN_HEADS
+    weights = load_file(str(path)) if path.is_file() else {}
+    if "pose_head.weight" not in weights:
+        raise FileNotFoundError(
+            f"--encoder.name=pose needs a pose head in {path}: train the encoder with "
+            "lerobot-orbit-pretrain --train.objective=pose, or use --encoder.name=resnet for a "
+            "self-supervised one."
+        )
+    head = nn.Linear(latent_dim, 16)
+    head.load_state_dict(
+        {k.removeprefix("pose_head."): v for k, v in weights.items() if k.startswith("pose_head.")}
+    )
+    return head
+
+
 def load_backbone(kind: str, name_or_path: str, config: Any = None) -> nn.Module:
     """The `transformers` model for `kind`, from a config (random init) or pretrained weights."""
     from transformers import Dinov2Model, IJepaModel, ResNetModel
@@ -380,7 +454,7 @@ class EncoderConfig:
             raise ValueError(f"Unknown {flag}.pooling={self.pooling!r}; expected one of {list(POOLINGS)}.")
         if self.dtype not in (None, "float32", "float16", "bfloat16"):
             raise ValueError(f"Unknown {flag}.dtype={self.dtype!r}; expected float32, float16 or bfloat16.")
-        if self.proprio and not self.reads_frames:
+        if self.proprio and (not self.reads_frames or self.name == "pose"):
             raise ValueError(
                 f"{flag}.proprio=true appends observation.state to a camera encoder's latent; the "
                 f"{self.name!r} encoder reads the state already."
@@ -425,8 +499,10 @@ def make_encoder(cfg: EncoderConfig | None = None, device: str = "cpu", state_di
         return KeypointEncoder()
     if cfg.name == "aloha_state":
         return AlohaStateEncoder()
+    if cfg.name == "pose" and not cfg.name_or_path:
+        raise ValueError("--encoder.name=pose needs --encoder.name_or_path=<a pose-trained encoder folder>.")
     encoder = HFVisionEncoder(
-        cfg.name,
+        "resnet" if cfg.name == "pose" else cfg.name,
         camera_key=cfg.camera_key,
         name_or_path=cfg.name_or_path,
         image_size=cfg.image_size,
@@ -434,4 +510,6 @@ def make_encoder(cfg: EncoderConfig | None = None, device: str = "cpu", state_di
         layer=cfg.layer,
         dtype=cfg.dtype_for(device),
     )
+    if cfg.name == "pose":
+        return CameraKeypointEncoder(encoder, load_pose_head(cfg.name_or_path, encoder.latent_dim)).to(device)
     return (ProprioEncoder(encoder, state_dim=state_dim) if cfg.proprio else encoder).to(device)

@@ -41,11 +41,15 @@ from torch import Tensor, nn
 
 from lerobot_orbit.core.io import atomic_write
 from lerobot_orbit.datasets.reading import dataset_fingerprint, iter_frames, read_columns
-from lerobot_orbit.latents.encoders import IMAGENET_MEAN, IMAGENET_STD, spatial_softmax
+from lerobot_orbit.latents.encoders import (
+    IMAGENET_MEAN,
+    IMAGENET_STD,
+    POSE_CENTER,
+    POSE_SCALE,
+    spatial_softmax,
+)
 
 OBJECTIVES: tuple[str, ...] = ("jepa", "contrast", "masked", "pose", "none")
-# pose: the keypoint targets, centred and scaled as the keypoint encoder writes them.
-POSE_CENTER, POSE_SCALE = 256.0, 100.0
 REGULARISERS: tuple[str, ...] = ("sigreg", "vicreg")
 
 

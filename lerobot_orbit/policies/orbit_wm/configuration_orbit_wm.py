@@ -6,7 +6,7 @@ from pathlib import Path
 
 import draccus
 from draccus.parsers.decoding import decode_dataclass
-from lerobot.configs import NormalizationMode, PreTrainedConfig
+from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
 from lerobot.utils.constants import OBS_STATE
 
@@ -106,10 +106,11 @@ class OrbitWMConfig(PreTrainedConfig):
                 "--policy.predictor.frame=block needs --policy.latent_space=standardised "
                 f"(the block frame maps latents to pixels), got {self.latent_space=}."
             )
-        if self.predictor.frame == "block" and self.encoder.name != "keypoints":
+        if self.predictor.frame == "block" and self.encoder.name not in ("keypoints", "pose"):
             raise ValueError(
                 "--policy.predictor.frame=block reads the block's keypoints (--policy.encoder.name="
-                f"keypoints); with {self.encoder.name=} pass --policy.predictor.frame=world."
+                f"keypoints, or pose from the camera); with {self.encoder.name=} pass "
+                "--policy.predictor.frame=world."
             )
         if self.velocity and self.latent_space != "standardised":
             raise ValueError("--policy.velocity=true needs --policy.latent_space=standardised.")
@@ -183,6 +184,24 @@ class OrbitWMConfig(PreTrainedConfig):
                 f"encoder {self.encoder.name!r} needs 'observation.environment_state'; pick a vision encoder "
                 "(--policy.encoder.name=ijepa) for datasets without it."
             )
+        env = self.env_state_feature
+        if (
+            self.encoder.reads_frames
+            and not self.image_features
+            and env is not None
+            and tuple(env.shape) == (16,)
+            and tuple(self.robot_state_feature.shape) == (2,)
+        ):
+            # A state-only PushT dataset: its frames are drawn from the recorded states for the
+            # latent cache (lerobot_orbit.envs.pusht.render), and the policy reads the camera that
+            # gym-pusht's pixels_agent_pos gives.
+            log.info(
+                "%s: no camera in the dataset; frames drawn from its recorded states", self.encoder.camera_key
+            )
+            self.input_features = {
+                **self.input_features,
+                self.encoder.camera_key: PolicyFeature(type=FeatureType.VISUAL, shape=(3, 96, 96)),
+            }
         if self.encoder.reads_frames and self.encoder.camera_key not in self.image_features:
             raise OrbitInputError(
                 f"camera {self.encoder.camera_key!r} is not an image feature of the dataset "

@@ -471,3 +471,15 @@ def test_old_orbit_wm_config_with_tdmpc_defaults_loads_without_them():
         }
     }
     assert migrate_legacy(raw) == {"orbit": {"lambda_": 16.0}}
+
+
+def test_migration_rewrites_an_orbit_wm_checkpoint_with_tdmpc_fields(tmp_path):
+    from lerobot_orbit.policies.orbit_wm.checkpoint import decode_config
+    from lerobot_orbit.policies.orbit_wm.migrate import migrate_checkpoint
+
+    raw = {"type": "orbit_wm", "orbit": {"lambda_": 4.0, "rel_anchor": "start", "counterfactual": None}}
+    (tmp_path / "config.json").write_text(json.dumps(raw))
+    assert decode_config(raw).orbit.lambda_ == 4.0  # the project's loader drops them itself
+    assert migrate_checkpoint(tmp_path) == ["config.json"]
+    assert json.loads((tmp_path / "config.json").read_text())["orbit"] == {"lambda_": 4.0}
+    assert (tmp_path / "config.legacy.json").is_file()

@@ -4,8 +4,6 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import draccus
-from draccus.parsers.decoding import decode_dataclass
 from lerobot.configs import FeatureType, NormalizationMode, PolicyFeature, PreTrainedConfig
 from lerobot.optim import AdamWConfig, CosineDecayWithWarmupSchedulerConfig
 from lerobot.utils.constants import OBS_STATE
@@ -272,20 +270,12 @@ REMOVED_FIELDS: tuple[tuple[str, ...], ...] = (
 
 # TD-MPC's own orbit fields, which configs written before `TDMPCOrbitConfig` held at their
 # defaults (orbit_wm refused any other value): dropped without a word, they never acted here.
+# Project tools drop them on load; for stock LeRobot CLIs run the migration once (see above).
 TDMPC_ONLY_FIELDS: tuple[tuple[str, ...], ...] = (
     ("orbit", "rel_anchor"),
     ("orbit", "counterfactual"),
     ("orbit", "counterfactual_weight"),
 )
-
-
-@draccus.decode.register(OrbitConfig)
-def decode_orbit(raw, path=()) -> OrbitConfig:
-    """The orbit group of a config.json, without the TD-MPC fields older files hold at their
-    defaults: stock LeRobot (`--policy.path=`, `from_pretrained`) reads those files as they are."""
-    if isinstance(raw, dict):
-        raw = {k: v for k, v in raw.items() if ("orbit", k) not in TDMPC_ONLY_FIELDS}
-    return decode_dataclass(OrbitConfig, raw, path)
 
 
 def pop_path(raw: dict, path: tuple[str, ...]) -> tuple[dict, bool, object]:

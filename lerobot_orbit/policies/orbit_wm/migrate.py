@@ -1,4 +1,6 @@
-"""Rewrite orbit_wm checkpoints saved before the encoder and predictor config groups.
+"""Rewrite orbit_wm checkpoints saved with an older config layout: before the encoder and
+predictor groups, with options since removed, or with TD-MPC's orbit fields (`rel_anchor`,
+`counterfactual`, `counterfactual_weight`, which moved to `TDMPCOrbitConfig`).
 
     python -m lerobot_orbit.policies.orbit_wm.migrate CHECKPOINT [CHECKPOINT ...]
 

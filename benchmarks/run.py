@@ -24,6 +24,7 @@ from lerobot_orbit.core.loss import PAPER_LAMBDA
 from lerobot_orbit.core.views import VIEWS
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from benchmarks.render import bench_render  # noqa: E402  (a script beside this one)
 
 
 def timeit(fn, repeat: int = 5, warmup: int = 1) -> float:
@@ -364,6 +365,12 @@ def markdown(res: dict) -> str:
             f"{lt['ratio_to_bare']:.2f}x, valid {lt['valid_fraction']:.2f}",
         ),
         (
+            "PushT frames drawn from recorded states vs gym-pusht's render, one core",
+            f"{res['frames_drawn']['frame_renderer_episodes_per_s']:.1f} episodes/s "
+            f"({res['frames_drawn']['frame_renderer_ms']:.2f} ms a frame)",
+            f"{res['frames_drawn']['speedup']:.1f}x; identical: {res['frames_drawn']['byte_identical_frames']}",
+        ),
+        (
             "keypoint encoding, batched vs per frame",
             f"{e['keypoints']['batched_fps']:,.0f} frames/s",
             f"{e['keypoints']['speedup']:.0f}x",
@@ -502,6 +509,7 @@ def main() -> None:
     res = {
         "machine": machine(),
         "encoding": bench_encoding(root),
+        "frames_drawn": bench_render(),
         "training": bench_training(),
         "lerobot_train": bench_lerobot_train(root, out),
         "planning": bench_planning(),

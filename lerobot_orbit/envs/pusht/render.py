@@ -1,12 +1,14 @@
 """gym-pusht's camera frame drawn again from a recorded state, without stepping the simulator.
 
 A state-only collection (`--frames=false`, about 0.1 s an episode) records the agent position and
-the block's keypoints of every frame. `FrameRenderer` draws the frame gym-pusht's camera showed
-in that state, byte for byte: the same pygame drawing as `PushTEnv._draw` and the same
-`cv2.resize`, with the surface and the goal's polygons made once instead of every frame and the
-pixels read with one `tobytes` copy instead of a transposed `surfarray` view (that copy was
-three quarters of gym-pusht's render time). `tests/test_render.py` holds it to the simulator's
-own frames; `benchmarks/render.py` prints its speed against gym-pusht's `render`.
+the block's keypoints of every frame. `FrameRenderer` draws the frame gym-pusht's camera showed in
+that state: the same pygame drawing as `PushTEnv._draw` and the same `cv2.resize`, with the
+surface and the goal's polygons made once instead of every frame, and the surface's bytes resized
+where they lie instead of copied out through a transposed `surfarray` view (that copy was three
+quarters of gym-pusht's render time). From an exact state the frame is gym-pusht's, byte for
+byte; from a dataset's float32 keypoints a few edge pixels may differ. `tests/test_render.py`
+holds it to the simulator's own frames; `benchmarks/render.py` prints its speed against
+gym-pusht's render.
 """
 
 from collections.abc import Callable
@@ -40,6 +42,8 @@ class FrameRenderer:
             ]
             self.goal_polygons.append([*points, points[0]])
         self.goal_colour = pygame.Color("LightGreen")
+        # byte index of red, green and blue in a pixel of the (little-endian) 32-bit surface
+        self.rgb = [shift // 8 for shift in self.screen.get_shifts()[:3]]
 
     def __call__(self, agent_xy, block_pose) -> np.ndarray:
         """The frame with the agent at `agent_xy` and the block's body at `block_pose` (x, y, angle)."""
@@ -56,8 +60,13 @@ class FrameRenderer:
         for polygon in self.goal_polygons:
             pygame.draw.polygon(self.screen, self.goal_colour, polygon)
         env.space.debug_draw(self.options)
-        full = np.frombuffer(pygame.image.tobytes(self.screen, "RGB"), np.uint8).reshape(SCREEN, SCREEN, 3)
-        return cv2.resize(full, (self.size, self.size))
+        # The surface's own bytes (no copy), resized in its 4-byte layout, then its R, G, B bytes
+        # picked: a linear resize acts on each channel alone, so this is gym-pusht's frame.
+        raw = self.screen.get_buffer()
+        full = np.frombuffer(raw, np.uint8).reshape(SCREEN, self.screen.get_pitch() // 4, 4)[:, :SCREEN]
+        small = cv2.resize(full, (self.size, self.size))
+        del full, raw  # unlocks the surface for the next frame
+        return np.ascontiguousarray(small[..., self.rgb])
 
     def from_keypoints(self, agent_xy, keypoints) -> np.ndarray:
         """The frame of a dataset row: `observation.state` and `observation.environment_state`."""

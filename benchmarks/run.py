@@ -368,7 +368,8 @@ def markdown(res: dict) -> str:
             "PushT frames drawn from recorded states vs gym-pusht's render, one core",
             f"{res['frames_drawn']['frame_renderer_episodes_per_s']:.1f} episodes/s "
             f"({res['frames_drawn']['frame_renderer_ms']:.2f} ms a frame)",
-            f"{res['frames_drawn']['speedup']:.1f}x; identical: {res['frames_drawn']['byte_identical_frames']}",
+            f"{res['frames_drawn']['speedup']:.1f}x; "
+            f"identical: {res['frames_drawn']['byte_identical_frames']}",
         ),
         (
             "keypoint encoding, batched vs per frame",

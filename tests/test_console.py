@@ -60,3 +60,31 @@ def test_the_project_scripts_set_the_thread_policy_and_a_library_import_does_not
     assert spin_count("/venv/bin/lerobot-orbit-train", env).strip() == "1000"
     assert spin_count("my_script.py", env).strip() == "None"  # a user's process is left as it is
     assert spin_count("/venv/bin/lerobot-orbit-train", {**env, "GOMP_SPINCOUNT": "5"}).strip() == "5"
+
+
+DATASETS_BARS = """
+import sys
+from datasets import Dataset
+from lerobot.utils.utils import SuppressProgressBars
+if sys.argv[1] == "quiet":
+    from lerobot_orbit.core.console import quiet_cli_noise
+    quiet_cli_noise()
+with SuppressProgressBars():  # LeRobot wraps its parquet writes in it, once an episode
+    pass
+Dataset.from_dict({"x": list(range(50))}).map(lambda r: r)
+print("done")
+"""
+
+
+@pytest.mark.slow
+def test_the_datasets_bars_stay_off_after_lerobot_turns_them_back_on():
+    def stderr(mode):
+        out = subprocess.run(
+            [sys.executable, "-c", DATASETS_BARS, mode], capture_output=True, text=True, check=True
+        )
+        assert out.stdout.strip().endswith("done")
+        return out.stderr
+
+    assert "Map" in stderr("loud")
+    quiet = stderr("quiet")
+    assert "Map" not in quiet and "Cannot enable progress bars" not in quiet

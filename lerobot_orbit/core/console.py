@@ -14,6 +14,7 @@ pass", printed by FFmpeg's own callback once LeRobot restores it after each enco
 
 import ctypes
 import glob
+import importlib
 import logging
 import os
 import warnings
@@ -54,9 +55,14 @@ def quiet_cli_noise() -> None:
     quiet_library_noise()
     os.environ.setdefault("SVT_LOG", "1")
     try:
-        from datasets.utils.logging import disable_progress_bar
-
-        disable_progress_bar()
+        # the module (the package re-exports a class of the same name over it)
+        datasets_tqdm = importlib.import_module("datasets.utils.tqdm")
+        # LeRobot's `SuppressProgressBars` turns the bars back on when it exits (around every
+        # episode a collection saves); the library's own override keeps them off, and the
+        # warning it gives for each refused re-enable is dropped.
+        datasets_tqdm.HF_DATASETS_DISABLE_PROGRESS_BARS = True
+        warnings.filterwarnings("ignore", message="Cannot enable progress bars", category=UserWarning)
+        datasets_tqdm.disable_progress_bars()
     except ImportError:
         pass
     try:

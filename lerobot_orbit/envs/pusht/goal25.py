@@ -15,6 +15,7 @@ import torch
 
 from lerobot_orbit.audit.experiments import SPLIT_FILE
 from lerobot_orbit.datasets.reading import open_dataset, read_columns
+from lerobot_orbit.envs.pusht.render import FrameRenderer
 from lerobot_orbit.envs.pusht.sim import state_from_frame
 
 
@@ -58,6 +59,10 @@ def trained_episodes(checkpoint: Path, ds) -> set[int]:
     return set(data["episodes"])
 
 
+# The camera a state-only collection's pairs carry, drawn from its recorded states.
+CAMERA = "observation.image"
+
+
 def goal25_pairs(
     repo_id: str, root: str | Path | None, checkpoints: dict[str, str], count: int, offset: int, seed: int
 ) -> list[Goal25Pair]:
@@ -73,6 +78,7 @@ def goal25_pairs(
     k = offset
     starts = [t for t in range(len(ep) - k) if ep[t] in test_eps and ep[t + k] == ep[t]]
     rng = np.random.default_rng(seed)
+    renderer = None if ds.meta.camera_keys else FrameRenderer(96)
     pairs = []
     for t in rng.choice(starts, min(count, len(starts)), replace=False):
         frames = {
@@ -81,15 +87,19 @@ def goal25_pairs(
                 None
             ].float(),
         }
-        if ds.meta.camera_keys:
-            key = ds.meta.camera_keys[0]
-            frames[key] = ds[int(t + k)][key][None]
         start = {
             key: torch.from_numpy(cols[key][t])[None].float()
             for key in ("observation.state", "observation.environment_state")
         }
-        if ds.meta.camera_keys:
-            start[key] = ds[int(t)][key][None]
+        for row, out in ((int(t + k), frames), (int(t), start)):
+            if ds.meta.camera_keys:
+                key = ds.meta.camera_keys[0]
+                out[key] = ds[row][key][None]
+            else:  # a state-only collection: what the camera showed, drawn from the recorded state
+                image = renderer.from_keypoints(
+                    cols["observation.state"][row], cols["observation.environment_state"][row]
+                )
+                out[CAMERA] = torch.from_numpy(image).permute(2, 0, 1)[None].float() / 255.0
         pairs.append(
             Goal25Pair(
                 state_from_frame(cols["observation.state"][t], cols["observation.environment_state"][t]),

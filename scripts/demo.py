@@ -24,15 +24,34 @@ from tqdm import tqdm
 
 from lerobot_orbit.cli import ablate, audit, plan_eval
 from lerobot_orbit.cli.common import DatasetArgs, parse, setup_logging
+from lerobot_orbit.core.io import atomic_write_json
 from lerobot_orbit.envs.pusht.collect import collect, summarize
+
+# Wall time of every stage, in order (written to the report and to timings.json).
+STAGE_S: dict[str, float] = {}
 
 
 def step(name: str, fn):
     start = time.perf_counter()
     print(f"\n== {name}", flush=True)
     out = fn()
-    print(f"== {name}: {time.perf_counter() - start:.1f} s", flush=True)
+    STAGE_S[name] = round(time.perf_counter() - start, 1)
+    print(f"== {name}: {STAGE_S[name]:.1f} s", flush=True)
     return out
+
+
+def timing_table(grids: dict[str, dict]) -> str:
+    """Each stage's wall time, then each grid's cells: every cell's training time is in its
+    results.json (`cell_s`); the table gives the median, the slowest and their ratio."""
+    rows = ["| stage | wall s |", "|---|---|"]
+    rows += [f"| {name} | {s:.1f} |" for name, s in STAGE_S.items()]
+    rows += ["", "| grid | cells | median s | slowest s | slowest / median |", "|---|---|---|---|---|"]
+    for name, cells in grids.items():
+        c = cells["cells"]
+        rows.append(
+            f"| {name} | {c['cells']} | {c['median_s']:.2f} | {c['slowest_s']:.2f} | {c['slowest_over_median']:.2f} |"
+        )
+    return "\n".join(rows) + "\n"
 
 
 def ensure_dataset(root: Path, episodes: int, seed: int) -> dict:
@@ -158,7 +177,6 @@ def pixel_section(out: Path, audit_root: Path, episodes: int, steps: int) -> dic
     """The audit from camera frames: an encoder pretrained on a separate collection's frames
     (self-supervised, lerobot-orbit-pretrain), frozen, then the headline models on its latents."""
     from lerobot_orbit.cli import pretrain
-    from lerobot_orbit.core.io import atomic_write_json
 
     root = out / "data" / "pusht_pretrain_demo"
     if (root / "meta" / "info.json").is_file():
@@ -290,6 +308,19 @@ def main() -> None:
             f.write(ablate.report.gap_table(pixels["models"]) + "\n\n")
             f.write(ablate.report.repair_table(pixels["models"]) + "\n")
             f.write(f"\nEncoder probe on held-out episodes: {json.dumps(pixels['encoder']['probe'])}\n")
+    grids = {"headline (keypoints)": results}
+    grids.update({"ALOHA": aloha} if aloha is not None else {})
+    grids.update({"pixels": pixels} if pixels is not None else {})
+    timings = timing_table(grids)
+    with open(out / "report.md", "a") as f:
+        f.write("\n## Wall time of each stage and of each grid's cells\n" + timings)
+    atomic_write_json(
+        out / "timings.json",
+        {
+            "stages_s": STAGE_S,
+            "grids": {k: {"cells": v["cells"], "cell_s": v["cell_s"]} for k, v in grids.items()},
+        },
+    )
     print(ablate.report.repair_table(results["models"]))
     print(plan_eval.markdown({k: v for k, v in planned.items() if k != "meta"}))
     print(plan_eval.markdown({k: v for k, v in control.items() if k != "meta"}))
@@ -297,6 +328,7 @@ def main() -> None:
         print("\nALOHA\n" + ablate.report.repair_table(aloha["models"]))
     if pixels is not None:
         print("\nPixels\n" + ablate.report.repair_table(pixels["models"]))
+    print("\n" + timings)
     print(f"\nreport: {out / 'report.md'}")
 
 

@@ -8,6 +8,7 @@ evaluates them; the sweeps reuse the same pairs, so latents are identical across
 import logging
 import re
 import shutil
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -122,16 +123,25 @@ def heldout_chains(data: ProtocolData, seed: int, n: int) -> Chains | None:
 
 
 def train_models(
-    train: Pairs, models: Sequence[str], settings: TrainSettings, seed: int, progress: Progress | None = None
+    train: Pairs,
+    models: Sequence[str],
+    settings: TrainSettings,
+    seed: int,
+    progress: Progress | None = None,
+    times: dict[str, float] | None = None,
 ) -> dict[str, torch.nn.Module]:
-    """Train the named models for one seed; `orbit_mean` reuses this seed's teacher."""
+    """Train the named models for one seed; `orbit_mean` reuses this seed's teacher. With
+    `times`, each model's training wall time (s) is written into it."""
     out = {}
     for name in sorted(models, key=lambda m: m != "teacher"):
+        start = time.perf_counter()
         mode, lam = parse_model(name)
         teacher = None
         if mode == "orbit_mean":
             teacher = out.get("teacher") or train_predictor(train, "teacher", 0.0, settings, seed)
         out[name] = train_predictor(train, mode, lam, settings, seed, teacher)
+        if times is not None:
+            times[name] = round(time.perf_counter() - start, 3)
         if progress:
             progress(f"seed {seed} {name}")
     return out
@@ -167,9 +177,11 @@ def run_headline(
     """Headline table: every model x seed.
 
     Returns {"models": aggregated metrics, "make_break": Definition 1 per model, "per_seed":
-    {model: [metrics per seed]}, "trained": {seed: {model: predictor}}, "tests": {seed: Pairs}}.
+    {model: [metrics per seed]}, "cell_s": {model: [training seconds per seed]}, "trained":
+    {seed: {model: predictor}}, "tests": {seed: Pairs}}.
     """
     per_model: dict[str, list] = {m: [] for m in models}
+    cell_s: dict[str, list] = {m: [] for m in models}
     samples: dict[str, list] = {m: [] for m in models}
     trained, tests = {}, {}
     for seed in seeds:
@@ -177,7 +189,10 @@ def run_headline(
         train, test = data.pairs.take(tr), data.pairs.take(te)
         chains = heldout_chains(data, seed, n_test)
         tests[seed] = test
-        trained[seed] = train_models(train, models, settings, seed, progress)
+        times: dict[str, float] = {}
+        trained[seed] = train_models(train, models, settings, seed, progress, times)
+        for name in models:
+            cell_s[name].append(times[name])
         for name, model in trained[seed].items():
             per_model[name].append(evaluate(model, test, chains, seed))
             samples[name].append(per_sample(model, test))
@@ -185,6 +200,7 @@ def run_headline(
         "models": {m: aggregate(v) for m, v in per_model.items()},
         "make_break": make_break_table(samples),
         "per_seed": per_model,
+        "cell_s": cell_s,
         "trained": trained,
         "tests": tests,
     }

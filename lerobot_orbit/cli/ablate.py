@@ -206,6 +206,19 @@ def run_sweeps(cfg: AblateConfig, data: ProtocolData) -> dict:
     return sweeps
 
 
+def cell_summary(cell_s: dict[str, list[float]]) -> dict[str, float]:
+    """Median and slowest training time of the headline grid's cells, and their ratio (a stall
+    shows as a slowest cell far above the median)."""
+    times = sorted(t for per_seed in cell_s.values() for t in per_seed)
+    median = float(np.median(times))
+    return {
+        "cells": len(times),
+        "median_s": round(median, 3),
+        "slowest_s": times[-1],
+        "slowest_over_median": round(times[-1] / median, 2) if median > 0 else None,
+    }
+
+
 def run(cfg: AblateConfig) -> dict:
     cfg.validate()
     seed_everything(cfg.budget.seeds[0])
@@ -245,6 +258,8 @@ def run(cfg: AblateConfig) -> dict:
         **run_metadata("cpu"),
         "seeds": list(cfg.budget.seeds),
         "per_seed": run_["per_seed"],
+        "cell_s": run_["cell_s"],
+        "cells": cell_summary(run_["cell_s"]),
         "checkpoints": checkpoints,
         "wall_s": round(time.perf_counter() - start, 2),
         "provenance": {

@@ -48,9 +48,8 @@ def timing_table(grids: dict[str, dict]) -> str:
     rows += ["", "| grid | cells | median s | slowest s | slowest / median |", "|---|---|---|---|---|"]
     for name, cells in grids.items():
         c = cells["cells"]
-        rows.append(
-            f"| {name} | {c['cells']} | {c['median_s']:.2f} | {c['slowest_s']:.2f} | {c['slowest_over_median']:.2f} |"
-        )
+        figures = (c["median_s"], c["slowest_s"], c["slowest_over_median"])
+        rows.append(f"| {name} | {c['cells']} | " + " | ".join(f"{x:.2f}" for x in figures) + " |")
     return "\n".join(rows) + "\n"
 
 

@@ -28,8 +28,8 @@ policy:
     hidden_dim: 512
     depth: 3
     # Read the scene in the block's own frame, so a contact is one pattern at every pose
-    # (models/frames.py). It needs the keypoint encoder: from camera latents pass
-    # --policy.predictor.frame=world.
+    # (models/frames.py). It needs the block's keypoints: the keypoint encoder, or the pose
+    # encoder reading them from the camera; from other camera latents pass --policy.predictor.frame=world.
     frame: block
   optimizer_lr: 0.001
   orbit:

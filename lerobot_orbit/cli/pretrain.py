@@ -178,7 +178,8 @@ def run(cfg: PretrainConfig) -> dict:
             history = train_encoder(model, data, train_eps, cfg.seed + steps_before, progress)
     train_s = time.perf_counter() - start
     probe_trained = probe_encoder(model, data, train_eps)
-    frames_per_s = 2 * cfg.train.batch_size * len(history) / train_s if history else None
+    per_sample = 1 if cfg.train.objective == "pose" else 2  # the others encode a second frame a sample
+    frames_per_s = per_sample * cfg.train.batch_size * len(history) / train_s if history else None
     summary = {
         "encoder": "resnet (trained here on the dataset's own frames, "
         + (

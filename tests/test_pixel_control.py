@@ -135,6 +135,21 @@ def test_pixel_checkpoint_runs_in_stock_lerobot_eval_with_pixels_agent_pos(
     # gym-pusht renders at 384 by default; the collector's frames are 96 x 96.
     size = ("--env.observation_height=96", "--env.observation_width=96")
     run_lerobot_eval(ckpt, tmp_path / "eval", 6, 1, "pixels_agent_pos", *size)
+    # same seed, same machine: the same decisions from the camera, twice (hashed per episode)
+    args = [
+        f"--checkpoints.lambda_16={ckpt}",
+        f"--dataset.root={tiny_dataset}",
+        "--dataset.repo_id=local/pusht_tiny",
+        "--protocols=[fixed_goal]",
+        "--fixed_goal_episodes=1",
+        "--max_steps=15",
+    ]
+    runs = []
+    for name in ("x", "y"):
+        run_cli("lerobot-orbit-plan-eval", *args, f"--output_dir={tmp_path / name}")
+        rows = json.loads((tmp_path / name / "results.json").read_text())["fixed_goal"]["lambda_16"]
+        runs.append({notation: row["per_episode"] for notation, row in rows.items()})
+    assert runs[0] == runs[1] and all(e["actions_sha256"] for row in runs[0].values() for e in row)
 
 
 def test_balanced_task_loss_weighs_the_camera_and_the_robot_state_alike(tiny_dataset, tiny_encoder):

@@ -48,6 +48,11 @@ def test_results_json_shape_and_report(ablated):
         assert len(m["rollout"]["mean"]["mean"]) == 1
     assert res["seeds"] == [0, 1] and "device" in res and "torch" in res["versions"]
     assert res["certificate"]["abs_rel"]["verdict"] == "bijective"
+    # every grid cell's training time, and the median / slowest a stall would show in
+    times = [t for per_seed in res["cell_s"].values() for t in per_seed]
+    assert set(res["cell_s"]) == set(res["models"]) and all(len(v) == 2 for v in res["cell_s"].values())
+    assert all(t > 0 for t in times) and res["cells"]["cells"] == len(times)
+    assert res["cells"]["slowest_s"] == max(times) and res["cells"]["slowest_over_median"] >= 1
     assert res["certificate"]["abs_rel"]["r2_joint"] > 0.99 > res["certificate"]["abs_rel"]["r2_action_only"]
     assert res["certificate"]["window_mean"]["verdict"] == "rejected"
     report = (out / "a" / "report.md").read_text()

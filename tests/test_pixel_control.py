@@ -164,3 +164,26 @@ def test_balanced_task_loss_weighs_the_camera_and_the_robot_state_alike(tiny_dat
     # a quarter: the camera half of the latent, which itself weighs half beside its velocity
     assert float(loss(camera_off, target)) == pytest.approx(0.25)
     assert pixel_policy(tiny_dataset, tiny_encoder).world.task_loss() is None  # off by default: orbit.task
+
+
+def test_state_only_pusht_dataset_gives_a_camera_policy_the_drawn_camera():
+    from lerobot.configs import FeatureType, PolicyFeature
+
+    from lerobot_orbit.core.errors import OrbitInputError
+    from lerobot_orbit.latents.encoders import EncoderConfig
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
+
+    def config(camera_key):
+        cfg = OrbitWMConfig(device="cpu", encoder=EncoderConfig(name="pose", camera_key=camera_key))
+        cfg.input_features = {
+            "observation.state": PolicyFeature(type=FeatureType.STATE, shape=(2,)),
+            "observation.environment_state": PolicyFeature(type=FeatureType.ENV, shape=(16,)),
+        }
+        cfg.output_features = {"action": PolicyFeature(type=FeatureType.ACTION, shape=(2,))}
+        cfg.validate_features()
+        return cfg
+
+    # the camera lerobot-eval's pixels_agent_pos gives, and nothing of the simulator's state
+    assert set(config("observation.image").input_features) == {"observation.image", "observation.state"}
+    with pytest.raises(OrbitInputError, match="'observation.imag' is not an image feature"):
+        config("observation.imag")  # a typo is not a camera to draw

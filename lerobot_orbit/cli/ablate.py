@@ -62,6 +62,9 @@ ENCODER_NOTES = {
     "dinov2": "frozen DINOv2 ViT, pooled patch tokens of the 4th-from-last block",
     "resnet": "frozen ResNet on camera frames, spatial softmax of its last feature map (from "
     "lerobot-orbit-pretrain: trained on the dataset's own frames, self-supervised; or a hub ResNet)",
+    "pose": "PushT block keypoints (16) read from camera frames by a ResNet that lerobot-orbit-pretrain "
+    "trained to regress the keypoints the dataset records (supervised by simulator state at training "
+    "time, camera only afterwards) + agent xy (2) from observation.state, standardised",
 }
 
 

@@ -17,6 +17,10 @@ from lerobot_orbit.planning.config import PlannerConfig
 
 log = logging.getLogger(__name__)
 
+# The camera a state-only PushT dataset has its frames drawn for (gym-pusht's, as lerobot-eval's
+# pixels_agent_pos names it).
+DRAWN_CAMERA = "observation.image"
+
 
 @PreTrainedConfig.register_subclass("orbit_wm")
 @dataclass
@@ -185,6 +189,7 @@ class OrbitWMConfig(PreTrainedConfig):
         env = self.env_state_feature
         if (
             self.encoder.reads_frames
+            and self.encoder.camera_key == DRAWN_CAMERA
             and not self.image_features
             and env is not None
             and tuple(env.shape) == (16,)

@@ -340,3 +340,8 @@ def test_pose_encoder_trains_on_a_state_only_dataset_and_loads_as_keypoints(tmp_
     )
     assert_close(encoder.agent_of(z), torch.from_numpy(agent))  # the agent comes from the robot state
     assert encoder.fingerprint()["encoder"] == "pose" and len(encoder.fingerprint()["head_sha256"]) == 64
+    # the latent cache of the state-only dataset: its frames drawn, batch by batch
+    cache, _ = encode_dataset(ds, encoder, tmp_path / "cache", batch_size=32)
+    latents = cache.latents
+    assert latents.shape == (ds.num_frames, 18)
+    assert_close(latents[:5], z)  # the frames drawn for the cache are the ones drawn above

@@ -30,7 +30,7 @@ def frame_batches(
     """Batches of the encoder's inputs in index order. A single camera is read from the decoded
     frames kept in `frames_dir` (decoded and kept there on first use, up to
     `KEEP_FRAMES_MAX_BYTES`), not decoded again; state keys beside it come from the table."""
-    drawn = [k for k in keys if k not in dataset.meta.features and can_draw_frames(dataset)]
+    drawn = [k for k in keys if can_draw_frames(dataset, k)]
     if drawn:
         yield from drawn_frame_batches(dataset, keys, drawn[0], batch_size, frames_dir)
         return

@@ -69,6 +69,9 @@ IMAGENET_STD = (0.229, 0.224, 0.225)
 # A pose encoder's head: its outputs are keypoints (pixels) centred and scaled by these; it is
 # saved with the pretraining heads beside the backbone's weights.
 POSE_CENTER, POSE_SCALE = 256.0, 100.0
+# The camera a state-only PushT dataset has its frames drawn for (gym-pusht's, as lerobot-eval's
+# pixels_agent_pos names it): pretraining, the latent cache, goal25's pairs and the policy's input.
+DRAWN_CAMERA = "observation.image"
 PRETRAIN_HEADS = "pretrain_heads.safetensors"
 
 

@@ -42,6 +42,7 @@ from torch import Tensor, nn
 from lerobot_orbit.core.io import atomic_write
 from lerobot_orbit.datasets.reading import dataset_fingerprint, iter_frames, read_columns
 from lerobot_orbit.latents.encoders import (
+    DRAWN_CAMERA,
     IMAGENET_MEAN,
     IMAGENET_STD,
     POSE_CENTER,
@@ -450,11 +451,14 @@ def probe_aloha(
     return {"cube_r2": cube_r2, "cube_cm": 100 * cube_m, "joints_r2": joints_r2, "joints_err": joints_err}
 
 
-def can_draw_frames(dataset) -> bool:
-    """A state-only PushT dataset: its camera frames can be drawn again from what it records."""
+def can_draw_frames(dataset, camera_key: str = DRAWN_CAMERA) -> bool:
+    """A state-only PushT dataset asked for gym-pusht's camera: its frames can be drawn again from
+    what it records."""
     features = dataset.meta.features
     return (
-        dataset.meta.robot_type == "pusht"
+        camera_key == DRAWN_CAMERA
+        and camera_key not in features
+        and dataset.meta.robot_type == "pusht"
         and tuple(features.get("observation.environment_state", {}).get("shape", ())) == (16,)
         and tuple(features.get("observation.state", {}).get("shape", ())) == (2,)
     )
@@ -481,7 +485,7 @@ def decoded_frames(
     atomically, so a later run (another objective, another seed) skips the decoding."""
 
     drawn = camera_key not in dataset.meta.camera_keys
-    if drawn and not can_draw_frames(dataset):
+    if drawn and not can_draw_frames(dataset, camera_key):
         raise KeyError(
             f"camera {camera_key!r} is not in the dataset (cameras: {dataset.meta.camera_keys}); "
             "pass --camera_key, or collect with frames (lerobot-orbit-collect --frames=true)."

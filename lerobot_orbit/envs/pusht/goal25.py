@@ -17,6 +17,7 @@ from lerobot_orbit.audit.experiments import SPLIT_FILE
 from lerobot_orbit.datasets.reading import open_dataset, read_columns
 from lerobot_orbit.envs.pusht.render import FrameRenderer
 from lerobot_orbit.envs.pusht.sim import state_from_frame
+from lerobot_orbit.latents.encoders import DRAWN_CAMERA
 
 
 @dataclass
@@ -59,10 +60,6 @@ def trained_episodes(checkpoint: Path, ds) -> set[int]:
     return set(data["episodes"])
 
 
-# The camera a state-only collection's pairs carry, drawn from its recorded states.
-CAMERA = "observation.image"
-
-
 def goal25_pairs(
     repo_id: str, root: str | Path | None, checkpoints: dict[str, str], count: int, offset: int, seed: int
 ) -> list[Goal25Pair]:
@@ -99,7 +96,7 @@ def goal25_pairs(
                 image = renderer.from_keypoints(
                     cols["observation.state"][row], cols["observation.environment_state"][row]
                 )
-                out[CAMERA] = torch.from_numpy(image).permute(2, 0, 1)[None].float() / 255.0
+                out[DRAWN_CAMERA] = torch.from_numpy(image).permute(2, 0, 1)[None].float() / 255.0
         pairs.append(
             Goal25Pair(
                 state_from_frame(cols["observation.state"][t], cols["observation.environment_state"][t]),

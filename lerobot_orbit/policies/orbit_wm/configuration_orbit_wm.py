@@ -11,15 +11,11 @@ from lerobot.utils.constants import OBS_STATE
 from lerobot_orbit.core.config import OrbitConfig
 from lerobot_orbit.core.errors import OrbitInputError
 from lerobot_orbit.core.views import HORIZON_S, WINDOW_POINTS, window_indices
-from lerobot_orbit.latents.encoders import EncoderConfig
+from lerobot_orbit.latents.encoders import DRAWN_CAMERA, EncoderConfig
 from lerobot_orbit.models.predictor import LATENT_SPACES, LR, PredictorConfig
 from lerobot_orbit.planning.config import PlannerConfig
 
 log = logging.getLogger(__name__)
-
-# The camera a state-only PushT dataset has its frames drawn for (gym-pusht's, as lerobot-eval's
-# pixels_agent_pos names it).
-DRAWN_CAMERA = "observation.image"
 
 
 @PreTrainedConfig.register_subclass("orbit_wm")

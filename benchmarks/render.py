@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 import torch
 
-from lerobot_orbit.envs.pusht.render import FrameRenderer
+from lerobot_orbit.envs.pusht.render import FrameRenderer, place
 from lerobot_orbit.envs.pusht.sim import ScriptedPusher, agent_xy, block_pose, keypoints, make_env
 
 
@@ -42,12 +42,7 @@ def timed(rows: list, length: int) -> dict:
     start = time.perf_counter()
     reference = []
     for _, _, agent, pose in rows:  # gym-pusht's render of each exact state
-        env.agent.position = tuple(agent)
-        env.block.angle = float(pose[2])
-        env.block.position = (float(pose[0]), float(pose[1]))
-        for body in (env.agent, env.block):
-            for shape in body.shapes:
-                shape.cache_bb()
+        place(env, agent, pose)
         reference.append(env._render())
     gym_s = (time.perf_counter() - start) / len(rows)
     env.close()

@@ -41,3 +41,22 @@ def test_renderer_is_stateless_between_frames():
     for i in range(20):
         renderer.from_keypoints(agent[i], kp[i])
     assert np.array_equal(renderer.from_keypoints(agent[20], kp[20]), first)
+
+
+def test_latent_cache_batches_draw_the_same_frames_streamed_or_kept(tmp_path):
+    import torch
+
+    from lerobot_orbit.datasets.reading import open_dataset, read_columns
+    from lerobot_orbit.envs.pusht.collect import collect
+    from lerobot_orbit.latents.encode import frame_batches
+
+    collect("local/bare", tmp_path / "bare", 2, seed=1, min_steps=20, max_steps=20, frames=False)
+    ds = open_dataset("local/bare", tmp_path / "bare")
+    keys = ("observation.image", "observation.state")
+    streamed = torch.cat([b["observation.image"] for b in frame_batches(ds, keys, 16, None)])
+    kept = torch.cat([b["observation.image"] for b in frame_batches(ds, keys, 16, tmp_path / "frames")])
+    cols = read_columns(ds, ["observation.state", "observation.environment_state"])
+    drawn = render_rows(cols["observation.state"], cols["observation.environment_state"])
+    expected = torch.from_numpy(drawn).permute(0, 3, 1, 2).float() / 255.0
+    assert streamed.shape == (40, 3, 96, 96)
+    assert torch.equal(streamed, expected) and torch.equal(kept, expected)

@@ -187,9 +187,7 @@ def run(cfg: PretrainConfig) -> dict:
             if cfg.train.objective == "pose"
             else "self-supervised)"
         ),
-        "frames": "drawn from the recorded states"
-        if cfg.camera_key not in dataset.meta.camera_keys
-        else "decoded",
+        "frames": "drawn from the recorded states" if drawn else "decoded",
         "camera_key": cfg.camera_key,
         "image_size": cfg.image_size,
         "pooling": "spatial_softmax",

@@ -71,12 +71,8 @@ def drawn_frame_batches(
         renderer = FrameRenderer(96)
 
         def draw(start, stop):
-            agent, kp = (
-                cols["observation.state"][start:stop],
-                cols["observation.environment_state"][start:stop],
-            )
-            rows = [renderer.from_keypoints(a, k) for a, k in zip(agent, kp, strict=True)]
-            return torch.from_numpy(np.stack(rows)).permute(0, 3, 1, 2)
+            agent, kp = cols["observation.state"], cols["observation.environment_state"]
+            return torch.from_numpy(renderer.rows(agent[start:stop], kp[start:stop])).permute(0, 3, 1, 2)
 
     for start in range(0, dataset.num_frames, batch_size):
         stop = min(start + batch_size, dataset.num_frames)

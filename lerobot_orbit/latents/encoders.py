@@ -75,6 +75,16 @@ DRAWN_CAMERA = "observation.image"
 PRETRAIN_HEADS = "pretrain_heads.safetensors"
 
 
+def tensors_sha256(named: dict[str, Tensor]) -> str:
+    """sha256 over named tensors (names, shapes, bytes), in name order: a weights fingerprint."""
+    h = hashlib.sha256()
+    for name, t in sorted(named.items()):
+        h.update(name.encode())
+        h.update(str(tuple(t.shape)).encode())
+        h.update(t.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
+    return h.hexdigest()
+
+
 class FrozenEncoder(nn.Module):
     """Base class: frozen, eval mode, no gradient."""
 
@@ -285,12 +295,7 @@ class HFVisionEncoder(FrozenEncoder):
     def weights_hash(self) -> str:
         """sha256 over the backbone's parameters (names, shapes, bytes); computed once."""
         if self._weights_hash is None:
-            h = hashlib.sha256()
-            for name, t in sorted(self.backbone.state_dict().items()):
-                h.update(name.encode())
-                h.update(str(tuple(t.shape)).encode())
-                h.update(t.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
-            self._weights_hash = h.hexdigest()
+            self._weights_hash = tensors_sha256(self.backbone.state_dict())
         return self._weights_hash
 
     def fingerprint(self) -> dict[str, Any]:
@@ -371,13 +376,10 @@ class CameraKeypointEncoder(KeypointEncoder):
         return (torch.cat([keypoints, state], dim=1) - self.CENTER) / self.SCALE
 
     def fingerprint(self) -> dict[str, Any]:
-        h = hashlib.sha256()
-        for t in (self.head.weight, self.head.bias):
-            h.update(t.detach().cpu().contiguous().reshape(-1).view(torch.uint8).numpy().tobytes())
         return {
             **self.visual.fingerprint(),
             "encoder": "pose",
-            "head_sha256": h.hexdigest(),
+            "head_sha256": tensors_sha256(self.head.state_dict()),
             "state": self.input_keys[-1],
             "center": self.CENTER,
             "scale": self.SCALE,

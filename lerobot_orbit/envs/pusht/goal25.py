@@ -108,6 +108,8 @@ def goal25_pairs(
                 start,
             )
         )
+    if renderer is not None:
+        renderer.close()
     return pairs
 
 

@@ -24,6 +24,19 @@ from lerobot_orbit.envs.pusht.sim import GOAL_POSE, make_env, pose_from_keypoint
 SCREEN = 512
 
 
+def place(env, agent_xy, block_pose) -> None:
+    """Put gym-pusht's (unwrapped) agent at `agent_xy` and the block's body at `block_pose`
+    (x, y, angle), with the shapes' world vertices updated, without stepping the simulator."""
+    env.agent.position = (float(agent_xy[0]), float(agent_xy[1]))
+    # the angle first: pymunk turns a body about its centre of gravity, so the position set after
+    # it is where the body's origin ends up
+    env.block.angle = float(block_pose[2])
+    env.block.position = (float(block_pose[0]), float(block_pose[1]))
+    for body in (env.agent, env.block):
+        for shape in body.shapes:
+            shape.cache_bb()  # the world-space vertices debug_draw reads
+
+
 class FrameRenderer:
     """Draws gym-pusht frames (H, W, 3) uint8 from agent positions and block poses."""
 
@@ -47,19 +60,11 @@ class FrameRenderer:
 
     def __call__(self, agent_xy, block_pose) -> np.ndarray:
         """The frame with the agent at `agent_xy` and the block's body at `block_pose` (x, y, angle)."""
-        env = self.env
-        env.agent.position = (float(agent_xy[0]), float(agent_xy[1]))
-        # the angle first: pymunk turns a body about its centre of gravity, so the position set
-        # after it is where the body's origin ends up
-        env.block.angle = float(block_pose[2])
-        env.block.position = (float(block_pose[0]), float(block_pose[1]))
-        for body in (env.agent, env.block):
-            for shape in body.shapes:
-                shape.cache_bb()  # the world-space vertices debug_draw reads
+        place(self.env, agent_xy, block_pose)
         self.screen.fill((255, 255, 255))
         for polygon in self.goal_polygons:
             pygame.draw.polygon(self.screen, self.goal_colour, polygon)
-        env.space.debug_draw(self.options)
+        self.env.space.debug_draw(self.options)
         # The surface's own bytes (no copy), resized in its 4-byte layout, then its R, G, B bytes
         # picked: a linear resize acts on each channel alone, so this is gym-pusht's frame.
         raw = self.screen.get_buffer()
@@ -72,6 +77,17 @@ class FrameRenderer:
         """The frame of a dataset row: `observation.state` and `observation.environment_state`."""
         return self(agent_xy, pose_from_keypoints(keypoints))
 
+    def rows(
+        self, agent: np.ndarray, keypoints: np.ndarray, on_frame: Callable[[int], None] | None = None
+    ) -> np.ndarray:
+        """(N, H, W, 3) uint8 frames of N dataset rows (agent (N, 2), keypoints (N, 16))."""
+        out = np.empty((len(agent), self.size, self.size, 3), np.uint8)
+        for i in range(len(agent)):
+            out[i] = self.from_keypoints(agent[i], keypoints[i])
+            if on_frame is not None:
+                on_frame(i)
+        return out
+
     def close(self) -> None:
         self.env.close()
 
@@ -82,12 +98,9 @@ def render_rows(
     image_size: int = 96,
     on_frame: Callable[[int], None] | None = None,
 ) -> np.ndarray:
-    """(N, H, W, 3) uint8 frames of N dataset rows (agent (N, 2), keypoints (N, 16))."""
+    """`FrameRenderer.rows` with a renderer of its own."""
     renderer = FrameRenderer(image_size)
-    out = np.empty((len(agent), image_size, image_size, 3), np.uint8)
-    for i in range(len(agent)):
-        out[i] = renderer.from_keypoints(agent[i], keypoints[i])
-        if on_frame is not None:
-            on_frame(i)
-    renderer.close()
-    return out
+    try:
+        return renderer.rows(agent, keypoints, on_frame)
+    finally:
+        renderer.close()

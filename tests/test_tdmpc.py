@@ -471,6 +471,11 @@ def test_old_orbit_wm_config_with_tdmpc_defaults_loads_without_them():
         }
     }
     assert migrate_legacy(raw) == {"orbit": {"lambda_": 16.0}}
+    # the migration drops exactly the fields TD-MPC's group adds (listed by hand there, derived here)
+    from lerobot_orbit.integration import TDMPC_ONLY
+    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import TDMPC_ONLY_FIELDS
+
+    assert sorted(path[1] for path in TDMPC_ONLY_FIELDS) == TDMPC_ONLY
 
 
 def test_migration_rewrites_an_orbit_wm_checkpoint_with_tdmpc_fields(tmp_path):

@@ -464,7 +464,7 @@ def bench_lerobot_train(root: Path, out: Path) -> dict:
         loss.backward()
         opt.step()
 
-    bare = timeit(bare_step, repeat=100, warmup=10)
+    bare_before = timeit(bare_step, repeat=100, warmup=10)
     run = out / "bench_train"
     cmd = [
         str(Path(sys.executable).parent / "lerobot-orbit-train"),
@@ -485,8 +485,13 @@ def bench_lerobot_train(root: Path, out: Path) -> dict:
     last = re.findall(r"updt_s:([0-9.]+) data_s:([0-9.]+).*valid_fraction:([0-9.]+)", log)[-1]
     # LeRobot logs updt_s/data_s to the millisecond; tqdm's closing rate resolves the step better.
     rate = float(re.findall(r"([0-9.]+)step/s\]", log)[-1])
+    # The bare step timed before and after the run: this machine's speed drifts by tens of percent
+    # between minutes, and the ratio is against the mean of the two.
+    bare_after = timeit(bare_step, repeat=100, warmup=10)
+    bare = (bare_before + bare_after) / 2
     return {
         "bare_step_ms": 1000 * bare,
+        "bare_step_before_after_ms": [1000 * bare_before, 1000 * bare_after],
         "train_step_ms": 1000 / rate,
         "train_steps_per_s": rate,
         "ratio_to_bare": bare * rate,

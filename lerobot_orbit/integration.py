@@ -9,7 +9,9 @@ stock `lerobot-train` alike.
   flags trains with Eq. (repair) (`lerobot_orbit.models.tdmpc`);
 - `install_column_reader`: LeRobot's `make_train_eval_datasets` wrapped so that a model reading
   no camera frame is served by `ColumnWindowDataset`;
-- `hook_stock_lerobot_train`: all three on stock `lerobot-train`'s command line, called when
+- `install_array_sampler`: LeRobot's `EpisodeAwareSampler` replaced in its training loop by one
+  that yields the same indices, mapped as one array (`lerobot_orbit.datasets.sampler`);
+- `hook_stock_lerobot_train`: all of these on stock `lerobot-train`'s command line, called when
   LeRobot imports the plugin (`lerobot_policy_orbit`).
 """
 
@@ -25,6 +27,7 @@ import yaml
 
 from lerobot_orbit.core.config import OrbitConfig
 from lerobot_orbit.datasets.reading import check_dataset_files
+from lerobot_orbit.datasets.sampler import ArrayEpisodeAwareSampler
 from lerobot_orbit.datasets.windows import ColumnWindowDataset
 from lerobot_orbit.models.tdmpc import (
     VIEW_BAND,
@@ -263,6 +266,14 @@ def install_column_reader() -> None:
     lerobot_train.make_train_eval_datasets = make_train_eval_datasets
 
 
+def install_array_sampler() -> None:
+    """Make `lerobot-train` draw its batches' indices with `ArrayEpisodeAwareSampler` (idempotent):
+    the same indices in the same order, a tenth of the step faster."""
+    import lerobot.scripts.lerobot_train as lerobot_train
+
+    lerobot_train.EpisodeAwareSampler = ArrayEpisodeAwareSampler
+
+
 def is_stock_lerobot_train(argv0: str) -> bool:
     name = Path(argv0).name
     return name in ("lerobot-train", "lerobot_train.py") or argv0.endswith("lerobot.scripts.lerobot_train")
@@ -285,3 +296,4 @@ def hook_stock_lerobot_train() -> None:
             install_tdmpc_orbit()
     if policy_type(args) == "orbit_wm" or TDMPC_ORBIT:  # a stock TD-MPC run is left as it is
         install_column_reader()
+        install_array_sampler()

@@ -13,7 +13,13 @@ import logging
 import sys
 from collections.abc import Sequence
 
-from lerobot_orbit.integration import TDMPC_ORBIT, build_argv, install_column_reader, install_tdmpc_orbit
+from lerobot_orbit.integration import (
+    TDMPC_ORBIT,
+    build_argv,
+    install_array_sampler,
+    install_column_reader,
+    install_tdmpc_orbit,
+)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -31,6 +37,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     torch.set_grad_enabled(True)  # a caller (another CLI run in the same process) may have disabled it
     register_third_party_plugins()
     install_column_reader()
+    install_array_sampler()
     if TDMPC_ORBIT:
         install_tdmpc_orbit()
     logging.getLogger(__name__).info("lerobot-train %s", " ".join(args))

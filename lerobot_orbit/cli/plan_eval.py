@@ -9,11 +9,19 @@ Rows: each checkpoint planning in `abs` and in `rel`, plus two baselines, a rand
 dataset actions (the oracle). Writes results.json shaped
 {PROTOCOL: {MODEL: {NOTATION: {"success", "success_ci", "decision_ms", "episodes"}}}} and a
 markdown table; `--videos=N` saves the first N episodes of each row as GIFs.
+
+A checkpoint is an orbit_wm world model (planned by its own planner settings) or a LeRobot TD-MPC
+(`config.json` type `tdmpc`, stock or trained with `--orbit.*`): its latent dynamics planned by the
+same control planner (`envs/pusht/tdmpc_agent.TDMPCControlAgent`), with the control preset's
+search (`TDMPC_PLANNER`), over windows of `--tdmpc_horizon` steps.
 """
 
+import copy
+import json
 import logging
 import sys
 from dataclasses import dataclass, field, fields, is_dataclass
+from functools import partial
 from pathlib import Path
 
 import draccus
@@ -43,6 +51,7 @@ from lerobot_orbit.envs.pusht.closed_loop import (
 )
 from lerobot_orbit.envs.pusht.goal25 import goal25_pairs, prediction_error
 from lerobot_orbit.envs.pusht.sim import make_env
+from lerobot_orbit.planning.config import ControlConfig, PlannerConfig
 from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 from lerobot_orbit.report.tables import table
 
@@ -92,6 +101,8 @@ class PlanEvalConfig:
     # stock lerobot-eval --eval.batch_size=N plans its rows (with --seed=0 in both, the same
     # episodes decision for decision).
     batch_size: int = 1
+    # TD-MPC checkpoints: env steps each plan spans (its latent dynamics rolled step by step).
+    tdmpc_horizon: int = 25
 
 
 def save_gif(frames: list, path: Path) -> None:
@@ -129,11 +140,24 @@ def evaluate_row(agent, protocol: str, cfg: PlanEvalConfig, pairs, name: str, ba
     return summarise(episodes, agent.decision_ms, cfg.seed)
 
 
+# The control preset's search (configs/train_control_pusht.yaml) for a TD-MPC, which carries no
+# planner settings of its own.
+TDMPC_PLANNER = PlannerConfig(
+    mode="control",
+    n_action_steps=5,
+    control=ControlConfig(rounds=8, refine_rounds=8, refine_elites=8),
+)
+
+
 def configure(policy, cfg: PlanEvalConfig):
-    """The checkpoint's own planner settings with `--planner.FIELD=VALUE` overrides (the one place
-    a planner knob is set from plan-eval; a nested field is dotted, `--planner.control.align.steps=0`),
-    and plan-eval's seed."""
-    p = policy.config.planner
+    """An orbit_wm checkpoint's own planner settings with plan-eval's overrides (`configure_planner`)."""
+    configure_planner(policy.config.planner, cfg)
+    return policy
+
+
+def configure_planner(p: PlannerConfig, cfg: PlanEvalConfig) -> PlannerConfig:
+    """Planner settings with `--planner.FIELD=VALUE` overrides (the one place a planner knob is set
+    from plan-eval; a nested field is dotted, `--planner.control.align.steps=0`), and plan-eval's seed."""
     for name, value in cfg.planner.items():
         *groups, leaf = name.split(".")
         target = p
@@ -150,7 +174,36 @@ def configure(policy, cfg: PlanEvalConfig):
         p.__post_init__()  # the checkpoint's planner settings with these overrides must still agree
     except ValueError as e:
         raise ValueError(f"--planner overrides {dict(cfg.planner)}: {e}") from e
-    return policy
+    return p
+
+
+def checkpoint_type(path: Path) -> str | None:
+    """The policy type a checkpoint folder's config.json names (None when it has none)."""
+    try:
+        return json.loads((path / "config.json").read_text()).get("type")
+    except (OSError, ValueError, AttributeError):
+        return None  # load_orbit_checkpoint says what is wrong with it
+
+
+def load_planners(cfg: PlanEvalConfig) -> dict:
+    """Model name -> a maker of its planning agent in a notation, for every checkpoint."""
+    makers = {}
+    for name, path in cfg.checkpoints.items():
+        flag = f"--checkpoints.{name}"
+        if checkpoint_type(Path(path)) == "tdmpc":
+            from lerobot_orbit.audit.tdmpc import load_tdmpc
+            from lerobot_orbit.datasets.reading import open_dataset
+            from lerobot_orbit.envs.pusht.tdmpc_agent import TDMPCControlAgent
+
+            dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)  # a stock checkpoint's view stats
+            policy, pre, _post, world = load_tdmpc(Path(path), dataset, flag)
+            planner = configure_planner(copy.deepcopy(TDMPC_PLANNER), cfg)
+            makers[name] = partial(
+                TDMPCControlAgent, policy, pre, world, planner=planner, horizon=cfg.tdmpc_horizon
+            )
+        else:
+            makers[name] = partial(PlannerAgent, configure(load_orbit_checkpoint(Path(path), flag), cfg))
+    return makers
 
 
 def validate(cfg: PlanEvalConfig) -> None:
@@ -167,6 +220,7 @@ def validate(cfg: PlanEvalConfig) -> None:
         ("--goal_budget", cfg.goal_budget, 1),
         ("--videos", cfg.videos, 0),
         ("--batch_size", cfg.batch_size, 1),
+        ("--tdmpc_horizon", cfg.tdmpc_horizon, 1),
     ):
         if value < low:
             raise ValueError(f"{flag} must be >= {low}, got {value}.")
@@ -180,10 +234,7 @@ def validate(cfg: PlanEvalConfig) -> None:
 def run(cfg: PlanEvalConfig) -> dict:
     validate(cfg)
     seed_everything(cfg.seed)
-    policies = {
-        name: configure(load_orbit_checkpoint(Path(path), f"--checkpoints.{name}"), cfg)
-        for name, path in cfg.checkpoints.items()
-    }
+    makers = load_planners(cfg)
     pairs = (
         goal25_pairs(
             cfg.dataset.repo_id, cfg.dataset.root, cfg.checkpoints, cfg.episodes, cfg.goal_offset, cfg.seed
@@ -193,7 +244,7 @@ def run(cfg: PlanEvalConfig) -> dict:
     )
     results: dict = {}
     for protocol in cfg.protocols:
-        rows = [(m, nt, PlannerAgent(p, nt)) for m, p in policies.items() for nt in cfg.notations]
+        rows = [(m, nt, make(notation=nt)) for m, make in makers.items() for nt in cfg.notations]
         rows.append(("random", "abs", RandomAgent(cfg.seed)))
         rows.append(("hold", "abs", HoldAgent()))
         if protocol == "goal25":

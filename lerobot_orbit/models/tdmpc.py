@@ -49,6 +49,8 @@ from lerobot_orbit.core.views import from_view, to_view
 from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns, sample_anchors
 from lerobot_orbit.envs import ENV_ADAPTERS, env_adapter
 from lerobot_orbit.models.predictor import view_statistics
+from lerobot_orbit.planning import costs
+from lerobot_orbit.planning.config import CostFn
 
 SIDECAR = "orbit_tdmpc.json"
 REL_ANCHORS: tuple[str, ...] = ("start", "step")
@@ -326,6 +328,42 @@ class TDMPCWorldModel:
         rollout against the simulator's replay of the swapped commands."""
         target = self.replay_targets(batch, env)(self.swapped_actions(batch))
         return self.task_loss(self.counterfactual(batch), target, batch)
+
+    # Planning (the verbs the control planner reads, as orbit_wm's world model has them) --------
+    @torch.no_grad()
+    def encode(self, observation: dict) -> Tensor:
+        """TD-MPC's latent (B, D) of a preprocessed (normalised) observation {key: (B, ...)}."""
+        return self.policy.model.encode(observation)
+
+    @torch.no_grad()
+    def outcome(
+        self,
+        z: Tensor,
+        windows_abs: Tensor,
+        anchor: Tensor,
+        notation: str,
+        hops: int = 1,
+        every_hop: bool = False,
+    ) -> Tensor:
+        """The latent (N, D) after rolling `latent_dynamics` from z (N, D) under each absolute
+        window (N, T, A), the commands written in `notation` against `anchor` (N, A), the raw
+        state the plan starts from. `hops` is orbit_wm's and must be 1 here."""
+        if hops != 1 or every_hop:
+            raise ValueError("a TD-MPC rolls its dynamics one step at a time: plan it with hops=1.")
+        if notation != "abs" and self.orbit.rel_anchor != "start":
+            raise OrbitInputError(
+                "this TD-MPC reads rel against each step's own state (--orbit.rel_anchor=step), which "
+                "an open-loop plan does not know: plan it in abs, or train it with rel_anchor=start."
+            )
+        actions = self.to_model_input(to_view(windows_abs, anchor, notation, **self.view_kwargs()), notation)
+        for t in range(actions.shape[1]):
+            z = self.policy.model.latent_dynamics(z, actions[:, t])
+        return z
+
+    def cost(self, goal: Tensor, *args, **kwargs) -> CostFn:
+        """The squared distance to the goal's latent (D,): TD-MPC's latent has no part that says
+        where the block is, so a goal is a whole observation (the agent included)."""
+        return costs.squared_distance(goal)
 
     def task_loss(self, pred: Tensor, target: Tensor, batch: dict) -> Tensor:
         """TD-MPC's consistency loss on one view's rollout (B, H, D)."""

@@ -40,6 +40,8 @@ def observe(env, obs, camera_key: str | None) -> dict[str, torch.Tensor]:
 class PlannerAgent:
     """The world-model planner in a given notation; records the time of every decision."""
 
+    plans_to_goal = True  # reset(goal_frames, goal_steps, row) and exploitation(), as TDMPCControlAgent
+
     def __init__(self, policy, notation: str):
         self.policy, self.notation = policy, notation
         self.camera_key = policy.config.encoder.camera_key if policy.config.encoder.reads_frames else None
@@ -157,7 +159,7 @@ def fixed_goal_episode(
     agent, env, seed: int, max_steps: int, frames: list | None = None, row: int = 0
 ) -> dict:
     obs, _ = env.reset(seed=seed)
-    if isinstance(agent, PlannerAgent):
+    if getattr(agent, "plans_to_goal", False):
         agent.reset(None, row=row)  # the baselines draw no planner stream
     else:
         agent.reset(None)
@@ -187,7 +189,7 @@ def goal25_episode(agent, env, start_state, goal_state, goal_frames, replay, bud
         agent.reset(actions=replay)
         budget = len(replay)
     else:
-        agent.reset(goal_frames, budget) if isinstance(agent, PlannerAgent) else agent.reset(None)
+        agent.reset(goal_frames, budget) if getattr(agent, "plans_to_goal", False) else agent.reset(None)
     actions = hashlib.sha256()
     for _ in range(budget):
         action = agent.act(env, obs)
@@ -196,7 +198,7 @@ def goal25_episode(agent, env, start_state, goal_state, goal_frames, replay, bud
         if frames is not None:
             frames.append(env.render())
     errors = goal_errors(env, goal_state)
-    extra = agent.exploitation(env, obs) if isinstance(agent, PlannerAgent) else {}
+    extra = agent.exploitation(env, obs) if getattr(agent, "plans_to_goal", False) else {}
     return {
         "success": reached(errors),
         "steps": budget,

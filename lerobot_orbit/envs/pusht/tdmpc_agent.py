@@ -1,4 +1,7 @@
-"""TD-MPC's own MPPI in gym-pusht, with the actions written in `abs` or in `rel`.
+"""A TD-MPC checkpoint acting in gym-pusht: through its own MPPI (`TDMPCAgent`), or through the
+project's control planner on its latent dynamics (`TDMPCControlAgent`).
+
+TD-MPC's own MPPI, with the actions written in `abs` or in `rel`:
 
 In `abs` the agent is stock TD-MPC: `select_action`, then the checkpoint's postprocessor. In
 `rel` the same planner searches the model's action space read as `rel` (the adapter's
@@ -14,11 +17,15 @@ MPPI budget (512 x 6 by default, about 1.5 s per decision on one CPU core).
 
 import time
 from contextlib import contextmanager
+from dataclasses import replace
 
 import numpy as np
 import torch
 
+from lerobot_orbit.envs import env_adapter
 from lerobot_orbit.envs.pusht.closed_loop import observe
+from lerobot_orbit.planning import PlannerConfig, PlanRequest, make_planner
+from lerobot_orbit.planning.control import shift_plan
 
 
 class TDMPCAgent:
@@ -98,3 +105,87 @@ class TDMPCAgent:
         else:
             target = self.world.execute(action.cpu() + self.band, self.anchor, "rel")
         return target[0].cpu().numpy().astype(np.float32)
+
+
+class TDMPCControlAgent:
+    """A TD-MPC checkpoint's latent dynamics planned by the control planner orbit_wm uses.
+
+    The planner is the same object (`make_planner(PlannerConfig(mode="control"))`); only the
+    request differs: z is TD-MPC's latent of the observation, `outcome` rolls its
+    `latent_dynamics` over a window written in the agent's notation (`TDMPCWorldModel.outcome`),
+    the cost is the squared distance to the goal observation's latent. goal25's goal is the
+    observation 25 steps on, its agent position included; the fixed goal is the env adapter's
+    goal frame (the block at the goal pose, the agent where it is at the first decision).
+    Replans every `planner.n_action_steps` env steps over windows of `horizon` steps.
+    """
+
+    camera_key = None
+    plans_to_goal = True
+
+    def __init__(
+        self, policy, preprocessor, world_model, notation: str, planner: PlannerConfig, horizon: int
+    ):
+        if planner.mode != "control":
+            raise ValueError(f"a TD-MPC is planned by the control planner, not {planner.mode!r}.")
+        self.policy, self.pre, self.world = policy, preprocessor, world_model
+        self.cfg = replace(planner, notation=notation)
+        self.planner, self.horizon, self.notation = make_planner(self.cfg), horizon, notation
+        self.keys = list(policy.config.input_features)
+        self.decision_ms: list[float] = []
+
+    def latent(self, raw: dict) -> torch.Tensor:
+        """TD-MPC's latent (1, D) of a raw observation batch of one."""
+        return self.world.encode(self.pre({k: raw[k] for k in self.keys}))
+
+    def reset(self, goal_frames: dict | None, goal_steps: int = 0, row: int = 0) -> None:
+        self.goal = None if goal_frames is None else self.latent(goal_frames)[0]
+        self.goal_agent = None if goal_frames is None else goal_frames["observation.state"][0].float()
+        self.goal_steps, self.t, self.queue, self.plan, self.last_plan = goal_steps, 0, [], None, {}
+        self.generator = torch.Generator().manual_seed(self.cfg.seed + row)
+
+    def request(self, raw: dict) -> PlanRequest:
+        state = raw["observation.state"][0].float()
+        if self.goal is None:  # the fixed goal, built once per episode
+            frames = env_adapter(self.cfg.env).goal_frames(
+                self.cfg.goal_pose, state[None], "observation.image"
+            )
+            # The block at the goal pose, the agent where it is: the whole latent is scored, and
+            # the goal pose says nothing about where the agent should be.
+            frames["observation.state"] = state[None]
+            self.goal = self.latent(frames)[0]
+        steps = self.horizon
+        remaining = min(max(self.goal_steps - self.t, 1), steps) if self.goal_steps else steps
+        world, notation = self.world, self.notation
+        return PlanRequest(
+            self.latent(raw)[0],
+            self.goal,
+            state,
+            torch.arange(steps),
+            state.shape[-1],
+            self.generator,
+            outcome=lambda z, cands: world.outcome(z, cands, state.expand(len(cands), -1), notation),
+            cost=world.cost(self.goal),
+            steps=steps,
+            remaining=remaining,
+            warm=None if self.plan is None else shift_plan(self.plan, self.cfg.n_action_steps),
+            goal_agent=self.goal_agent,
+        )
+
+    def act(self, env, obs) -> np.ndarray:
+        if not self.queue:
+            start = time.perf_counter()
+            with torch.no_grad():
+                decision = self.planner.plan(self.request(observe(env, obs, None)))
+            self.decision_ms.append(1000 * (time.perf_counter() - start))
+            self.plan, self.last_plan = decision["window_abs"], decision
+            self.queue = list(self.plan[: self.cfg.n_action_steps])
+        self.t += 1
+        return self.queue.pop(0).numpy().astype(np.float32)
+
+    def exploitation(self, env, obs) -> dict[str, float]:
+        """Predicted cost of the last plan against the cost of where the episode ended."""
+        if "cost" not in self.last_plan:
+            return {}
+        with torch.no_grad():
+            realised = self.world.cost(self.goal)(self.latent(observe(env, obs, None)))[0]
+        return {"predicted_cost": float(self.last_plan["cost"]), "realised_cost": float(realised)}

@@ -7,6 +7,9 @@ collect (120 scripted PushT episodes) -> encode (keypoint encoder) -> ablate (he
 3 seeds, its own results.json under outputs/demo/aloha/) -> pixels (an encoder pretrained on the
 frames of 40 separately collected episodes, frozen; teacher, orbit-mean, pooled and lambda 16 on
 its latents of the same 120 episodes, outputs/demo/pixels/results.json with the encoder's probe)
+-> pixel control (a pose encoder trained on that collection's camera frames, supervised by its
+recorded keypoints; the control section's lambda 16 made to read its keypoints from the camera
+through it; goal25 and the fixed goal from pixels, outputs/demo/pixels/control/results.json)
 -> outputs/demo/.
 Idempotent: an existing dataset and latent cache are reused; results are recomputed.
 """
@@ -220,6 +223,51 @@ def pixel_section(out: Path, audit_root: Path, episodes: int, steps: int) -> dic
     return results
 
 
+def pixel_control_section(out: Path, steps: int, pairs: int, fixed_goal_episodes: int) -> dict:
+    """Control from the camera: a pose encoder pretrained on the pixel section's frames (supervised
+    by their recorded keypoints), the control section's lambda 16 reading its keypoints through it
+    (`policies/orbit_wm/camera.py`), goal25 and the fixed goal from pixels."""
+    from lerobot_orbit.cli import pretrain
+    from lerobot_orbit.policies.orbit_wm.camera import read_camera
+
+    encoder_dir = out / "pixels" / "pose_encoder"
+    pcfg = parse(
+        pretrain.PretrainConfig,
+        [
+            "--dataset.repo_id=local/pusht_pretrain_demo",
+            f"--dataset.root={out / 'data' / 'pusht_pretrain_demo'}",
+            f"--output_dir={encoder_dir}",
+            f"--frames_cache_dir={out / 'cache'}",
+            "--train.objective=pose",
+            f"--train.steps={steps}",
+            "--overwrite=true",
+            "--wandb.enable=false",
+        ],
+    )
+    encoder = pretrain.run(pcfg)
+    state_ckpt = out / "control" / "lambda_16" / "checkpoints" / "last" / "pretrained_model"
+    camera_ckpt = out / "pixels" / "control" / "lambda_16" / "checkpoints" / "last" / "pretrained_model"
+    read_camera(state_ckpt, encoder_dir, camera_ckpt, overwrite=True)
+    held_out = out / "data" / "pusht_ctrl_eval"
+    cfg = parse(
+        plan_eval.PlanEvalConfig,
+        [
+            f"--config_path={CONFIGS / 'plan_eval_goal25.yaml'}",
+            "--dataset.repo_id=local/pusht_ctrl_eval",
+            f"--dataset.root={held_out}",
+            f"--output_dir={out / 'pixels' / 'control'}",
+            f"--episodes={pairs}",
+            "--protocols=[goal25,fixed_goal]",
+            f"--fixed_goal_episodes={fixed_goal_episodes}",
+        ],
+    )
+    cfg.checkpoints = {"lambda_16": str(camera_ckpt)}
+    results = plan_eval.run(cfg)
+    results["encoder"] = {"path": str(encoder_dir), **{k: encoder[k] for k in ("probe", "train_s")}}
+    atomic_write_json(out / "pixels" / "control" / "results.json", results)
+    return results
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
@@ -232,6 +280,7 @@ def main() -> None:
     parser.add_argument("--aloha_episodes", type=int, default=80, help="0 skips the ALOHA section")
     parser.add_argument("--pixel_episodes", type=int, default=40, help="0 skips the pixel section")
     parser.add_argument("--pixel_steps", type=int, default=400, help="pretraining steps of the encoder")
+    parser.add_argument("--pose_steps", type=int, default=600, help="pretraining steps of the pose encoder")
     args = parser.parse_args()
     setup_logging(logging.WARNING)
     out, data_root = args.out, args.out / "data" / "pusht_orbit_demo"
@@ -286,6 +335,12 @@ def main() -> None:
             "pixels: encoder pretrained on frames, headline models x 3 seeds on its latents",
             lambda: pixel_section(out, data_root, args.pixel_episodes, args.pixel_steps),
         )
+    pixel_control = None
+    if args.pixel_episodes:
+        pixel_control = step(
+            "pixel control: pose encoder, lambda 16 from the camera, goal25 and fixed_goal",
+            lambda: pixel_control_section(out, args.pose_steps, args.control_pairs, args.control_fixed_goal),
+        )
     with open(out / "report.md", "a") as f:
         f.write("\n## Audit of the λ=16 checkpoint against the teacher\n")
         f.write(ablate.report.make_break_table(audited["make_break"]) + "\n")
@@ -307,6 +362,16 @@ def main() -> None:
             f.write(ablate.report.gap_table(pixels["models"]) + "\n\n")
             f.write(ablate.report.repair_table(pixels["models"]) + "\n")
             f.write(f"\nEncoder probe on held-out episodes: {json.dumps(pixels['encoder']['probe'])}\n")
+        if pixel_control is not None:
+            f.write(
+                "\n## Closed-loop control from camera frames (the control section's λ=16 reading its "
+                "keypoints through the pose encoder; pixels/control/results.json)\n"
+            )
+            f.write(
+                plan_eval.markdown({k: v for k, v in pixel_control.items() if k not in ("meta", "encoder")})
+            )
+            probe = json.dumps(pixel_control["encoder"]["probe"])
+            f.write(f"\nPose encoder probe on held-out episodes: {probe}\n")
     grids = {"headline (keypoints)": results}
     grids.update({"ALOHA": aloha} if aloha is not None else {})
     grids.update({"pixels": pixels} if pixels is not None else {})
@@ -327,6 +392,11 @@ def main() -> None:
         print("\nALOHA\n" + ablate.report.repair_table(aloha["models"]))
     if pixels is not None:
         print("\nPixels\n" + ablate.report.repair_table(pixels["models"]))
+    if pixel_control is not None:
+        print(
+            "\nControl from pixels\n"
+            + plan_eval.markdown({k: v for k, v in pixel_control.items() if k not in ("meta", "encoder")})
+        )
     print("\n" + timings)
     print(f"\nreport: {out / 'report.md'}")
 

@@ -157,5 +157,12 @@ def test_plan_eval_runs_a_tdmpc_checkpoint_in_both_protocols(state_dataset, tmp_
         for notation in ("abs", "rel"):
             row = results[protocol]["tdmpc_l16"][notation]
             assert row["episodes"] == len(row["per_episode"]) == 2 and row["decision_ms"] > 0
+            if protocol == "goal25":
+                error = row["model_error"]
+                assert (
+                    1 <= error["goal_rank"] <= 2
+                    and error["replay_cost"] >= 0
+                    and error["horizon_steps"] == 25
+                )
     saved = json.loads((tmp_path / "eval" / "results.json").read_text())
     assert saved["meta"]["config"]["tdmpc_horizon"] == 10

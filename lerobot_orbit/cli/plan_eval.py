@@ -256,6 +256,8 @@ def run(cfg: PlanEvalConfig) -> dict:
                 row = evaluate_row(agent, protocol, cfg, pairs, f"{model}_{notation}", bar)
                 if protocol == "goal25" and isinstance(agent, PlannerAgent):
                     row["model_error"] = prediction_error(agent.policy, pairs, notation)
+                elif protocol == "goal25" and hasattr(agent, "prediction_error"):  # a TD-MPC
+                    row["model_error"] = agent.prediction_error(pairs)
                 results.setdefault(protocol, {}).setdefault(model, {})[notation] = row
     out = {
         **results,
@@ -269,7 +271,16 @@ def run(cfg: PlanEvalConfig) -> dict:
     return out
 
 
-ERROR_COLUMNS = (("block_keypoint_err_px", 1), ("latent_mse", 3), ("agent_err_px", 1))
+# orbit_wm rows: pixels and standardised units; TD-MPC rows: its latent's squared distance to the
+# goal after the replay and at the start, and the goal's rank by it (TDMPCControlAgent).
+ERROR_COLUMNS = (
+    ("block_keypoint_err_px", 1),
+    ("latent_mse", 3),
+    ("agent_err_px", 1),
+    ("replay_cost", 3),
+    ("start_cost", 3),
+    ("goal_rank", 1),
+)
 
 
 def markdown(results: dict) -> str:
@@ -311,6 +322,9 @@ def markdown(results: dict) -> str:
                 "block keypoint err px",
                 "latent mse",
                 "agent err px",
+                "replay cost",
+                "start cost",
+                "goal rank",
             ]
             parts += ["Held-out prediction error at the goal (dataset actions):", table(header, errors), ""]
         failed = [

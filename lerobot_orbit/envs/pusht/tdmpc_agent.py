@@ -189,3 +189,23 @@ class TDMPCControlAgent:
         with torch.no_grad():
             realised = self.world.cost(self.goal)(self.latent(observe(env, obs, None)))[0]
         return {"predicted_cost": float(self.last_plan["cost"]), "realised_cost": float(realised)}
+
+    @torch.no_grad()
+    def prediction_error(self, pairs) -> dict[str, float]:
+        """What the model predicts of goal25's goals (`Goal25Pair`s): the latent's squared distance
+        to the goal after rolling the dataset's own 25 actions (`replay_cost`), against the start's
+        (`start_cost`, where holding still leaves it), and the rank of the true goal among all
+        pairs' goals by that distance (1: the replay's prediction is nearest its own goal)."""
+        z = torch.cat([self.latent(p.start_frames) for p in pairs])
+        goals = torch.cat([self.latent(p.goal_frames) for p in pairs])
+        windows = torch.stack([torch.from_numpy(p.replay) for p in pairs])
+        state = torch.cat([p.start_frames["observation.state"] for p in pairs]).float()
+        pred = self.world.outcome(z, windows, state, self.notation)
+        dist = torch.cdist(pred, goals).pow(2)  # (pairs, goals)
+        rank = (dist < dist.diagonal()[:, None]).sum(1).float() + 1
+        return {
+            "horizon_steps": windows.shape[1],
+            "replay_cost": float(dist.diagonal().mean()),
+            "start_cost": float((z - goals).pow(2).sum(-1).mean()),
+            "goal_rank": float(rank.mean()),
+        }

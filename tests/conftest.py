@@ -25,6 +25,24 @@ def tiny_dataset(tmp_path_factory) -> Path:
     return root
 
 
+def save_tiny_resnet(out: Path) -> Path:
+    """A randomly initialised two-stage ResNet (8, 16 channels; a 32-d spatial-softmax latent)
+    saved in `out` as lerobot-orbit-pretrain saves an encoder."""
+    import json
+
+    import torch
+    from transformers import ResNetModel
+
+    from lerobot_orbit.latents.encoders import ENCODER_SETTINGS
+    from lerobot_orbit.latents.pretrain import resnet_config
+
+    torch.manual_seed(0)
+    ResNetModel(resnet_config((8, 16))).save_pretrained(out)
+    settings = {"camera_key": "observation.image", "image_size": 96, "pooling": "spatial_softmax"}
+    (out / ENCODER_SETTINGS).write_text(json.dumps(settings))
+    return out
+
+
 def run_cli(name: str, *args: str, timeout: int = 600, check: bool = True) -> subprocess.CompletedProcess:
     """Run an installed console script as a user would, returning the finished process."""
     env = {**os.environ, "WANDB_MODE": "offline", "HF_HUB_OFFLINE": "1", "PYTHONUNBUFFERED": "1"}

@@ -4,12 +4,11 @@ import json
 
 import pytest
 import torch
-from conftest import run_cli
+from conftest import run_cli, save_tiny_resnet
 from safetensors.torch import save_file
 
 from lerobot_orbit.core.errors import OrbitInputError
-from lerobot_orbit.latents.encoders import ENCODER_SETTINGS, PRETRAIN_HEADS
-from lerobot_orbit.latents.pretrain import resnet_config
+from lerobot_orbit.latents.encoders import PRETRAIN_HEADS
 from lerobot_orbit.policies.orbit_wm.camera import read_camera
 from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 
@@ -17,17 +16,9 @@ from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 @pytest.fixture(scope="module")
 def pose_encoder(tmp_path_factory):
     """A random pose encoder, saved as lerobot-orbit-pretrain --train.objective=pose saves one."""
-    from transformers import ResNetModel
-
-    torch.manual_seed(0)
-    out = tmp_path_factory.mktemp("pose") / "encoder"
-    ResNetModel(resnet_config((8, 16))).save_pretrained(out)
-    settings = {"camera_key": "observation.image", "image_size": 96, "pooling": "spatial_softmax"}
-    (out / ENCODER_SETTINGS).write_text(json.dumps(settings))
-    save_file(
-        {"pose_head.weight": torch.randn(16, 32) * 0.01, "pose_head.bias": torch.zeros(16)},
-        out / PRETRAIN_HEADS,
-    )
+    out = save_tiny_resnet(tmp_path_factory.mktemp("pose") / "encoder")
+    head = {"pose_head.weight": torch.randn(16, 32) * 0.01, "pose_head.bias": torch.zeros(16)}
+    save_file(head, out / PRETRAIN_HEADS)
     return out
 
 

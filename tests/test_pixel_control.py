@@ -4,25 +4,15 @@ import json
 
 import pytest
 import torch
-from conftest import REPO, run_cli, run_lerobot_eval
+from conftest import REPO, run_cli, run_lerobot_eval, save_tiny_resnet
 
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder
-from lerobot_orbit.latents.pretrain import resnet_config
 
 
 @pytest.fixture(scope="module")
 def tiny_encoder(tmp_path_factory):
     """A randomly initialised two-stage ResNet saved as lerobot-orbit-pretrain saves one."""
-    from transformers import ResNetModel
-
-    from lerobot_orbit.latents.encoders import ENCODER_SETTINGS
-
-    torch.manual_seed(0)
-    out = tmp_path_factory.mktemp("encoder") / "resnet"
-    ResNetModel(resnet_config((8, 16))).save_pretrained(out)
-    settings = {"camera_key": "observation.image", "image_size": 96, "pooling": "spatial_softmax"}
-    (out / ENCODER_SETTINGS).write_text(json.dumps(settings))
-    return out
+    return save_tiny_resnet(tmp_path_factory.mktemp("encoder") / "resnet")
 
 
 def encoder_config(folder) -> EncoderConfig:

@@ -46,6 +46,7 @@ def test_keypoint_checkpoint_reads_the_camera_with_its_weights_unchanged(
     policy, state_model = load_orbit_checkpoint(out), load_orbit_checkpoint(keypoint_checkpoint)
     assert set(policy.config.input_features) == {"observation.image", "observation.state"}
     assert policy.config.encoder.name == "pose" and policy.encoder.input_keys[0] == "observation.image"
+    assert policy.config.encoder.refine and policy.encoder.refine  # render and compare, by default
     for (name, a), (_, b) in zip(policy.state_dict().items(), state_model.state_dict().items(), strict=True):
         assert torch.equal(a, b), name
     pre = json.loads((out / "policy_preprocessor.json").read_text())

@@ -20,7 +20,8 @@ Registry:
   with its linear head; the agent from `observation.state`. The latent has the keypoint
   encoder's layout (16 + 2, same standardisation), so every consumer of `keypoints` (the block
   frame, the keypoint cost, the fixed goal's close in) reads it unchanged; it reads only the
-  camera and the robot state.
+  camera and the robot state. `--encoder.refine=true` sharpens the head's reading by render and
+  compare against gym-pusht's drawing of the block (`envs/pusht/refine.py`).
 
 `--encoder.proprio=true` appends the robot's own state (`observation.state`) to a camera
 encoder's latent, as DINO-WM does: the planner then reads the agent from those dims
@@ -36,6 +37,7 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
@@ -353,7 +355,13 @@ class CameraKeypointEncoder(KeypointEncoder):
     POSE_CENTER); the agent comes from `observation.state`, as in the keypoint encoder.
     """
 
-    def __init__(self, visual: "HFVisionEncoder", head: nn.Linear, state_key: str = "observation.state"):
+    def __init__(
+        self,
+        visual: "HFVisionEncoder",
+        head: nn.Linear,
+        state_key: str = "observation.state",
+        refine: bool = False,
+    ):
         FrozenEncoder.__init__(self)
         if head.out_features != 16 or head.in_features != visual.latent_dim:
             raise ValueError(
@@ -363,6 +371,8 @@ class CameraKeypointEncoder(KeypointEncoder):
         self.visual, self.head = visual, head
         self.input_keys = (*visual.input_keys, state_key)
         self.latent_dim = 18
+        self.refine = refine
+        self._refiners: dict[int, Any] = {}  # one renderer per frame size, made on first use
         self.freeze()
 
     @torch.no_grad()
@@ -373,7 +383,26 @@ class CameraKeypointEncoder(KeypointEncoder):
             raise ValueError(
                 f"{self.input_keys[-1]} must be (N, 2) for the pose encoder, got {tuple(state.shape)}."
             )
+        if self.refine:
+            keypoints = self.refined(frames[self.input_keys[0]], frames[self.input_keys[-1]], keypoints)
         return (torch.cat([keypoints, state], dim=1) - self.CENTER) / self.SCALE
+
+    def refined(self, images: Tensor, state: Tensor, keypoints: Tensor) -> Tensor:
+        """The head's keypoints (N, 16) refined frame by frame against the camera's frames."""
+        from lerobot_orbit.envs.pusht.refine import PoseRefiner
+
+        images = images.detach().cpu().float()
+        if images.max() <= 1.5:  # [0, 1] floats, as LeRobot hands frames over
+            images = images * 255.0
+        pixels = images.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
+        size = pixels.shape[1]
+        if size not in self._refiners:
+            self._refiners[size] = PoseRefiner(size)
+        refiner = self._refiners[size]
+        agent = state.detach().cpu().double().numpy()
+        first = keypoints.detach().cpu().double().numpy()
+        out = [refiner.keypoints(pixels[i], agent[i], first[i]) for i in range(len(first))]
+        return torch.as_tensor(np.stack(out), dtype=keypoints.dtype, device=keypoints.device)
 
     def fingerprint(self) -> dict[str, Any]:
         return {
@@ -381,6 +410,7 @@ class CameraKeypointEncoder(KeypointEncoder):
             "encoder": "pose",
             "head_sha256": tensors_sha256(self.head.state_dict()),
             "state": self.input_keys[-1],
+            **({"refine": "render_and_compare_v1"} if self.refine else {}),
             "center": self.CENTER,
             "scale": self.SCALE,
         }
@@ -449,6 +479,9 @@ class EncoderConfig:
     # Append observation.state (the robot's proprioception) to a camera encoder's latent, as
     # DINO-WM does; the control planner reads the agent from it. Camera encoders only.
     proprio: bool = False
+    # pose encoder only: refine the pose head's reading of the block by render and compare
+    # against gym-pusht's drawing (envs/pusht/refine.py; about 40 frames drawn a reading).
+    refine: bool = False
 
     def validate(self, flag: str = "--encoder") -> None:
         if self.name not in ENCODERS:
@@ -463,6 +496,11 @@ class EncoderConfig:
             raise ValueError(
                 f"{flag}.proprio=true appends observation.state to a camera encoder's latent; the "
                 f"{self.name!r} encoder reads the state already."
+            )
+        if self.refine and self.name != "pose":
+            raise ValueError(
+                f"{flag}.refine=true refines the pose encoder's reading of the block; the "
+                f"{self.name!r} encoder has none: use {flag}.name=pose."
             )
 
     @property
@@ -516,5 +554,6 @@ def make_encoder(cfg: EncoderConfig | None = None, device: str = "cpu", state_di
         dtype=cfg.dtype_for(device),
     )
     if cfg.name == "pose":
-        return CameraKeypointEncoder(encoder, load_pose_head(cfg.name_or_path, encoder.latent_dim)).to(device)
+        head = load_pose_head(cfg.name_or_path, encoder.latent_dim)
+        return CameraKeypointEncoder(encoder, head, refine=cfg.refine).to(device)
     return (ProprioEncoder(encoder, state_dim=state_dim) if cfg.proprio else encoder).to(device)

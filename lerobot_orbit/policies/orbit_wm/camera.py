@@ -8,7 +8,9 @@ latent, in its layout and units, with the block's keypoints read off the camera 
 (`latents/encoders.py: CameraKeypointEncoder`). So a world model trained on recorded keypoints
 can plan from the camera with its weights unchanged: the new checkpoint is the same predictor
 with `--policy.encoder.name=pose`, and its input features are `observation.image` and
-`observation.state` only. Training used the simulator's state (the model's keypoints, the pose
+`observation.state` only. By default the pose encoder's reading is refined by render and compare
+(`--encoder.refine=true`, `envs/pusht/refine.py`): the head reads the block to a few pixels, the
+refinement to under one, which the fixed goal's close in needs. Training used the simulator's state (the model's keypoints, the pose
 head's supervision); acting reads the camera and the agent's position. The other camera path
 trains the model on the pose encoder's own latents (`lerobot-orbit-encode --encoder.name=pose`,
 docs/pixels.md).
@@ -52,7 +54,7 @@ def rewrite(node, camera: dict, encoder: dict):
     return out
 
 
-def check_inputs(policy_path: Path, encoder_path: Path) -> tuple[dict, dict]:
+def check_inputs(policy_path: Path, encoder_path: Path, refine: bool = True) -> tuple[dict, dict]:
     """(the camera feature, the encoder group) for a keypoint checkpoint and a pose encoder."""
     policy = load_orbit_checkpoint(policy_path, "--policy_path")
     if policy.config.encoder.name != "keypoints":
@@ -64,17 +66,24 @@ def check_inputs(policy_path: Path, encoder_path: Path) -> tuple[dict, dict]:
     # The frames a pose encoder trains on are drawn at 96 x 96, gym-pusht's own camera size
     # (lerobot-eval: --env.observation_height=96 --env.observation_width=96).
     camera = {"type": "VISUAL", "shape": [3, 96, 96]}
-    group = {"name": "pose", "name_or_path": str(encoder_path.resolve()), "camera_key": DRAWN_CAMERA}
+    group = {
+        "name": "pose",
+        "name_or_path": str(encoder_path.resolve()),
+        "camera_key": DRAWN_CAMERA,
+        "refine": refine,
+    }
     return camera, group
 
 
-def read_camera(policy_path: Path, encoder_path: Path, output_dir: Path, overwrite: bool = False) -> Path:
+def read_camera(
+    policy_path: Path, encoder_path: Path, output_dir: Path, overwrite: bool = False, refine: bool = True
+) -> Path:
     """Write the camera-reading checkpoint to `output_dir` (atomically: a failed write leaves
     nothing there) and return it; refuses an existing folder unless `overwrite`."""
     policy_path, encoder_path, output_dir = Path(policy_path), Path(encoder_path), Path(output_dir)
     if output_dir.exists() and not overwrite:
         raise FileExistsError(f"--output_dir={output_dir} exists; pass --overwrite to replace it.")
-    camera, group = check_inputs(policy_path, encoder_path)
+    camera, group = check_inputs(policy_path, encoder_path, refine)
     output_dir.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=output_dir.parent) as tmp:
         staged = Path(tmp) / "checkpoint"
@@ -98,9 +107,15 @@ def main(argv=None) -> None:
     parser.add_argument("--encoder_path", type=Path, required=True, help="a pose-trained encoder folder")
     parser.add_argument("--output_dir", type=Path, required=True)
     parser.add_argument("--overwrite", action="store_true")
+    parser.add_argument(
+        "--refine",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="refine the pose encoder's reading by render and compare (envs/pusht/refine.py)",
+    )
     args = parser.parse_args(argv)
     try:
-        print(read_camera(args.policy_path, args.encoder_path, args.output_dir, args.overwrite))
+        print(read_camera(args.policy_path, args.encoder_path, args.output_dir, args.overwrite, args.refine))
     except (OrbitInputError, FileExistsError, FileNotFoundError, ValueError) as e:
         raise SystemExit(f"error: {e}") from e
 

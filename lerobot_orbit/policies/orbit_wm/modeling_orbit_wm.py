@@ -343,7 +343,9 @@ class OrbitWMPolicy(PreTrainedPolicy):
         """Receding horizon: replan every `planner.n_action_steps` env steps."""
         if not self._queue:
             self._queue.extend(self.predict_action_chunk(batch).transpose(0, 1))
-        if self.config.velocity:  # the velocity at the next decision needs this step's latent
+        if self.config.velocity and len(self._queue) == 1:
+            # the next step decides, and its velocity starts from this step's latent: only the
+            # step before a decision is encoded (a camera encoder's cost, paid once a decision)
             self._prev_z = self.encode({k: batch[k] for k in self.encoder.input_keys})
         self._t += 1
         return self._queue.popleft()

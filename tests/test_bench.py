@@ -46,6 +46,9 @@ def test_fixed_goal_headline_runs_end_to_end_and_resumes(tmp_path):
         "--eval_steps=10",
         "--goal25_episodes=4",
         "--goal25_pairs=2",
+        "--pose_episodes=5",
+        "--pose_steps=2",
+        "--pose_batch_size=8",
     ]
     run_cli("lerobot-orbit-bench", "fixed_goal", *budget, timeout=1400)
     results = json.loads((out / "results.json").read_text())
@@ -57,12 +60,19 @@ def test_fixed_goal_headline_runs_end_to_end_and_resumes(tmp_path):
         "collect_pusht_goal25_eval",
     ]
     assert {"train_lambda_16", "tail_lambda_16", "lerobot_eval_lambda_16_rel", "goal25_seed1"} <= set(stages)
+    assert {"pretrain_pose", "camera_lambda_16", "lerobot_eval_lambda_16_pixels_rel"} <= set(stages)
+    camera = json.loads((out / "camera" / "lambda_16" / "config.json").read_text())
+    assert set(camera["input_features"]) == {"observation.image", "observation.state"}
+    assert camera["encoder"]["name"] == "pose" and camera["encoder"]["refine"] is True
+    pixels = results["lerobot_eval"]["lambda_16_pixels"]["lambda_16_pixels_rel"]
+    assert pixels["episodes"] == 2 and "delta_success_ci" in pixels["vs_lambda_16_rel"]
     merged = json.loads((out / "data" / "pusht_ctrl_mix" / "meta" / "info.json").read_text())
     assert merged["total_episodes"] == 4  # LeRobot's merge_datasets of both collections
     rel = results["lerobot_eval"]["lambda_16"]["lambda_16_rel"]
     assert rel["episodes"] == 2 and "delta_success_ci" in rel["vs_lambda_16_abs"]
     assert set(results["goal25"]["seed0"]["lambda_16"]) == {"abs", "rel"}
     assert "Paired rel - abs" in (out / "report.md").read_text()
+    assert "Paired pixels - state, rel" in (out / "report.md").read_text()
     again = run_cli("lerobot-orbit-bench", "fixed_goal", *budget)  # resumes: every stage skipped
     assert again.stdout.count("skipped") == len(stages)
     changed = run_cli(

@@ -4,7 +4,11 @@
   pushes and wanders; pose pushes towards target poses), merged with LeRobot's `merge_datasets`,
   the control preset trained on them, a decaying tail, λ=16 and the teacher, `eval_episodes` of
   stock `lerobot-eval` in both notations with bootstrap intervals and the paired `rel` - `abs`
-  difference, and goal25 on a held-out collection;
+  difference, and goal25 on a held-out collection; with `pixels` (the default) the same models
+  from camera frames: a pose encoder trained on a third state-only collection (its frames drawn),
+  each model made to read the camera through it (`policies/orbit_wm/camera.py`, render-and-compare
+  refinement on), stock `lerobot-eval --env.obs_type=pixels_agent_pos` on the same episodes,
+  paired with the state rows (docs/pixels.md);
 - `goal25`: DINO-WM's goal25 on one scripted collection, teacher and λ=16.
 
 Every stage is a CLI a user would run (`Stages`: skipped once done, refused when its settings
@@ -19,7 +23,7 @@ from lerobot.datasets.dataset_tools import merge_datasets
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from lerobot_orbit.bench import stock_eval
-from lerobot_orbit.bench.stages import Stages, cli, write_report
+from lerobot_orbit.bench.stages import BIN, Stages, cli, write_report
 
 REPO = Path(__file__).resolve().parents[2]
 PRESET = REPO / "configs" / "train_control_pusht.yaml"
@@ -52,6 +56,14 @@ class StateControlConfig:
     # goal25: held-out state-only episodes (collect seed 2, never trained on) and pairs per draw.
     goal25_episodes: int = 300
     goal25_pairs: int = 50
+    # From camera frames (fixed_goal): the pose encoder's collection (the pose-push mix), its
+    # training steps and batch, and whether its reading is refined by render and compare.
+    pixels: bool = True
+    pose_episodes: int = 1000
+    pose_data_seed: int = 7
+    pose_steps: int = 1500
+    pose_batch_size: int = 64
+    refine: bool = True
 
     def validate(self) -> None:
         unknown = set(self.models) - set(MODES)
@@ -111,10 +123,20 @@ def train(stages: Stages, cfg: StateControlConfig, data: Path, name: str) -> Pat
     return last
 
 
-def stock(stages: Stages, cfg: StateControlConfig, name: str, ckpt: Path, notation: str) -> Path:
-    """Stock `lerobot-eval` on the fixed goal; its eval_info.json."""
+def stock(
+    stages: Stages, cfg: StateControlConfig, name: str, ckpt: Path, notation: str, pixels: bool = False
+) -> Path:
+    """Stock `lerobot-eval` on the fixed goal, from state or from 96 px frames; its eval_info.json."""
     out = Path(cfg.out) / "lerobot_eval" / f"{name}_{notation}"
-    flags = [f"--policy.path={ckpt}", "--env.type=pusht", "--env.obs_type=environment_state_agent_pos"]
+    flags = [f"--policy.path={ckpt}", "--env.type=pusht"]
+    if pixels:
+        flags += [
+            "--env.obs_type=pixels_agent_pos",
+            "--env.observation_height=96",
+            "--env.observation_width=96",
+        ]
+    else:
+        flags.append("--env.obs_type=environment_state_agent_pos")
     flags += [f"--eval.n_episodes={cfg.eval_episodes}", f"--eval.batch_size={cfg.eval_batch_size}"]
     flags += ["--eval.use_async_envs=false", "--policy.device=cpu", f"--seed={cfg.eval_seed}"]
     flags += [f"--env.episode_length={cfg.eval_steps}", f"--policy.planner.notation={notation}"]
@@ -135,19 +157,38 @@ def goal25(stages: Stages, cfg: StateControlConfig, ckpts: dict[str, Path], held
     return out
 
 
+POSE_MIX = ["--wander_prob=0.25", "--pose_push_prob=0.45", "--near_start_prob=0.4", "--goal_pose_share=0.25"]
+
+
+def pose_encoder(stages: Stages, cfg: StateControlConfig) -> Path:
+    """The pose encoder on its own state-only collection (frames drawn from the recorded states)."""
+    data = Path(cfg.out) / "data" / "pusht_pose_encoder"
+    collect(stages, data.name, data, cfg.pose_episodes, cfg.pose_data_seed, *POSE_MIX)
+    folder = Path(cfg.out) / "pose_encoder"
+    flags = [f"--dataset.repo_id=local/{data.name}", f"--dataset.root={data}", "--train.objective=pose"]
+    flags += [f"--train.steps={cfg.pose_steps}", f"--train.batch_size={cfg.pose_batch_size}"]
+    flags += [f"--output_dir={folder}", "--overwrite=true"]
+    stages.run("pretrain_pose", cli("lerobot-orbit-pretrain", *flags), folder / "model.safetensors")
+    return folder
+
+
+def camera(stages: Stages, cfg: StateControlConfig, name: str, ckpt: Path, encoder: Path) -> Path:
+    """`ckpt` made to read the camera through the pose encoder; the new checkpoint."""
+    out = Path(cfg.out) / "camera" / name
+    flags = [f"--policy_path={ckpt}", f"--encoder_path={encoder}", f"--output_dir={out}", "--overwrite"]
+    flags.append("--refine" if cfg.refine else "--no-refine")
+    module = [str(BIN / "python"), "-m", "lerobot_orbit.policies.orbit_wm.camera"]
+    stages.run(f"camera_{name}", [*module, *flags], out / "model.safetensors")
+    return out
+
+
 def run_fixed_goal(cfg: StateControlConfig) -> dict:
     cfg.validate()
     out, stages = Path(cfg.out), Stages(Path(cfg.out))
     data = out / "data"
     scripted, pose = data / "pusht_ctrl_scripted", data / "pusht_ctrl_pose"
     collect(stages, scripted.name, scripted, cfg.episodes, cfg.scripted_seed, "--wander_prob=0.3")
-    pose_mix = [
-        "--wander_prob=0.25",
-        "--pose_push_prob=0.45",
-        "--near_start_prob=0.4",
-        "--goal_pose_share=0.25",
-    ]
-    collect(stages, pose.name, pose, cfg.episodes, cfg.pose_seed, *pose_mix)
+    collect(stages, pose.name, pose, cfg.episodes, cfg.pose_seed, *POSE_MIX)
     mix = data / "pusht_ctrl_mix"
     merge(stages, {f"local/{scripted.name}": scripted, f"local/{pose.name}": pose}, mix.name, mix)
     held_out = data / "pusht_goal25_eval"
@@ -162,6 +203,19 @@ def run_fixed_goal(cfg: StateControlConfig) -> dict:
         name: stock_eval.report({k: runs[k] for k in (f"{name}_abs", f"{name}_rel")}, f"{name}_abs")
         for name in ckpts
     }
+    if cfg.pixels:
+        encoder = pose_encoder(stages, cfg)
+        for name, ckpt in ckpts.items():
+            seen = camera(stages, cfg, name, ckpt, encoder)
+            px = {
+                f"{name}_pixels_{v}": stock_eval.load_run(stock(stages, cfg, f"{name}_pixels", seen, v, True))
+                for v in ("abs", "rel")
+            }
+            figures[f"{name}_pixels"] = stock_eval.report(px, f"{name}_pixels_abs")
+            for v in ("abs", "rel"):  # the camera's cost, episode by episode
+                figures[f"{name}_pixels"][f"{name}_pixels_{v}"][f"vs_{name}_{v}"] = stock_eval.paired(
+                    px[f"{name}_pixels_{v}"], runs[f"{name}_{v}"]
+                )
     draws = goal25(stages, cfg, ckpts, held_out)
     results = {
         "config": asdict(cfg),
@@ -169,7 +223,7 @@ def run_fixed_goal(cfg: StateControlConfig) -> dict:
         "lerobot_eval": figures,
         "goal25": draws,
     }
-    write(out, results, "gym-pusht's fixed goal from state", figures)
+    write(out, results, "gym-pusht's fixed goal from state and from camera frames", figures)
     return results
 
 
@@ -190,10 +244,18 @@ def write(out: Path, results: dict, title: str, stock_figures: dict) -> None:
     """results.json and report.md: the stage times, the stock tables, goal25's success rows."""
     lines = [f"# {title}", "", "Stage wall times (s):", ""]
     lines += [f"- {name}: {s}" for name, s in results["stage_seconds"].items()]
-    for name, figures in stock_figures.items():
-        delta = figures[f"{name}_rel"][f"vs_{name}_abs"]
+
+    def points(delta: dict) -> str:
         ci = delta["delta_success_ci"]
+        return f"{100 * delta['delta_success']:+.1f} points [{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]"
+
+    for name, figures in stock_figures.items():
         lines += ["", f"## {name}: stock lerobot-eval", "", stock_eval.table(figures), ""]
-        points = f"{100 * delta['delta_success']:+.1f} points [{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]"
-        lines.append(f"Paired rel - abs: {points}")
+        lines.append(f"Paired rel - abs: {points(figures[f'{name}_rel'][f'vs_{name}_abs'])}")
+        state = name.removesuffix("_pixels")
+        if state != name:
+            for v in ("abs", "rel"):
+                lines.append(
+                    f"Paired pixels - state, {v}: {points(figures[f'{name}_{v}'][f'vs_{state}_{v}'])}"
+                )
     write_report(out, results, lines)

@@ -8,10 +8,11 @@ latent, in its layout and units, with the block's keypoints read off the camera 
 (`latents/encoders.py: CameraKeypointEncoder`). So a world model trained on recorded keypoints
 can plan from the camera with its weights unchanged: the new checkpoint is the same predictor
 with `--policy.encoder.name=pose`, and its input features are `observation.image` and
-`observation.state` only. By default the pose encoder's reading is refined by render and compare
-(`--encoder.refine=true`, `envs/pusht/refine.py`): the head reads the block to a few pixels, the
-refinement to under one, which the fixed goal's close in needs. Training used the simulator's state (the model's keypoints, the pose
-head's supervision); acting reads the camera and the agent's position. The other camera path
+`observation.state` only. By default the pose encoder's reading is refined by render and
+compare (`--encoder.refine=true`, `envs/pusht/refine.py`): the head reads the block to a few
+pixels, the refinement to under one, which the fixed goal's close in needs. Training used the
+simulator's state (the model's keypoints, the pose head's supervision); acting reads the camera
+and the agent's position. The other camera path
 trains the model on the pose encoder's own latents (`lerobot-orbit-encode --encoder.name=pose`,
 docs/pixels.md).
 """

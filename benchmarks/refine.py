@@ -7,10 +7,15 @@ head's refined by `PoseRefiner` (`--encoder.refine=true`), and, as the refiner's
 recorded pose perturbed by the head's typical error and refined. Prints the mean, median, 90th
 percentile and worst keypoint error in workspace pixels, over every row drawn and over the rows
 whose block is within 40 px of gym-pusht's goal pose (where the fixed goal is decided), the frames
-drawn a reading and the milliseconds a reading on one core. Figures only.
+drawn a reading and the milliseconds a reading on one core. Then it reads whole held-out
+episodes as a policy does (the step before each decision and the decision, every 5 steps) twice:
+each frame refined alone, and tracked (`encoder.observe`: each search also starts from the last
+refined pose), and prints the keypoint error and the error of the block's velocity (the change
+between a decision's two readings, which the model reads), over all decisions and the still
+block's. Figures only.
 
     .venv/bin/python benchmarks/refine.py --encoder <pose encoder folder> \\
-        --root <state-only collection> --repo_id local/<name> [--rows 300]
+        --root <state-only collection> --repo_id local/<name> [--rows 300] [--episodes 12]
 """
 
 import argparse
@@ -51,6 +56,7 @@ def main() -> None:
     parser.add_argument("--repo_id", required=True)
     parser.add_argument("--rows", type=int, default=300)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--episodes", type=int, default=12, help="episodes read as a stream")
     args = parser.parse_args()
     torch.set_num_threads(1)
 
@@ -110,7 +116,51 @@ def main() -> None:
         report[name] = summary(e)
         if near.any():
             report[f"{name}_near_goal"] = summary(e[near])
+    report["stream"] = stream(args, cols, candidates, renderer)
     print(json.dumps(report, indent=2))
+
+
+def stream(args, cols: dict, candidates: np.ndarray, renderer: FrameRenderer) -> dict:
+    """Whole episodes read as a policy reads them: each frame alone, and tracked."""
+    episode = cols["episode_index"].reshape(-1)
+    names = np.unique(episode[candidates])
+    chosen = np.random.default_rng(args.seed + 2).choice(names, min(args.episodes, len(names)), replace=False)
+    encoder = make_encoder(EncoderConfig(name="pose", name_or_path=str(args.encoder), refine=True))
+    out: dict[str, dict] = {}
+    for mode in ("alone", "tracked"):
+        position, velocity, still, renders = [], [], [], 0
+        for name in chosen:
+            rows = np.flatnonzero(episode == name)
+            encoder.reset_stream()
+            for t in range(4, len(rows), 5):  # the step before a decision, then the decision
+                pair = []
+                for row in rows[t - 1 : t + 1]:
+                    agent = cols["observation.state"][row].astype(np.float64)
+                    truth = cols["observation.environment_state"][row].astype(np.float64)
+                    frame = renderer.from_keypoints(agent, truth)
+                    batch = {
+                        "observation.image": torch.from_numpy(frame).permute(2, 0, 1)[None].float() / 255.0,
+                        "observation.state": torch.from_numpy(agent)[None].float(),
+                    }
+                    read = encoder.observe(batch) if mode == "tracked" else encoder(batch)
+                    pair.append((read[0, :16].double().numpy() * encoder.SCALE + encoder.CENTER, truth))
+                (r0, k0), (r1, k1) = pair
+                position.append(errors(r1[None], k1[None])[0])
+                velocity.append(errors((r1 - r0)[None], (k1 - k0)[None])[0])
+                still.append(errors(k1[None], k0[None])[0] < 0.05)
+        renders = sum(r.renders for r in encoder._refiners.values())
+        for r in encoder._refiners.values():
+            r.renders = 0
+        position, velocity, still = map(np.asarray, (position, velocity, still))
+        out[mode] = {
+            "decisions": len(position),
+            "frames_drawn_a_reading": round(renders / (2 * len(position)), 1),
+            "keypoint_px": summary(position),
+            "velocity_px": summary(velocity),
+            "velocity_px_still_block": summary(velocity[still]) if still.any() else None,
+            "still_share": round(float(still.mean()), 3),
+        }
+    return out
 
 
 if __name__ == "__main__":

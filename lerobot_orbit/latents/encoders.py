@@ -105,6 +105,14 @@ class FrozenEncoder(nn.Module):
     def fingerprint(self) -> dict[str, Any]:
         raise NotImplementedError
 
+    def observe(self, frames: dict[str, Tensor]) -> Tensor:
+        """The next observation of a stream (an episode, one per batch row): what `forward`
+        reads, unless the encoder tracks its readings (the refined pose encoder)."""
+        return self(frames)
+
+    def reset_stream(self) -> None:
+        """A new stream: forget what `observe` read before."""
+
 
 def state_columns(encoder: FrozenEncoder, frames: dict[str, Tensor], name: str, widths: str) -> Tensor:
     """The state columns a state encoder reads, concatenated (B, D), their total width checked."""
@@ -373,6 +381,7 @@ class CameraKeypointEncoder(KeypointEncoder):
         self.latent_dim = 18
         self.refine = refine
         self._refiners: dict[int, Any] = {}  # one renderer per frame size, made on first use
+        self.reset_stream()
         self.freeze()
 
     @torch.no_grad()
@@ -387,9 +396,24 @@ class CameraKeypointEncoder(KeypointEncoder):
             keypoints = self.refined(frames[self.input_keys[0]], frames[self.input_keys[-1]], keypoints)
         return (torch.cat([keypoints, state], dim=1) - self.CENTER) / self.SCALE
 
+    def observe(self, frames: dict[str, Tensor]) -> Tensor:
+        """With `refine`, each row's search also starts from that row's last refined pose."""
+        if not self.refine:
+            return self(frames)
+        self._tracking = True
+        try:
+            return self(frames)
+        finally:
+            self._tracking = False
+
+    def reset_stream(self) -> None:
+        self._track: np.ndarray | None = None  # (N, 3) last refined pose of each stream row
+        self._tracking = False
+
     def refined(self, images: Tensor, state: Tensor, keypoints: Tensor) -> Tensor:
         """The head's keypoints (N, 16) refined frame by frame against the camera's frames."""
-        from lerobot_orbit.envs.pusht.refine import PoseRefiner
+        from lerobot_orbit.envs.pusht.refine import PoseRefiner, keypoints_of
+        from lerobot_orbit.envs.pusht.sim import pose_from_keypoints
 
         images = images.detach().cpu().float()
         if images.max() <= 1.5:  # [0, 1] floats, as LeRobot hands frames over
@@ -401,8 +425,18 @@ class CameraKeypointEncoder(KeypointEncoder):
         refiner = self._refiners[size]
         agent = state.detach().cpu().double().numpy()
         first = keypoints.detach().cpu().double().numpy()
-        out = [refiner.keypoints(pixels[i], agent[i], first[i]) for i in range(len(first))]
-        return torch.as_tensor(np.stack(out), dtype=keypoints.dtype, device=keypoints.device)
+        track = self._track if self._tracking else None
+        priors = track if track is not None and len(track) == len(first) else [None] * len(first)
+        poses = np.stack(
+            [
+                refiner(pixels[i], agent[i], pose_from_keypoints(k), prior)
+                for i, (k, prior) in enumerate(zip(first, priors, strict=True))
+            ]
+        )
+        if self._tracking:
+            self._track = poses
+        out = np.stack([keypoints_of(p) for p in poses])
+        return torch.as_tensor(out, dtype=keypoints.dtype, device=keypoints.device)
 
     def fingerprint(self) -> dict[str, Any]:
         return {

@@ -61,6 +61,11 @@ class OrbitWorldModel:
         """Frames {key: (B, ...)} -> embedded latents (B, D)."""
         return self.predictor.embed(self.encoder(frames).to(self.device))
 
+    @torch.no_grad()
+    def observe(self, frames: dict[str, Tensor]) -> Tensor:
+        """`encode` for a stream's next observation (`FrozenEncoder.observe`)."""
+        return self.predictor.embed(self.encoder.observe(frames).to(self.device))
+
     def model_input(self, z: Tensor, z_prev: Tensor | None) -> Tensor:
         """What the predictor reads besides the window: z (B, D), and z - z_prev with `velocity`."""
         return torch.cat([z, z - z_prev], dim=-1) if self.config.velocity else z

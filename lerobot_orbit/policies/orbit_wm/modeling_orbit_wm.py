@@ -174,6 +174,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
         self._executed = self.config.planner.n_action_steps  # env steps of it executed since
         self._t = 0  # env steps since reset
         self.last_plan: dict[str, Tensor] = {}  # predicted cost and state of the last decision
+        self.encoder.reset_stream()  # a tracking encoder starts the episode afresh
 
     def set_goal(self, goal_frames: dict[str, Tensor] | None) -> None:
         """Fix the goal from goal observation frames {key: (1, ...)}; None returns to the goal pose."""
@@ -304,7 +305,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
         """Plan one window per batch row; returns absolute per-step targets (B, n_action_steps, A)."""
         cfg = self.planner_config()
         self.check_frame_size(batch)
-        z = self.encode({k: batch[k] for k in self.encoder.input_keys})
+        z = self.world.observe({k: batch[k] for k in self.encoder.input_keys})
         z_in = self.world.model_input(z, z if self._prev_z is None else self._prev_z)
         state = first_frame_state(batch[OBS_STATE]).float()
         count = int(self.window_bank_count)
@@ -346,6 +347,6 @@ class OrbitWMPolicy(PreTrainedPolicy):
         if self.config.velocity and len(self._queue) == 1:
             # the next step decides, and its velocity starts from this step's latent: only the
             # step before a decision is encoded (a camera encoder's cost, paid once a decision)
-            self._prev_z = self.encode({k: batch[k] for k in self.encoder.input_keys})
+            self._prev_z = self.world.observe({k: batch[k] for k in self.encoder.input_keys})
         self._t += 1
         return self._queue.popleft()

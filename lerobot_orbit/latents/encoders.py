@@ -444,7 +444,7 @@ class CameraKeypointEncoder(KeypointEncoder):
             "encoder": "pose",
             "head_sha256": tensors_sha256(self.head.state_dict()),
             "state": self.input_keys[-1],
-            **({"refine": "render_and_compare_v1"} if self.refine else {}),
+            **({"refine": "render_and_compare_v2"} if self.refine else {}),
             "center": self.CENTER,
             "scale": self.SCALE,
         }

@@ -128,7 +128,7 @@ def stream(args, cols: dict, candidates: np.ndarray, renderer: FrameRenderer) ->
     encoder = make_encoder(EncoderConfig(name="pose", name_or_path=str(args.encoder), refine=True))
     out: dict[str, dict] = {}
     for mode in ("alone", "tracked"):
-        position, velocity, still, renders = [], [], [], 0
+        position, velocity, still = [], [], []
         for name in chosen:
             rows = np.flatnonzero(episode == name)
             encoder.reset_stream()

@@ -26,12 +26,17 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[test]"
 	@touch $(STAMP)
 
+# The suite runs on one worker a core (at most 4), each test file on one worker, each worker's
+# torch on an equal share of the cores (tests/conftest.py); TEST_WORKERS=0 runs it in one process.
+TEST_WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 2); echo $$(( n < 4 ? n : 4 )))
+PYTEST := $(PY) -m pytest -q -p no:cacheprovider --durations=10 -n $(TEST_WORKERS) --dist loadfile
+
 test: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider --durations=10 tests
+	$(PYTEST) tests
 
 # The fast tier: every test but those marked slow (they start CLIs or train); a few minutes.
 test-fast: $(STAMP)
-	$(PY) -m pytest -q -p no:cacheprovider --durations=10 -m "not slow" tests
+	$(PYTEST) -m "not slow" tests
 
 demo: $(STAMP)
 	$(PY) scripts/demo.py --out $(DEMO_OUT)

@@ -31,6 +31,17 @@ def tiny_dataset(tmp_path_factory) -> Path:
     return root
 
 
+@pytest.fixture(autouse=True)
+def autograd_left_on():
+    """A test (or a CLI's `main` it calls in-process) must not leave autograd off for the tests
+    that run after it on the same worker."""
+    yield
+    torch = sys.modules.get("torch")
+    if torch is not None and not torch.is_grad_enabled():
+        torch.set_grad_enabled(True)
+        pytest.fail("this test left autograd disabled for the tests after it (torch.set_grad_enabled)")
+
+
 def save_tiny_resnet(out: Path) -> Path:
     """A randomly initialised two-stage ResNet (8, 16 channels; a 32-d spatial-softmax latent)
     saved in `out` as lerobot-orbit-pretrain saves an encoder."""

@@ -57,8 +57,9 @@ def run(cfg: EncodeConfig) -> dict:
 def main(argv=None) -> None:
     setup_logging()
     cfg = parse(EncodeConfig, argv)
-    torch.set_grad_enabled(False)
-    print(json.dumps(run_or_exit(run, cfg), indent=2))
+    with torch.no_grad():  # not the process-wide switch: a caller's own training keeps its grads
+        out = run_or_exit(run, cfg)
+    print(json.dumps(out, indent=2))
 
 
 if __name__ == "__main__":

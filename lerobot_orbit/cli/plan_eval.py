@@ -350,8 +350,8 @@ def main(argv=None) -> None:
     cfg = parse(PlanEvalConfig, rest)
     cfg.checkpoints = {**cfg.checkpoints, **named}
     cfg.planner = {**cfg.planner, **planner}
-    torch.set_grad_enabled(False)
-    out = run_or_exit(run, cfg)
+    with torch.no_grad():  # not the process-wide switch: a caller's own training keeps its grads
+        out = run_or_exit(run, cfg)
     print(markdown({k: v for k, v in out.items() if k != "meta"}))
 
 

@@ -34,17 +34,8 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 PRESET = REPO / "configs" / "train_control_pusht.yaml"
-
-
-def timeit(fn, repeat: int, warmup: int = 5) -> float:
-    for _ in range(warmup):
-        fn()
-    times = []
-    for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
+sys.path.insert(0, str(REPO))
+from benchmarks.run import timeit  # noqa: E402  (a script beside this one)
 
 
 def measure(
@@ -128,9 +119,9 @@ def measure(
 
     torch.set_grad_enabled(True)
     policy.train()
-    bare_before = timeit(bare, repeat=50)
-    update_s = timeit(update, repeat=50)
-    bare_after = timeit(bare, repeat=50)
+    bare_before = timeit(bare, repeat=50, warmup=5)
+    update_s = timeit(update, repeat=50, warmup=5)
+    bare_after = timeit(bare, repeat=50, warmup=5)
     bare_s = (bare_before + bare_after) / 2
     # One step of the loop: one update's start to the next's; the first 10% are warm-up.
     gaps = [b - a for a, b in zip(starts[:-1], starts[1:], strict=True)][len(starts) // 10 :]

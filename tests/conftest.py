@@ -12,7 +12,8 @@ import pytest
 # equal share of the cores: two workers of two threads each on two cores would oversubscribe
 # them. Set before anything imports torch; a value the user set wins.
 if os.environ.get("PYTEST_XDIST_WORKER_COUNT"):
-    share = max(1, len(os.sched_getaffinity(0)) // int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
+    share = max(1, cores // int(os.environ["PYTEST_XDIST_WORKER_COUNT"]))
     os.environ.setdefault("OMP_NUM_THREADS", str(share))
 os.environ.setdefault("WANDB_MODE", "offline")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")

@@ -13,7 +13,7 @@ export GOMP_SPINCOUNT ?= 1000
 PYTHON312 := $(shell for p in python3.12 $$HOME/.pyenv/versions/3.12*/bin/python3.12 /usr/local/bin/python3.12 /usr/bin/python3.12; do \
 	command -v $$p >/dev/null 2>&1 && $$p -c 'import sys; assert sys.version_info[:2] == (3, 12)' >/dev/null 2>&1 && { command -v $$p; break; }; done)
 
-.PHONY: venv test test-fast demo bench appendix lint clean
+.PHONY: venv test test-fast test-durations demo bench appendix lint clean
 
 venv: $(STAMP)
 
@@ -26,10 +26,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q -e ".[test]"
 	@touch $(STAMP)
 
-# The suite runs on one worker a core (at most 4), each test file on one worker, each worker's
-# torch on an equal share of the cores (tests/conftest.py); TEST_WORKERS=0 runs it in one process.
+# The suite runs on one worker a core (at most 4), each test file on one worker, longest file
+# first (tests/durations.json), each worker's torch on an equal share of the cores
+# (tests/conftest.py); TEST_WORKERS=0 runs it in one process.
 TEST_WORKERS ?= $(shell n=$$(nproc 2>/dev/null || echo 2); echo $$(( n < 4 ? n : 4 )))
-PYTEST := $(PY) -m pytest -q -p no:cacheprovider --durations=10 -n $(TEST_WORKERS) --dist loadfile
+PYTEST := $(PY) -m pytest -q -p no:cacheprovider --durations=10 -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder
 
 test: $(STAMP)
 	$(PYTEST) tests
@@ -37,6 +38,10 @@ test: $(STAMP)
 # The fast tier: every test but those marked slow (they start CLIs or train); a few minutes.
 test-fast: $(STAMP)
 	$(PYTEST) -m "not slow" tests
+
+# A full run that rewrites tests/durations.json, the order make test hands files to workers in.
+test-durations: $(STAMP)
+	$(PYTEST) --record-durations tests
 
 demo: $(STAMP)
 	$(PY) scripts/demo.py --out $(DEMO_OUT)

@@ -1,5 +1,7 @@
-"""Shared fixtures: a tiny PushT LeRobot dataset made by the project's own collector."""
+"""Shared fixtures: a tiny PushT LeRobot dataset made by the project's own collector; the order
+the suite's files are handed to pytest-xdist's workers in."""
 
+import json
 import logging
 import os
 import subprocess
@@ -20,6 +22,55 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 logging.getLogger("lerobot").setLevel(logging.WARNING)
+
+# The seconds each test file took in a full run (`make test-durations` rewrites it). `make test`
+# hands files to the workers longest first (`--no-loadscope-reorder` keeps this order), so a long
+# file does not start last and leave one worker running it alone; a file not listed yet goes first.
+DURATIONS = Path(__file__).with_name("durations.json")
+
+
+def pytest_addoption(parser):
+    parser.addoption(
+        "--record-durations",
+        action="store_true",
+        help=f"write each test file's seconds (setup, call, teardown) to {DURATIONS.name}",
+    )
+
+
+def file_of(nodeid: str) -> str:
+    return nodeid.split("::")[0]
+
+
+def pytest_collection_modifyitems(config, items):
+    """Longest file first, each file's tests in their own order (every worker sorts alike)."""
+    seconds = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
+    unknown = max(seconds.values(), default=0.0) + 1.0
+    first_seen: dict[str, int] = {}
+    for i, item in enumerate(items):
+        first_seen.setdefault(file_of(item.nodeid), i)
+    items.sort(key=lambda it: (-seconds.get(file_of(it.nodeid), unknown), first_seen[file_of(it.nodeid)]))
+
+
+_file_seconds: dict[str, float] = {}
+
+
+def pytest_runtest_logreport(report):
+    _file_seconds[file_of(report.nodeid)] = _file_seconds.get(file_of(report.nodeid), 0.0) + report.duration
+
+
+def pytest_sessionfinish(session, exitstatus):
+    """With --record-durations, on the controller (or a run without workers): merge this run's
+    file seconds into DURATIONS, atomically."""
+    if not session.config.getoption("record_durations") or hasattr(session.config, "workerinput"):
+        return
+    if exitstatus != 0:
+        print(f"\n{DURATIONS.name} not written: the run failed")
+        return
+    old = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
+    merged = {**old, **{f: round(s, 1) for f, s in _file_seconds.items()}}
+    tmp = DURATIONS.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(dict(sorted(merged.items(), key=lambda kv: -kv[1])), indent=1) + "\n")
+    tmp.replace(DURATIONS)
 
 
 @pytest.fixture(scope="session")

@@ -41,6 +41,7 @@ def test_fixed_goal_headline_runs_end_to_end_and_resumes(tmp_path):
         "--batch_size=32",
         "--models=[lambda_16]",
         "--policy=[predictor.hidden_dim=32,planner.control.rounds=1,planner.control.refine_rounds=1]",
+        "--planner=[n_action_steps=3]",
         "--eval_episodes=2",
         "--eval_batch_size=2",
         "--eval_steps=10",
@@ -64,6 +65,10 @@ def test_fixed_goal_headline_runs_end_to_end_and_resumes(tmp_path):
     camera = json.loads((out / "camera" / "lambda_16" / "config.json").read_text())
     assert set(camera["input_features"]) == {"observation.image", "observation.state"}
     assert camera["encoder"]["name"] == "pose" and camera["encoder"]["refine"] is True
+    recorded = json.loads((out / "stages.json").read_text())
+    for stage in ("lerobot_eval_lambda_16_abs", "lerobot_eval_lambda_16_pixels_rel"):
+        assert "--policy.planner.n_action_steps=3" in recorded[stage]["settings"]  # --planner reaches it
+    assert not any("n_action_steps" in a for a in recorded["train_lambda_16"]["settings"])
     pixels = results["lerobot_eval"]["lambda_16_pixels"]["lambda_16_pixels_rel"]
     assert pixels["episodes"] == 2 and "delta_success_ci" in pixels["vs_lambda_16_rel"]
     merged = json.loads((out / "data" / "pusht_ctrl_mix" / "meta" / "info.json").read_text())

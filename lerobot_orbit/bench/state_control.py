@@ -48,6 +48,9 @@ class StateControlConfig:
     models: list[str] = field(default_factory=lambda: ["lambda_16", "teacher"])
     # Extra --policy.FIELD=VALUE flags for every training (e.g. predictor.hidden_dim=64).
     policy: list[str] = field(default_factory=list)
+    # Extra --policy.planner.FIELD=VALUE flags for every stock lerobot-eval, the checkpoint's
+    # planner settings otherwise (e.g. n_action_steps=3: replan every 3 env steps, not the preset's 5).
+    planner: list[str] = field(default_factory=list)
     # Stock lerobot-eval on the fixed goal: episodes, rows a batch, env seed, steps an episode.
     eval_episodes: int = 500
     eval_batch_size: int = 50
@@ -140,6 +143,7 @@ def stock(
     flags += [f"--eval.n_episodes={cfg.eval_episodes}", f"--eval.batch_size={cfg.eval_batch_size}"]
     flags += ["--eval.use_async_envs=false", "--policy.device=cpu", f"--seed={cfg.eval_seed}"]
     flags += [f"--env.episode_length={cfg.eval_steps}", f"--policy.planner.notation={notation}"]
+    flags += [f"--policy.planner.{p}" for p in cfg.planner]
     stages.run(f"lerobot_eval_{name}_{notation}", cli("lerobot-eval", *flags, f"--output_dir={out}"), out)
     return out / "eval_info.json"
 

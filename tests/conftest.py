@@ -55,12 +55,15 @@ _file_seconds: dict[str, float] = {}
 
 
 def pytest_runtest_logreport(report):
-    _file_seconds[file_of(report.nodeid)] = _file_seconds.get(file_of(report.nodeid), 0.0) + report.duration
+    name = file_of(report.nodeid)
+    _file_seconds[name] = _file_seconds.get(name, 0.0) + report.duration
 
 
 def pytest_sessionfinish(session, exitstatus):
     """With --record-durations, on the controller (or a run without workers): merge this run's
     file seconds into DURATIONS, atomically."""
+    from lerobot_orbit.core.io import atomic_write_json
+
     if not session.config.getoption("record_durations") or hasattr(session.config, "workerinput"):
         return
     if exitstatus != 0:
@@ -68,9 +71,8 @@ def pytest_sessionfinish(session, exitstatus):
         return
     old = json.loads(DURATIONS.read_text()) if DURATIONS.is_file() else {}
     merged = {**old, **{f: round(s, 1) for f, s in _file_seconds.items()}}
-    tmp = DURATIONS.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(dict(sorted(merged.items(), key=lambda kv: -kv[1])), indent=1) + "\n")
-    tmp.replace(DURATIONS)
+    longest_first = dict(sorted(merged.items(), key=lambda kv: -kv[1]))
+    atomic_write_json(DURATIONS, longest_first, indent=1, sort_keys=False)
 
 
 @pytest.fixture(scope="session")

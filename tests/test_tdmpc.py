@@ -261,7 +261,7 @@ def test_audit_reports_per_hop_agreement(state_dataset, tmp_path, monkeypatch):
     for pipeline in make_pre_post_processors(policy.config, dataset_stats=meta.stats):
         pipeline.save_pretrained(ckpt)
     cfg = audit.AuditConfig(
-        policy_path=ckpt, output_dir=tmp_path / "audit", n_test=64, episodes="all", env="pusht"
+        policy_path=ckpt, output_dir=tmp_path / "audit", n_test=64, episodes="all", env="pusht", value=True
     )
     cfg.dataset.repo_id, cfg.dataset.root = "local/pusht_state", str(state_dataset)
     results = audit.run(cfg)
@@ -277,7 +277,39 @@ def test_audit_reports_per_hop_agreement(state_dataset, tmp_path, monkeypatch):
     ):
         assert calib == pytest.approx(model / world)
     assert len(m["counterfactual_error"]) == h and min(m["counterfactual_error"]) > 0
-    assert (tmp_path / "audit" / "report.md").read_text().startswith("# TD-MPC audit")
+    report = (tmp_path / "audit" / "report.md").read_text()
+    assert report.startswith("# TD-MPC audit") and "V rank corr in episode" in report
+    assert results["value"]["frames"] == LeRobotDataset("local/pusht_state", root=state_dataset).num_frames
+
+
+def test_value_audit_scores_the_heads_against_the_discounted_return(state_dataset):
+    """The return each frame's V is scored against: the episode's discounted rewards, the last
+    held for ever; a V head that outputs that return exactly has zero error and correlation 1."""
+    from lerobot_orbit.audit.tdmpc import value_metrics
+
+    policy, _, _ = make(state_dataset, None)
+    data = LeRobotDataset("local/pusht_state", root=state_dataset)
+    pre, _ = make_pre_post_processors(policy.config, dataset_stats=data.meta.stats)
+    frames = data.hf_dataset.with_format("numpy")[:]
+    reward, episode = np.asarray(frames["next.reward"], dtype=np.float64), np.asarray(frames["episode_index"])
+    gamma = policy.config.discount
+    expected = np.empty_like(reward)
+    for e in np.unique(episode):
+        r = reward[episode == e]
+        tail = gamma ** np.arange(len(r), 0, -1) * r[-1] / (1 - gamma)  # from frame t: gamma^(T-t) r_T/(1-g)
+        expected[episode == e] = [
+            np.sum(gamma ** np.arange(len(r) - t) * r[t:]) + tail[t] for t in range(len(r))
+        ]
+    m = value_metrics(data, policy, pre, seed=0, episodes="all")
+    assert m["frames"] == len(reward) and m["episodes"] == len(np.unique(episode))
+    assert m["return_mean"] == pytest.approx(expected.mean())
+    # A V head that is the return: feed the table's own return through V by replacing the head.
+    lookup = torch.as_tensor(expected, dtype=torch.float32)
+    calls = iter(range(0, len(reward), 4096))
+    policy.model.V = lambda z: lookup[next(calls) :][: len(z)]
+    exact = value_metrics(data, policy, pre, seed=0, episodes="all")
+    assert exact["v_mae"] == pytest.approx(0.0, abs=1e-5) and exact["v_corr"] == pytest.approx(1.0)
+    assert exact["v_rank_corr"] == pytest.approx(1.0)
 
 
 def test_audit_reads_another_dataset_in_the_checkpoints_units(state_dataset, tmp_path):

@@ -26,6 +26,9 @@ normaliser's statistics, `trained_stats`). Per hop h = 1..H:
   much as the world does; near 0: it ignores its actions), and `counterfactual_error` the squared
   error of the model's rollout under the swapped commands against their replay. That last one is
   TD-MPC's consistency on commands the data never showed from that start.
+With `value=True`, TD-MPC's reward and value heads against the data (`value_metrics`): what its
+own MPPI plans with, so a closed loop that does not push the block can be told apart from a
+dynamics that does not predict it.
 The make/break verdict against a reference (the stock-trained TD-MPC) uses, per window, the
 negative rank averaged over the views as the metric and 1 - cos between the views (averaged over
 hops) as the dispersion, as for orbit_wm.
@@ -163,6 +166,78 @@ def rollout_metrics(world, batch: dict, views: list[str], replay=None) -> tuple[
     return out, samples
 
 
+@torch.no_grad()
+def value_metrics(dataset, policy, pre, seed: int, episodes: str = "test", chunk: int = 4096) -> dict:
+    """TD-MPC's reward and value heads on every frame of the audited episodes.
+
+    The return of frame t is `G_t = sum_k discount^k r_{t+k}` to the episode's end, the last reward
+    then held for ever (`discount^(T-t) r_T / (1 - discount)`: the episode ends with the block where
+    it is). Reported: the reward head's error against `next.reward` and their correlation; V(z_t) and
+    the ensemble's smallest Q(z_t, a_t) against G_t (error, correlation, mean), and `v_rank_corr`:
+    the mean over episodes of the rank correlation between V and G along the episode (MPPI compares
+    plans from one start, so this says whether V tells a better state of the scene from a worse one).
+    """
+    from lerobot.datasets.lerobot_dataset import LeRobotDataset
+
+    ds = ColumnWindowDataset(LeRobotDataset(dataset.repo_id, root=dataset.root, video_backend="pyav"))
+    if "next.reward" not in ds.columns:
+        raise OrbitInputError(f"{dataset.root}: no next.reward column; the value audit needs the reward.")
+    ep = ds.columns["episode_index"].long().reshape(-1).numpy()
+    keep = np.ones(len(ep), dtype=bool)
+    if episodes == "test":
+        _, test_eps = split_episodes(ep, seed)
+        keep = np.isin(ep, list(test_eps))
+    rows = np.flatnonzero(keep)
+    keys = [k for k in policy.config.input_features if k in ds.columns]
+    v, q, r_pred = [], [], []
+    for start in range(0, len(rows), chunk):
+        idx = torch.from_numpy(rows[start : start + chunk])
+        batch = pre(
+            {**{k: ds.columns[k][idx].float() for k in keys}, "action": ds.columns["action"][idx].float()}
+        )
+        z = policy.model.encode({k: batch[k] for k in keys})
+        v.append(policy.model.V(z))
+        q.append(policy.model.Qs(z, batch["action"]).amin(0))
+        r_pred.append(policy.model.latent_dynamics_and_reward(z, batch["action"])[1])
+    v, q, r_pred = (torch.cat(x).numpy().astype(np.float64) for x in (v, q, r_pred))
+    reward = ds.columns["next.reward"][torch.from_numpy(rows)].reshape(-1).numpy().astype(np.float64)
+    gamma, ep_kept = policy.config.discount, ep[rows]
+    ret, rank_corr = np.empty_like(reward), []
+    for e in np.unique(ep_kept):
+        at = np.flatnonzero(ep_kept == e)  # rows are in frame order within an episode
+        g = reward[at[-1]] / (1 - gamma)
+        for i in at[::-1]:
+            g = reward[i] + gamma * g
+            ret[i] = g
+        if len(at) > 2 and np.ptp(ret[at]) > 0 and np.ptp(v[at]) > 0:
+            rank_corr.append(_spearman(v[at], ret[at]))
+
+    def corr(a, b) -> float:
+        return float(np.corrcoef(a, b)[0, 1]) if np.ptp(a) > 0 and np.ptp(b) > 0 else float("nan")
+
+    return {
+        "frames": len(rows),
+        "episodes": int(len(np.unique(ep_kept))),
+        "discount": gamma,
+        "reward_mean": float(reward.mean()),
+        "reward_mae": float(np.abs(r_pred - reward).mean()),
+        "reward_corr": corr(r_pred, reward),
+        "return_mean": float(ret.mean()),
+        "v_mean": float(v.mean()),
+        "v_mae": float(np.abs(v - ret).mean()),
+        "v_corr": corr(v, ret),
+        "q_mean": float(q.mean()),
+        "q_mae": float(np.abs(q - ret).mean()),
+        "q_corr": corr(q, ret),
+        "v_rank_corr": float(np.mean(rank_corr)) if rank_corr else float("nan"),
+    }
+
+
+def _spearman(a: np.ndarray, b: np.ndarray) -> float:
+    ra, rb = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
+    return float(np.corrcoef(ra, rb)[0, 1])
+
+
 def audit_tdmpc(
     policy_path: Path,
     dataset,
@@ -171,10 +246,12 @@ def audit_tdmpc(
     reference_path: Path | None = None,
     episodes: str = "test",
     env: str | None = None,
+    value: bool = False,
 ) -> dict:
     """The TD-MPC audit's results (see the module docstring), and make/break against a reference.
 
     `env`: an environment adapter with a simulator replay (`pusht`) for the simulated action effect.
+    `value`: also TD-MPC's reward and value heads against the data (`value_metrics`).
     """
     policy, pre, _, world = load_tdmpc(policy_path, dataset)
     batch = pre(window_pool(dataset, policy, n, seed, episodes))
@@ -183,6 +260,8 @@ def audit_tdmpc(
     metrics, samples = rollout_metrics(world, batch, views, replay)
     orbit = {"mode": world.orbit.mode, "lambda": world.orbit.lambda_, "rel_anchor": world.orbit.rel_anchor}
     results = {"model": metrics, "orbit": orbit}
+    if value:
+        results["value"] = value_metrics(dataset, policy, pre, seed, episodes)
     if reference_path is not None:
         ref_policy, ref_pre, _, ref_world = load_tdmpc(
             reference_path, dataset, "--reference_path", rel_anchor=world.orbit.rel_anchor
@@ -191,5 +270,7 @@ def audit_tdmpc(
         ref_replay = ref_world.replay_targets(ref_batch, env) if env else None
         ref_metrics, ref_samples = rollout_metrics(ref_world, ref_batch, views, ref_replay)
         results["reference"] = ref_metrics
+        if value:
+            results["reference_value"] = value_metrics(dataset, ref_policy, ref_pre, seed, episodes)
         results["make_break"] = make_break_table({"teacher": [ref_samples], "model": [samples]})
     return results

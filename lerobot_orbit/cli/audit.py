@@ -68,6 +68,9 @@ class AuditConfig:
     # TD-MPC checkpoints: an environment adapter with a simulator replay (pusht) to measure the
     # action effect against what the simulator does under the same commands. None: no replay.
     env: str | None = None
+    # TD-MPC checkpoints: also its reward and value heads against the returns of the audited
+    # episodes (what its own MPPI plans with).
+    value: bool = False
 
 
 def pool_rows(pairs: Pairs, cfg: AuditConfig) -> np.ndarray:
@@ -95,7 +98,7 @@ def run_tdmpc(cfg: AuditConfig) -> dict:
 
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
     results = audit_tdmpc(
-        cfg.policy_path, dataset, cfg.n_test, cfg.seed, cfg.reference_path, cfg.episodes, cfg.env
+        cfg.policy_path, dataset, cfg.n_test, cfg.seed, cfg.reference_path, cfg.episodes, cfg.env, cfg.value
     )
     results.update(
         {
@@ -113,6 +116,12 @@ def run_tdmpc(cfg: AuditConfig) -> dict:
         **({"reference": results["reference"]} if "reference" in results else {}),
     }
     text = "# TD-MPC audit\n\n" + report.tdmpc_audit_table(models, reference="reference") + "\n"
+    if "value" in results:
+        heads = {
+            "model": results["value"],
+            **({"reference": results["reference_value"]} if "reference_value" in results else {}),
+        }
+        text += "\n" + report.tdmpc_value_table(heads) + "\n"
     if results.get("make_break"):
         text += "\n" + report.make_break_table(results["make_break"]) + "\n"
     write_results(cfg.output_dir, results, text)

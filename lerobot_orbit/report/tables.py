@@ -192,6 +192,35 @@ def tdmpc_audit_table(models: dict, reference: str | None = None) -> str:
     )
 
 
+def tdmpc_value_table(heads: dict) -> str:
+    """TD-MPC's reward and value heads against the data, {model: value_metrics}."""
+    return table(
+        [
+            "model",
+            "frames",
+            "reward mae (corr)",
+            "return mean",
+            "V mean",
+            "V mae (corr)",
+            "min Q mae (corr)",
+            "V rank corr in episode",
+        ],
+        [
+            [
+                name,
+                str(h["frames"]),
+                f"{h['reward_mae']:.3f} ({h['reward_corr']:.2f})",
+                f"{h['return_mean']:.2f}",
+                f"{h['v_mean']:.2f}",
+                f"{h['v_mae']:.2f} ({h['v_corr']:.2f})",
+                f"{h['q_mae']:.2f} ({h['q_corr']:.2f})",
+                f"{h['v_rank_corr']:.2f}",
+            ]
+            for name, h in heads.items()
+        ],
+    )
+
+
 def n_sweep_table(sweep: dict) -> str:
     rows = [
         [n, fmt(r["rank_canon"], 1), fmt(r["rank_heldout"], 1), fmt(r["collapse"], 2), fmt(r["cos_mean"])]

@@ -85,3 +85,112 @@ def test_fixed_goal_headline_runs_end_to_end_and_resumes(tmp_path):
     )
     assert changed.returncode != 0
     assert "train_lambda_16" in changed.stderr and "their own --out" in changed.stderr
+
+
+def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypatch):
+    """`lerobot-orbit-bench tdmpc`: the horizon and the hop decay reach both trainings, λ=16 only
+    its own, the MPPI budget and env seeds reach stock lerobot-eval and TDMPCAgent's rows alike, and
+    the report pairs each row with hold on those seeds. The CLIs are replaced by writers of their
+    outputs (the real ones are tested in test_tdmpc*.py)."""
+    from lerobot_orbit.bench import tdmpc_control as tc
+
+    commands: dict[str, list[str]] = {}
+    audit = {
+        "model": {},
+        "value": {
+            k: 0.5 for k in ("reward_mae", "reward_corr", "return_mean", "v_mean", "v_corr", "v_rank_corr")
+        },
+    }
+    episodes = 3
+
+    def fake_run(self, name, cmd, done):
+        commands[name] = cmd
+        done.parent.mkdir(parents=True, exist_ok=True)
+        if name.startswith("audit"):
+            done.write_text(json.dumps(audit))
+        elif name.startswith("goal25"):
+            done.write_text(
+                json.dumps({"goal25": {"stock": {"abs": {"success": 0.0, "success_ci": [0, 0]}}}})
+            )
+        elif name.startswith("lerobot_eval"):
+            metrics = {"successes": [False] * episodes, "max_rewards": [0.5] * episodes}
+            done.write_text(json.dumps({"per_task": [{"metrics": metrics}]}))
+        elif name.startswith("collect"):
+            done.mkdir(parents=True, exist_ok=True)
+        else:
+            done.write_text("")
+        self.record[name] = {"settings": cmd, "seconds": 0.0}
+
+    def fake_row(ckpt, data_root, view, seeds, steps, planner):
+        assert planner == {"samples": 16, "iterations": 2} and steps == 40
+        reward = [0.2] * len(seeds) if ckpt is None else [0.9] * len(seeds)
+        return {"successes": [False] * len(seeds), "max_reward": reward, "decision_ms": 1.0, "seeds": seeds}
+
+    monkeypatch.setattr(tc.Stages, "run", fake_run)
+    monkeypatch.setattr(tc, "agent_row", fake_row)
+    monkeypatch.setattr(tc, "ProcessPoolExecutor", _InlinePool)
+    data = tmp_path / "mix"
+    (data / "meta").mkdir(parents=True)
+    (data / "meta" / "info.json").write_text("{}")
+    cfg = tc.TDMPCControlConfig(
+        out=str(tmp_path / "out"),
+        data_root=str(data),
+        steps=10,
+        horizon=7,
+        temporal_decay=0.8,
+        mppi_samples=16,
+        mppi_iterations=2,
+        eval_episodes=episodes,
+        eval_seed=5,
+        eval_steps=40,
+    )
+    results = tc.run_tdmpc_control(cfg)
+    for name in ("train_stock", "train_lambda_16"):
+        assert (
+            "--policy.horizon=7" in commands[name] and "--policy.temporal_decay_coeff=0.8" in commands[name]
+        )
+        assert f"--dataset.root={data}" in commands[name]
+    assert "--orbit.lambda=16" in commands["train_lambda_16"]
+    assert not any(a.startswith("--orbit") for a in commands["train_stock"])
+    assert any(a.startswith("--reference_path=") for a in commands["audit_lambda_16"])
+    assert "--value=true" in commands["audit_stock"]
+    stock_eval_cmd = commands["lerobot_eval_stock"]
+    assert {"--policy.n_gaussian_samples=16", "--policy.cem_iterations=2", "--seed=5"} <= set(stock_eval_cmd)
+    assert "--eval.n_episodes=3" in stock_eval_cmd
+    rows = results["fixed_goal_mppi"]
+    assert set(rows) == {
+        "stock (lerobot-eval, abs)",
+        "lambda_16 (lerobot-eval, abs)",
+        "hold (TDMPCAgent)",
+        "stock_abs (TDMPCAgent)",
+        "stock_rel (TDMPCAgent)",
+        "lambda_16_abs (TDMPCAgent)",
+        "lambda_16_rel (TDMPCAgent)",
+    }
+    assert rows["stock (lerobot-eval, abs)"]["vs_hold"]["delta_max_reward"] == pytest.approx(0.3)
+    assert rows["lambda_16_rel (TDMPCAgent)"]["vs_hold"]["delta_max_reward"] == pytest.approx(0.7)
+    saved = json.loads((tmp_path / "out" / "stages.json").read_text())
+    assert saved["mppi_agents"]["settings"]["seeds"] == [5, 6, 7]
+    assert "TD-MPC's MPPI on the fixed goal" in (tmp_path / "out" / "report.md").read_text()
+    with pytest.raises(ValueError, match="--temporal_decay"):
+        tc.TDMPCControlConfig(temporal_decay=0.0).validate()
+
+
+class _InlinePool:
+    """ProcessPoolExecutor's interface, run in this process."""
+
+    def __init__(self, workers):
+        pass
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def submit(self, fn, *args):
+        from concurrent.futures import Future
+
+        future = Future()
+        future.set_result(fn(*args))
+        return future

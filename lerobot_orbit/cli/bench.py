@@ -3,6 +3,7 @@
     lerobot-orbit-bench fixed_goal --out=outputs/headline/fixed_goal     # docs/control.md
     lerobot-orbit-bench goal25 --out=outputs/headline/goal25              # docs/control.md
     lerobot-orbit-bench goal25_pixels --out=outputs/headline/pixels       # docs/pixels.md
+    lerobot-orbit-bench tdmpc --out=outputs/headline/tdmpc                # docs/tdmpc.md
 
 Each stage is a CLI a user would run: skipped when a rerun finds it done, refused when its
 settings changed, its wall time printed. `results.json` and `report.md` land in `--out`.
@@ -20,12 +21,14 @@ from lerobot_orbit.bench.state_control import (
     run_fixed_goal,
     run_goal25,
 )
+from lerobot_orbit.bench.tdmpc_control import TDMPCControlConfig, run_tdmpc_control
 from lerobot_orbit.cli.common import parse, setup_logging
 
 HEADLINES = {
     "fixed_goal": (StateControlConfig, run_fixed_goal),
     "goal25": (Goal25StateConfig, run_goal25),
     "goal25_pixels": (PixelsConfig, run_pixels),
+    "tdmpc": (TDMPCControlConfig, run_tdmpc_control),
 }
 
 

@@ -159,6 +159,7 @@ def fixed_goal_episode(
     agent, env, seed: int, max_steps: int, frames: list | None = None, row: int = 0
 ) -> dict:
     obs, _ = env.reset(seed=seed)
+    block_start = block_pose(env)[:2]
     if getattr(agent, "plans_to_goal", False):
         agent.reset(None, row=row)  # the baselines draw no planner stream
     else:
@@ -180,6 +181,8 @@ def fixed_goal_episode(
         "steps": t + 1,
         "seed": seed,
         "actions_sha256": actions.hexdigest(),
+        # how far the agent moved the block (px): 0 for an agent that never pushes it
+        "block_moved_px": float(np.linalg.norm(block_pose(env)[:2] - block_start)),
     }
 
 
@@ -219,6 +222,7 @@ def summarise(episodes: list[dict], decision_ms: list[float], seed: int) -> dict
     }
     for key in (
         "max_coverage",
+        "block_moved_px",
         "agent_err_px",
         "block_err_px",
         "angle_err_rad",

@@ -100,6 +100,7 @@ def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypa
         "value": {
             k: 0.5 for k in ("reward_mae", "reward_corr", "return_mean", "v_mean", "v_corr", "v_rank_corr")
         },
+        "scene": {k: [1.0] * 7 for k in ("agent_px", "block_px", "still_agent_px", "still_block_px")},
     }
     episodes = 3
 
@@ -153,7 +154,7 @@ def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypa
     assert "--orbit.lambda=16" in commands["train_lambda_16"]
     assert not any(a.startswith("--orbit") for a in commands["train_stock"])
     assert any(a.startswith("--reference_path=") for a in commands["audit_lambda_16"])
-    assert "--value=true" in commands["audit_stock"]
+    assert {"--value=true", "--scene=true"} <= set(commands["audit_stock"])
     stock_eval_cmd = commands["lerobot_eval_stock"]
     assert {"--policy.n_gaussian_samples=16", "--policy.cem_iterations=2", "--seed=5"} <= set(stock_eval_cmd)
     assert "--eval.n_episodes=3" in stock_eval_cmd

@@ -261,7 +261,14 @@ def test_audit_reports_per_hop_agreement(state_dataset, tmp_path, monkeypatch):
     for pipeline in make_pre_post_processors(policy.config, dataset_stats=meta.stats):
         pipeline.save_pretrained(ckpt)
     cfg = audit.AuditConfig(
-        policy_path=ckpt, output_dir=tmp_path / "audit", n_test=64, episodes="all", env="pusht", value=True
+        policy_path=ckpt,
+        output_dir=tmp_path / "audit",
+        n_test=64,
+        episodes="all",
+        env="pusht",
+        value=True,
+        scene=True,
+        scene_steps=20,
     )
     cfg.dataset.repo_id, cfg.dataset.root = "local/pusht_state", str(state_dataset)
     results = audit.run(cfg)
@@ -280,6 +287,11 @@ def test_audit_reports_per_hop_agreement(state_dataset, tmp_path, monkeypatch):
     report = (tmp_path / "audit" / "report.md").read_text()
     assert report.startswith("# TD-MPC audit") and "V rank corr in episode" in report
     assert results["value"]["frames"] == LeRobotDataset("local/pusht_state", root=state_dataset).num_frames
+    scene = results["scene"]
+    assert len(scene["block_px"]) == h and len(scene["still_agent_px"]) == h
+    assert scene["windows_fit"] > 0 and scene["windows_test"] > 0
+    assert scene["still_agent_px"][-1] > scene["still_agent_px"][0] > 0  # the agent moves on
+    assert "block px (still)" in report
 
 
 def test_value_audit_scores_the_heads_against_the_discounted_return(state_dataset):

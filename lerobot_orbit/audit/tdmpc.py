@@ -29,6 +29,10 @@ normaliser's statistics, `trained_stats`). Per hop h = 1..H:
 With `value=True`, TD-MPC's reward and value heads against the data (`value_metrics`): what its
 own MPPI plans with, so a closed loop that does not push the block can be told apart from a
 dynamics that does not predict it.
+With `scene=True`, what the rollout knows of the scene (`scene_probe`, PushT): an MLP read-out of
+the agent's position and the block's keypoints (pixels) fitted on the rolled latents of half the
+pool's episodes and scored on the other half's, hop by hop, beside the error of predicting that
+nothing moved.
 The make/break verdict against a reference (the stock-trained TD-MPC) uses, per window, the
 negative rank averaged over the views as the metric and 1 - cos between the views (averaged over
 hops) as the dispersion, as for orbit_wm.
@@ -38,6 +42,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch import Tensor
 
 from lerobot_orbit.audit.experiments import make_break_table
 from lerobot_orbit.audit.protocol import split_episodes
@@ -233,6 +238,69 @@ def value_metrics(dataset, policy, pre, seed: int, episodes: str = "test", chunk
     }
 
 
+def scene_probe(
+    dataset, policy, pre, world, seed: int, episodes: str = "test", windows: int = 4000, steps: int = 3000
+) -> dict:
+    """Per hop h = 1..H, the agent's and the block keypoints' mean error (px) of a read-out of the
+    abs rollout's latent, and of the start scene taken as the prediction (`still_*`: no motion).
+
+    The read-out (an MLP 256 x 2, `steps` Adam steps of 256 on standardised targets, all hops and
+    the start's encoded latent pooled) is fitted on the windows of half the pool's episodes and
+    scored on the other half's. PushT only: the scene is observation.state (the agent) then
+    observation.environment_state (the block's 8 keypoints)."""
+    raw = window_pool(dataset, policy, windows, seed, episodes)
+    if raw["observation.environment_state"].shape[-1] != 16:
+        raise OrbitInputError("the scene probe reads PushT's 8 block keypoints (environment_state of 16).")
+    scene = torch.cat([raw["observation.state"], raw["observation.environment_state"]], -1).float()
+    batch = pre(dict(raw))
+    with torch.no_grad():
+        z0 = world.encode({k: batch[k][:, 0] for k in policy.config.input_features})
+        latents = torch.cat([z0[:, None], world.predict(batch, "abs")], 1)  # (N, H + 1, D)
+    ep = raw["episode_index"].reshape(len(scene), -1)[:, 0].long().numpy()
+    eps = np.unique(ep)
+    fit_eps = np.random.default_rng(seed).choice(eps, len(eps) // 2, replace=False)
+    fit = torch.from_numpy(np.isin(ep, fit_eps))
+    if fit.all() or not fit.any():
+        raise OrbitInputError("the scene probe needs windows from at least two episodes.")
+    x, y = latents[fit].reshape(-1, latents.shape[-1]), scene[fit].reshape(-1, 18)
+    torch.manual_seed(seed)
+    net = torch.nn.Sequential(
+        torch.nn.Linear(x.shape[-1], 256),
+        torch.nn.ELU(),
+        torch.nn.Linear(256, 256),
+        torch.nn.ELU(),
+        torch.nn.Linear(256, 18),
+    )
+    mean, std = y.mean(0), y.std(0).clamp_min(1e-3)
+    opt = torch.optim.Adam(net.parameters(), lr=1e-3)
+    generator = torch.Generator().manual_seed(seed)
+    with torch.enable_grad():
+        for _ in range(steps):
+            i = torch.randint(0, len(x), (256,), generator=generator)
+            loss = (net(x[i]) - (y[i] - mean) / std).pow(2).mean()
+            opt.zero_grad()
+            loss.backward()
+            opt.step()
+    with torch.no_grad():
+        test_scene = scene[~fit]
+        read = net(latents[~fit]) * std + mean  # (M, H + 1, 18)
+
+    def errors(pred: Tensor) -> tuple[list[float], list[float]]:
+        err = (pred - test_scene[:, 1:]).reshape(*pred.shape[:2], 9, 2).norm(dim=-1)  # (M, H, 9)
+        return err[..., 0].mean(0).tolist(), err[..., 1:].mean((0, 2)).tolist()
+
+    agent, block = errors(read[:, 1:])
+    still_agent, still_block = errors(test_scene[:, :1].expand(-1, test_scene.shape[1] - 1, -1))
+    return {
+        "windows_fit": int(fit.sum()),
+        "windows_test": int((~fit).sum()),
+        "agent_px": agent,
+        "block_px": block,
+        "still_agent_px": still_agent,
+        "still_block_px": still_block,
+    }
+
+
 def _spearman(a: np.ndarray, b: np.ndarray) -> float:
     ra, rb = np.argsort(np.argsort(a)), np.argsort(np.argsort(b))
     return float(np.corrcoef(ra, rb)[0, 1])
@@ -247,11 +315,15 @@ def audit_tdmpc(
     episodes: str = "test",
     env: str | None = None,
     value: bool = False,
+    scene: bool = False,
+    scene_steps: int = 3000,
 ) -> dict:
     """The TD-MPC audit's results (see the module docstring), and make/break against a reference.
 
     `env`: an environment adapter with a simulator replay (`pusht`) for the simulated action effect.
     `value`: also TD-MPC's reward and value heads against the data (`value_metrics`).
+    `scene`: also what the rollout knows of the scene (`scene_probe`, its read-out fitted over
+    `scene_steps`).
     """
     policy, pre, _, world = load_tdmpc(policy_path, dataset)
     batch = pre(window_pool(dataset, policy, n, seed, episodes))
@@ -262,6 +334,8 @@ def audit_tdmpc(
     results = {"model": metrics, "orbit": orbit}
     if value:
         results["value"] = value_metrics(dataset, policy, pre, seed, episodes)
+    if scene:
+        results["scene"] = scene_probe(dataset, policy, pre, world, seed, episodes, steps=scene_steps)
     if reference_path is not None:
         ref_policy, ref_pre, _, ref_world = load_tdmpc(
             reference_path, dataset, "--reference_path", rel_anchor=world.orbit.rel_anchor
@@ -272,5 +346,9 @@ def audit_tdmpc(
         results["reference"] = ref_metrics
         if value:
             results["reference_value"] = value_metrics(dataset, ref_policy, ref_pre, seed, episodes)
+        if scene:
+            results["reference_scene"] = scene_probe(
+                dataset, ref_policy, ref_pre, ref_world, seed, episodes, steps=scene_steps
+            )
         results["make_break"] = make_break_table({"teacher": [ref_samples], "model": [samples]})
     return results

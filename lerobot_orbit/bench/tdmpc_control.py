@@ -10,7 +10,7 @@
    decayed by `--temporal_decay` (TD-MPC's 0.5 leaves hop 25 a weight of 6e-8): `stock` (TD-MPC's
    own loss) and `lambda_16` (Eq. (repair) over abs and rel);
 3. the TD-MPC audit of both on the held-out collection, with the reward and value heads against
-   the episodes' returns (`--value`);
+   the episodes' returns (`--value`) and what the rollouts know of the scene (`--scene`);
 4. goal25 with TD-MPC's latent dynamics planned by the control planner (`lerobot-orbit-plan-eval`,
    two draws of pairs), with the replay and start costs that say what the model predicts;
 5. TD-MPC's own MPPI on gym-pusht's fixed goal: stock `lerobot-eval` (the checkpoint as it is,
@@ -107,12 +107,12 @@ def audit(stages: Stages, cfg: TDMPCControlConfig, ckpts: dict[str, Path], held_
             f"--dataset.repo_id=local/{held_out.name}",
             f"--dataset.root={held_out}",
         ]
-        flags += ["--episodes=all", "--env=pusht", "--value=true", f"--output_dir={folder}"]
+        flags += ["--episodes=all", "--env=pusht", "--value=true", "--scene=true", f"--output_dir={folder}"]
         if name != "stock" and "stock" in ckpts:
             flags.append(f"--reference_path={ckpts['stock']}")
         stages.run(f"audit_{name}", cli("lerobot-orbit-audit", *flags), folder / "results.json")
         found = json.loads((folder / "results.json").read_text())
-        out[name] = {"model": found["model"], "value": found["value"]}
+        out[name] = {"model": found["model"], "value": found["value"], "scene": found["scene"]}
         if "make_break" in found:
             out[name]["make_break"] = found["make_break"]
     return out

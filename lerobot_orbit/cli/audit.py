@@ -71,6 +71,10 @@ class AuditConfig:
     # TD-MPC checkpoints: also its reward and value heads against the returns of the audited
     # episodes (what its own MPPI plans with).
     value: bool = False
+    # TD-MPC checkpoints on PushT: also what the rollout knows of the scene, hop by hop (the agent
+    # and the block keypoints read off the rolled latents, against predicting no motion).
+    scene: bool = False
+    scene_steps: int = 3000
 
 
 def pool_rows(pairs: Pairs, cfg: AuditConfig) -> np.ndarray:
@@ -98,7 +102,16 @@ def run_tdmpc(cfg: AuditConfig) -> dict:
 
     dataset = open_dataset(cfg.dataset.repo_id, cfg.dataset.root)
     results = audit_tdmpc(
-        cfg.policy_path, dataset, cfg.n_test, cfg.seed, cfg.reference_path, cfg.episodes, cfg.env, cfg.value
+        cfg.policy_path,
+        dataset,
+        cfg.n_test,
+        cfg.seed,
+        cfg.reference_path,
+        cfg.episodes,
+        cfg.env,
+        cfg.value,
+        cfg.scene,
+        cfg.scene_steps,
     )
     results.update(
         {
@@ -122,6 +135,12 @@ def run_tdmpc(cfg: AuditConfig) -> dict:
             **({"reference": results["reference_value"]} if "reference_value" in results else {}),
         }
         text += "\n" + report.tdmpc_value_table(heads) + "\n"
+    if "scene" in results:
+        scenes = {
+            "model": results["scene"],
+            **({"reference": results["reference_scene"]} if "reference_scene" in results else {}),
+        }
+        text += "\n" + report.tdmpc_scene_table(scenes) + "\n"
     if results.get("make_break"):
         text += "\n" + report.make_break_table(results["make_break"]) + "\n"
     write_results(cfg.output_dir, results, text)

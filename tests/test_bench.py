@@ -123,7 +123,7 @@ def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypa
         self.record[name] = {"settings": cmd, "seconds": 0.0}
 
     def fake_row(ckpt, data_root, view, seeds, steps, planner):
-        assert planner == {"samples": 16, "iterations": 2} and steps == 40
+        assert planner == {"samples": 16, "iterations": 2, "horizon": 3} and steps == 40
         reward = [0.2] * len(seeds) if ckpt is None else [0.9] * len(seeds)
         return {"successes": [False] * len(seeds), "max_reward": reward, "decision_ms": 1.0, "seeds": seeds}
 
@@ -141,6 +141,7 @@ def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypa
         temporal_decay=0.8,
         mppi_samples=16,
         mppi_iterations=2,
+        mppi_horizon=3,
         eval_episodes=episodes,
         eval_seed=5,
         eval_steps=40,
@@ -157,6 +158,7 @@ def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypa
     assert {"--value=true", "--scene=true"} <= set(commands["audit_stock"])
     stock_eval_cmd = commands["lerobot_eval_stock"]
     assert {"--policy.n_gaussian_samples=16", "--policy.cem_iterations=2", "--seed=5"} <= set(stock_eval_cmd)
+    assert "--policy.horizon=3" in stock_eval_cmd
     assert "--eval.n_episodes=3" in stock_eval_cmd
     rows = results["fixed_goal_mppi"]
     assert set(rows) == {

@@ -16,7 +16,8 @@
 5. TD-MPC's own MPPI on gym-pusht's fixed goal: stock `lerobot-eval` (the checkpoint as it is,
    `abs`), and the same search written in `abs` and in `rel` by `TDMPCAgent` (no π samples: π was
    trained on abs only), with `hold` on the same env seeds. `--mppi_samples` x `--mppi_iterations`
-   replace TD-MPC's 512 x 6 (1.5 s a decision at horizon 5 on one core).
+   replace TD-MPC's 512 x 6 (1.5 s a decision at horizon 5 on one core), each sample rolled
+   `--mppi_horizon` steps (TD-MPC's default 5) before its value takes over.
 
 Every stage is skipped once done and refused when its settings changed (`Stages`);
 `results.json` and `report.md` land in `--out`.
@@ -59,7 +60,10 @@ class TDMPCControlConfig:
     # (env seeds eval_seed, eval_seed + 1, ...), steps an episode, processes for TDMPCAgent's rows.
     mppi_samples: int = 64
     mppi_iterations: int = 3
-    eval_episodes: int = 20
+    # Steps MPPI rolls each sample before TD-MPC's value takes over (TD-MPC's own default, 5: at
+    # the trained horizon of 25 a decision costs 5x, about 1 s an env on one core).
+    mppi_horizon: int = 5
+    eval_episodes: int = 10
     eval_seed: int = 0
     eval_steps: int = 300
     jobs: int = 2
@@ -73,7 +77,8 @@ class TDMPCControlConfig:
             < 1
         ):
             raise ValueError(
-                "--steps, --batch_size, --horizon, --eval_episodes, --goal25_pairs, --jobs must be >= 1."
+                "--steps, --batch_size, --horizon, --mppi_horizon, --eval_episodes, --goal25_pairs, --jobs "
+                "must be >= 1."
             )
         if not 0 < self.temporal_decay <= 1:
             raise ValueError(f"--temporal_decay must be in (0, 1], got {self.temporal_decay}.")
@@ -125,7 +130,7 @@ def stock_mppi(stages: Stages, cfg: TDMPCControlConfig, name: str, ckpt: Path) -
     flags += [f"--eval.n_episodes={cfg.eval_episodes}", f"--eval.batch_size={cfg.eval_episodes}"]
     flags += ["--eval.use_async_envs=false", "--policy.device=cpu", f"--seed={cfg.eval_seed}"]
     flags += [f"--env.episode_length={cfg.eval_steps}", f"--policy.n_gaussian_samples={cfg.mppi_samples}"]
-    flags += [f"--policy.cem_iterations={cfg.mppi_iterations}"]
+    flags += [f"--policy.cem_iterations={cfg.mppi_iterations}", f"--policy.horizon={cfg.mppi_horizon}"]
     stages.run(
         f"lerobot_eval_{name}", cli("lerobot-eval", *flags, f"--output_dir={out}"), out / "eval_info.json"
     )
@@ -167,7 +172,7 @@ def agent_row(
 def agents(stages: Stages, cfg: TDMPCControlConfig, ckpts: dict[str, Path], held_out: Path) -> dict:
     """TDMPCAgent's MPPI in abs and rel for each model, and hold, on stock lerobot-eval's env seeds."""
     folder = Path(cfg.out) / "mppi"
-    planner = {"samples": cfg.mppi_samples, "iterations": cfg.mppi_iterations}
+    planner = {"samples": cfg.mppi_samples, "iterations": cfg.mppi_iterations, "horizon": cfg.mppi_horizon}
     seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes))
     jobs = {"hold": (None, "abs")}
     jobs.update({f"{n}_{v}": (str(c), v) for n, c in ckpts.items() for v in ("abs", "rel")})

@@ -12,7 +12,8 @@ the state it is executed in), which is what the env receives. TD-MPC's `pi` and 
 reward and value heads were trained on `abs` only (the adapter repairs the latent dynamics), so
 `pi_samples` (TD-MPC's `n_pi_samples`) defaults to 0 in both views: MPPI over Gaussian samples,
 the same search in both notations. `samples`, `iterations` and `elites` override TD-MPC's
-MPPI budget (512 x 6 by default, about 1.5 s per decision on one CPU core).
+MPPI budget (512 x 6 by default, about 1.5 s per decision on one CPU core), `horizon` the steps
+each sample is rolled before the value takes over (the checkpoint's training horizon by default).
 """
 
 import time
@@ -44,6 +45,7 @@ class TDMPCAgent:
         samples: int | None = None,
         iterations: int | None = None,
         elites: int | None = None,
+        horizon: int | None = None,
     ):
         if view not in ("abs", "rel"):
             raise ValueError(f"TD-MPC plans in 'abs' or 'rel', not {view!r}.")
@@ -59,6 +61,7 @@ class TDMPCAgent:
         cfg.n_gaussian_samples = samples or cfg.n_gaussian_samples
         cfg.cem_iterations = iterations or cfg.cem_iterations
         cfg.n_elites = min(elites or cfg.n_elites, cfg.n_gaussian_samples + cfg.n_pi_samples)
+        cfg.horizon = horizon or cfg.horizon
         self.decision_ms: list[float] = []
         self.anchor = None
         self.band = world_model.band(view)

@@ -100,7 +100,11 @@ def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypa
         "value": {
             k: 0.5 for k in ("reward_mae", "reward_corr", "return_mean", "v_mean", "v_corr", "v_rank_corr")
         },
-        "scene": {k: [1.0] * 7 for k in ("agent_px", "block_px", "still_agent_px", "still_block_px")},
+        "scene": {
+            **{k: [1.0] * 7 for k in ("agent_px", "block_px", "still_agent_px", "still_block_px")},
+            "encoded_agent_px": 1.0,
+            "encoded_block_px": 1.0,
+        },
     }
     episodes = 3
 

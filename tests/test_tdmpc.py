@@ -289,7 +289,7 @@ def test_audit_reports_per_hop_agreement(state_dataset, tmp_path, monkeypatch):
     assert results["value"]["frames"] == LeRobotDataset("local/pusht_state", root=state_dataset).num_frames
     scene = results["scene"]
     assert len(scene["block_px"]) == h and len(scene["still_agent_px"]) == h
-    assert scene["windows_fit"] > 0 and scene["windows_test"] > 0
+    assert scene["windows_fit"] > 0 and scene["windows_test"] > 0 and scene["encoded_block_px"] > 0
     assert scene["still_agent_px"][-1] > scene["still_agent_px"][0] > 0  # the agent moves on
     assert "block px (still)" in report
 

@@ -242,7 +242,8 @@ def scene_probe(
     dataset, policy, pre, world, seed: int, episodes: str = "test", windows: int = 4000, steps: int = 3000
 ) -> dict:
     """Per hop h = 1..H, the agent's and the block keypoints' mean error (px) of a read-out of the
-    abs rollout's latent, and of the start scene taken as the prediction (`still_*`: no motion).
+    abs rollout's latent, and of the start scene taken as the prediction (`still_*`: no motion);
+    `encoded_*`: the read-out's error on the start's encoded latent (its own floor).
 
     The read-out (an MLP 256 x 2, `steps` Adam steps of 256 on standardised targets, all hops and
     the start's encoded latent pooled) is fitted on the windows of half the pool's episodes and
@@ -291,9 +292,12 @@ def scene_probe(
 
     agent, block = errors(read[:, 1:])
     still_agent, still_block = errors(test_scene[:, :1].expand(-1, test_scene.shape[1] - 1, -1))
+    start = (read[:, 0] - test_scene[:, 0]).reshape(-1, 9, 2).norm(dim=-1)  # the read-out's own floor
     return {
         "windows_fit": int(fit.sum()),
         "windows_test": int((~fit).sum()),
+        "encoded_agent_px": float(start[:, 0].mean()),
+        "encoded_block_px": float(start[:, 1:].mean()),
         "agent_px": agent,
         "block_px": block,
         "still_agent_px": still_agent,

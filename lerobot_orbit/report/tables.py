@@ -223,20 +223,18 @@ def tdmpc_value_table(heads: dict) -> str:
 
 def tdmpc_scene_table(scenes: dict) -> str:
     """What TD-MPC's rollouts know of the scene, {model: scene_probe}: per hop the read-out's
-    agent and block keypoint errors (px), and in brackets those of predicting no motion."""
+    agent and block keypoint errors (px), and in brackets those of predicting no motion; first, the
+    read-out's errors on encoded frames (its floor)."""
     any_scene = next(iter(scenes.values()))
     horizon = len(any_scene["agent_px"])
     hops = sorted({h for h in (1, 5, 10, horizon) if h <= horizon})
-    header = [
-        "model",
-        *[f"hop {h}: agent px (still)" for h in hops],
-        *[f"hop {h}: block px (still)" for h in hops],
-    ]
+    header = ["model", "encoded: agent / block px"]
+    header += [f"hop {h}: agent px (still)" for h in hops] + [f"hop {h}: block px (still)" for h in hops]
     rows = []
     for name, m in scenes.items():
         agent = [f"{m['agent_px'][h - 1]:.1f} ({m['still_agent_px'][h - 1]:.1f})" for h in hops]
         block = [f"{m['block_px'][h - 1]:.1f} ({m['still_block_px'][h - 1]:.1f})" for h in hops]
-        rows.append([name, *agent, *block])
+        rows.append([name, f"{m['encoded_agent_px']:.1f} / {m['encoded_block_px']:.1f}", *agent, *block])
     return table(header, rows)
 
 

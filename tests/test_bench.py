@@ -126,7 +126,10 @@ def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypa
             done.write_text("")
         self.record[name] = {"settings": cmd, "seconds": 0.0}
 
+    rows_run = []
+
     def fake_row(ckpt, data_root, view, seeds, steps, planner):
+        rows_run.append((ckpt, view))
         assert planner == {"samples": 16, "iterations": 2, "horizon": 3} and steps == 40
         reward = [0.2] * len(seeds) if ckpt is None else [0.9] * len(seeds)
         return {"successes": [False] * len(seeds), "max_reward": reward, "decision_ms": 1.0, "seeds": seeds}
@@ -179,6 +182,9 @@ def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypa
     saved = json.loads((tmp_path / "out" / "stages.json").read_text())
     assert saved["mppi_agents"]["settings"]["seeds"] == [5, 6, 7]
     assert "TD-MPC's MPPI on the fixed goal" in (tmp_path / "out" / "report.md").read_text()
+    assert len(rows_run) == 5
+    again = tc.run_tdmpc_control(cfg)  # a rerun resumes: the agents' rows are not played again
+    assert len(rows_run) == 5 and again["fixed_goal_mppi"] == results["fixed_goal_mppi"]
     with pytest.raises(ValueError, match="--temporal_decay"):
         tc.TDMPCControlConfig(temporal_decay=0.0).validate()
 

@@ -174,8 +174,9 @@ def agents(stages: Stages, cfg: TDMPCControlConfig, ckpts: dict[str, Path], held
     folder = Path(cfg.out) / "mppi"
     planner = {"samples": cfg.mppi_samples, "iterations": cfg.mppi_iterations, "horizon": cfg.mppi_horizon}
     seeds = list(range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes))
-    jobs = {"hold": (None, "abs")}
-    jobs.update({f"{n}_{v}": (str(c), v) for n, c in ckpts.items() for v in ("abs", "rel")})
+    # lists, not tuples: the settings are compared with their JSON record on a rerun
+    jobs = {"hold": [None, "abs"]}
+    jobs.update({f"{n}_{v}": [str(c), v] for n, c in ckpts.items() for v in ("abs", "rel")})
     settings = {"planner": planner, "seeds": seeds, "steps": cfg.eval_steps, "rows": jobs}
 
     def run(_log) -> None:

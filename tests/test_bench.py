@@ -98,7 +98,11 @@ def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypa
     audit = {
         "model": {},
         "value": {
-            k: 0.5 for k in ("reward_mae", "reward_corr", "return_mean", "v_mean", "v_corr", "v_rank_corr")
+            **{
+                k: 0.5
+                for k in ("reward_mae", "reward_corr", "return_mean", "v_mean", "v_corr", "v_rank_corr")
+            },
+            **{k: 0.5 for k in ("frames", "v_mae", "q_mae", "q_corr")},
         },
         "scene": {
             **{k: [1.0] * 7 for k in ("agent_px", "block_px", "still_agent_px", "still_block_px")},
@@ -132,7 +136,12 @@ def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypa
         rows_run.append((ckpt, view))
         assert planner == {"samples": 16, "iterations": 2, "horizon": 3} and steps == 40
         reward = [0.2] * len(seeds) if ckpt is None else [0.9] * len(seeds)
-        return {"successes": [False] * len(seeds), "max_reward": reward, "decision_ms": 1.0, "seeds": seeds}
+        return {
+            "successes": [False] * len(seeds),
+            "max_reward": reward,
+            "decision_ms": 1.0,
+            "avg_block_moved_px": 0.0 if ckpt is None else 4.0,
+        }
 
     monkeypatch.setattr(tc.Stages, "run", fake_run)
     monkeypatch.setattr(tc, "agent_row", fake_row)
@@ -181,7 +190,9 @@ def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypa
     assert rows["lambda_16_rel (TDMPCAgent)"]["vs_hold"]["delta_max_reward"] == pytest.approx(0.7)
     saved = json.loads((tmp_path / "out" / "stages.json").read_text())
     assert saved["mppi_agents"]["settings"]["seeds"] == [5, 6, 7]
-    assert "TD-MPC's MPPI on the fixed goal" in (tmp_path / "out" / "report.md").read_text()
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "TD-MPC's MPPI on the fixed goal" in report and "block px (still)" in report
+    assert "V rank corr in episode" in report and rows["stock_abs (TDMPCAgent)"]["block_moved_px"] == 4.0
     assert len(rows_run) == 5
     again = tc.run_tdmpc_control(cfg)  # a rerun resumes: the agents' rows are not played again
     assert len(rows_run) == 5 and again["fixed_goal_mppi"] == results["fixed_goal_mppi"]

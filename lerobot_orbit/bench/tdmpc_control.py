@@ -33,6 +33,7 @@ import numpy as np
 from lerobot_orbit.bench import stock_eval
 from lerobot_orbit.bench.stages import Stages, cli, write_report
 from lerobot_orbit.bench.state_control import POSE_MIX, REPO, collect, goal25, merge
+from lerobot_orbit.report import tables
 
 PRESET = REPO / "configs" / "train_tdmpc_pusht.yaml"
 MODELS = {"stock": [], "lambda_16": ["--orbit.lambda=16"]}
@@ -229,6 +230,7 @@ def run_tdmpc_control(cfg: TDMPCControlConfig) -> dict:
         mppi[f"{name} (TDMPCAgent)"] = {
             **stock_eval.summarise(run),
             "decision_ms": row["decision_ms"],
+            "block_moved_px": row["avg_block_moved_px"],
             **({} if name == "hold" else {"vs_hold": stock_eval.paired(run, hold)}),
         }
     results = {
@@ -253,23 +255,17 @@ def write(out: Path, results: dict) -> None:
         "",
     ]
     lines += [f"- {name}: {s}" for name, s in results["stage_seconds"].items()]
+    audits = results["audit"]
     lines += ["", "## Reward and value heads on the held-out collection", ""]
-    lines += [
-        "| model | reward mae (corr) | return mean | V mean | V corr | V rank corr in episode |",
-        "|---|---|---|---|---|---|",
-    ]
-    for name, a in results["audit"].items():
-        v = a["value"]
-        lines.append(
-            f"| {name} | {v['reward_mae']:.3f} ({v['reward_corr']:.2f}) | {v['return_mean']:.2f} | "
-            f"{v['v_mean']:.2f} | {v['v_corr']:.2f} | {v['v_rank_corr']:.2f} |"
-        )
+    lines.append(tables.tdmpc_value_table({name: a["value"] for name, a in audits.items()}))
+    lines += ["", "## What the abs rollout knows of the scene (px; no motion in brackets)", ""]
+    lines.append(tables.tdmpc_scene_table({name: a["scene"] for name, a in audits.items()}))
     lines += [
         "",
         "## TD-MPC's MPPI on the fixed goal",
         "",
-        "| agent | success [95% CI] | avg max reward [95% CI] | vs hold |",
-        "|---|---|---|---|",
+        "| agent | success [95% CI] | avg max reward [95% CI] | vs hold | block moved px | decision ms |",
+        "|---|---|---|---|---|---|",
     ]
 
     def interval(value: float, ci: list, digits: int, sign: str = "") -> str:
@@ -279,5 +275,8 @@ def write(out: Path, results: dict) -> None:
         vs = m.get("vs_hold")
         delta = "" if vs is None else interval(vs["delta_max_reward"], vs["delta_max_reward_ci"], 3, "+")
         success = interval(m["success"], m["success_ci"], 2)
-        lines.append(f"| {name} | {success} | {interval(m['max_reward'], m['max_reward_ci'], 3)} | {delta} |")
+        moved = f"{m['block_moved_px']:.1f}" if "block_moved_px" in m else ""
+        ms = f"{m['decision_ms']:.0f}" if "decision_ms" in m else ""
+        reward = interval(m["max_reward"], m["max_reward_ci"], 3)
+        lines.append(f"| {name} | {success} | {reward} | {delta} | {moved} | {ms} |")
     write_report(out, results, lines)

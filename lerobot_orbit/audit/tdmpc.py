@@ -32,7 +32,7 @@ dynamics that does not predict it.
 With `scene=True`, what the rollout knows of the scene (`scene_probe`, PushT): an MLP read-out of
 the agent's position and the block's keypoints (pixels) fitted on the rolled latents of half the
 pool's episodes and scored on the other half's, hop by hop, beside the error of predicting that
-nothing moved.
+nothing moved and that of a read-out of the encoded frames (what the encoder carries).
 The make/break verdict against a reference (the stock-trained TD-MPC) uses, per window, the
 negative rank averaged over the views as the metric and 1 - cos between the views (averaged over
 hops) as the dispersion, as for orbit_wm.
@@ -238,32 +238,9 @@ def value_metrics(dataset, policy, pre, seed: int, episodes: str = "test", chunk
     }
 
 
-def scene_probe(
-    dataset, policy, pre, world, seed: int, episodes: str = "test", windows: int = 4000, steps: int = 3000
-) -> dict:
-    """Per hop h = 1..H, the agent's and the block keypoints' mean error (px) of a read-out of the
-    abs rollout's latent, and of the start scene taken as the prediction (`still_*`: no motion);
-    `encoded_*`: the read-out's error on the start's encoded latent (its own floor).
-
-    The read-out (an MLP 256 x 2, `steps` Adam steps of 256 on standardised targets, all hops and
-    the start's encoded latent pooled) is fitted on the windows of half the pool's episodes and
-    scored on the other half's. PushT only: the scene is observation.state (the agent) then
-    observation.environment_state (the block's 8 keypoints)."""
-    raw = window_pool(dataset, policy, windows, seed, episodes)
-    if raw["observation.environment_state"].shape[-1] != 16:
-        raise OrbitInputError("the scene probe reads PushT's 8 block keypoints (environment_state of 16).")
-    scene = torch.cat([raw["observation.state"], raw["observation.environment_state"]], -1).float()
-    batch = pre(dict(raw))
-    with torch.no_grad():
-        z0 = world.encode({k: batch[k][:, 0] for k in policy.config.input_features})
-        latents = torch.cat([z0[:, None], world.predict(batch, "abs")], 1)  # (N, H + 1, D)
-    ep = raw["episode_index"].reshape(len(scene), -1)[:, 0].long().numpy()
-    eps = np.unique(ep)
-    fit_eps = np.random.default_rng(seed).choice(eps, len(eps) // 2, replace=False)
-    fit = torch.from_numpy(np.isin(ep, fit_eps))
-    if fit.all() or not fit.any():
-        raise OrbitInputError("the scene probe needs windows from at least two episodes.")
-    x, y = latents[fit].reshape(-1, latents.shape[-1]), scene[fit].reshape(-1, 18)
+def fit_scene_readout(x: Tensor, y: Tensor, steps: int, seed: int):
+    """An MLP (256 x 2) from latents (N, D) to the scene (N, 18) in pixels: `steps` Adam steps of
+    256 on standardised targets. Returns the read-out as a function of latents (..., D)."""
     torch.manual_seed(seed)
     net = torch.nn.Sequential(
         torch.nn.Linear(x.shape[-1], 256),
@@ -282,22 +259,53 @@ def scene_probe(
             opt.zero_grad()
             loss.backward()
             opt.step()
-    with torch.no_grad():
-        test_scene = scene[~fit]
-        read = net(latents[~fit]) * std + mean  # (M, H + 1, 18)
+    return lambda z: net(z) * std + mean
 
-    def errors(pred: Tensor) -> tuple[list[float], list[float]]:
-        err = (pred - test_scene[:, 1:]).reshape(*pred.shape[:2], 9, 2).norm(dim=-1)  # (M, H, 9)
+
+def scene_probe(
+    dataset, policy, pre, world, seed: int, episodes: str = "test", windows: int = 4000, steps: int = 3000
+) -> dict:
+    """Per hop h = 1..H, the agent's and the block keypoints' mean error (px) of a read-out of the
+    abs rollout's latent, and of the start scene taken as the prediction (`still_*`: no motion).
+
+    Two read-outs (`fit_scene_readout`), each fitted on the windows of half the pool's episodes and
+    scored on the other half's: one on the rolled latents of every hop (`agent_px`, `block_px`:
+    what the rollout carries), one on the encoded latents of every frame of the windows
+    (`encoded_*`: what TD-MPC's encoder carries, the floor a rollout could reach). PushT only: the
+    scene is observation.state (the agent) then observation.environment_state (8 block keypoints)."""
+    raw = window_pool(dataset, policy, windows, seed, episodes)
+    if raw["observation.environment_state"].shape[-1] != 16:
+        raise OrbitInputError("the scene probe reads PushT's 8 block keypoints (environment_state of 16).")
+    scene = torch.cat([raw["observation.state"], raw["observation.environment_state"]], -1).float()
+    batch = pre(dict(raw))
+    keys = list(policy.config.input_features)
+    with torch.no_grad():
+        encoded = world.encode({k: batch[k].flatten(0, 1) for k in keys}).reshape(*scene.shape[:2], -1)
+        rolled = world.predict(batch, "abs")  # (N, H, D)
+    ep = raw["episode_index"].reshape(len(scene), -1)[:, 0].long().numpy()
+    eps = np.unique(ep)
+    fit = torch.from_numpy(np.isin(ep, np.random.default_rng(seed).choice(eps, len(eps) // 2, replace=False)))
+    if fit.all() or not fit.any():
+        raise OrbitInputError("the scene probe needs windows from at least two episodes.")
+    d = rolled.shape[-1]
+    read_rolled = fit_scene_readout(rolled[fit].reshape(-1, d), scene[fit, 1:].reshape(-1, 18), steps, seed)
+    read_encoded = fit_scene_readout(encoded[fit].reshape(-1, d), scene[fit].reshape(-1, 18), steps, seed)
+    test_scene = scene[~fit]
+
+    def errors(pred: Tensor, truth: Tensor) -> tuple[list[float], list[float]]:
+        err = (pred - truth).reshape(*pred.shape[:2], 9, 2).norm(dim=-1)  # (M, hops, 9)
         return err[..., 0].mean(0).tolist(), err[..., 1:].mean((0, 2)).tolist()
 
-    agent, block = errors(read[:, 1:])
-    still_agent, still_block = errors(test_scene[:, :1].expand(-1, test_scene.shape[1] - 1, -1))
-    start = (read[:, 0] - test_scene[:, 0]).reshape(-1, 9, 2).norm(dim=-1)  # the read-out's own floor
+    with torch.no_grad():
+        agent, block = errors(read_rolled(rolled[~fit]), test_scene[:, 1:])
+        enc_agent, enc_block = errors(read_encoded(encoded[~fit]), test_scene)
+    still = test_scene[:, :1].expand(-1, test_scene.shape[1] - 1, -1)
+    still_agent, still_block = errors(still, test_scene[:, 1:])
     return {
         "windows_fit": int(fit.sum()),
         "windows_test": int((~fit).sum()),
-        "encoded_agent_px": float(start[:, 0].mean()),
-        "encoded_block_px": float(start[:, 1:].mean()),
+        "encoded_agent_px": float(np.mean(enc_agent)),
+        "encoded_block_px": float(np.mean(enc_block)),
         "agent_px": agent,
         "block_px": block,
         "still_agent_px": still_agent,

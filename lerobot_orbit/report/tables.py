@@ -223,8 +223,8 @@ def tdmpc_value_table(heads: dict) -> str:
 
 def tdmpc_scene_table(scenes: dict) -> str:
     """What TD-MPC's rollouts know of the scene, {model: scene_probe}: per hop the read-out's
-    agent and block keypoint errors (px), and in brackets those of predicting no motion; first, the
-    read-out's errors on encoded frames (its floor)."""
+    agent and block keypoint errors (px), and in brackets those of predicting no motion; first, a
+    read-out's errors on the encoded frames (what the encoder carries)."""
     any_scene = next(iter(scenes.values()))
     horizon = len(any_scene["agent_px"])
     hops = sorted({h for h in (1, 5, 10, horizon) if h <= horizon})

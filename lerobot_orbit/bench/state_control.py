@@ -186,17 +186,28 @@ def camera(stages: Stages, cfg: StateControlConfig, name: str, ckpt: Path, encod
     return out
 
 
+def control_mix(stages: Stages, data: Path, episodes: int, scripted_seed: int, pose_seed: int) -> Path:
+    """The fixed-goal training data: the scripted and the pose-push collections, merged."""
+    scripted, pose = data / "pusht_ctrl_scripted", data / "pusht_ctrl_pose"
+    collect(stages, scripted.name, scripted, episodes, scripted_seed, "--wander_prob=0.3")
+    collect(stages, pose.name, pose, episodes, pose_seed, *POSE_MIX)
+    mix = data / "pusht_ctrl_mix"
+    merge(stages, {f"local/{scripted.name}": scripted, f"local/{pose.name}": pose}, mix.name, mix)
+    return mix
+
+
+def goal25_held_out(stages: Stages, data: Path, episodes: int) -> Path:
+    """goal25's held-out state-only collection (collect seed 2, never trained on)."""
+    held_out = data / "pusht_goal25_eval"
+    collect(stages, held_out.name, held_out, episodes, 2)
+    return held_out
+
+
 def run_fixed_goal(cfg: StateControlConfig) -> dict:
     cfg.validate()
     out, stages = Path(cfg.out), Stages(Path(cfg.out))
-    data = out / "data"
-    scripted, pose = data / "pusht_ctrl_scripted", data / "pusht_ctrl_pose"
-    collect(stages, scripted.name, scripted, cfg.episodes, cfg.scripted_seed, "--wander_prob=0.3")
-    collect(stages, pose.name, pose, cfg.episodes, cfg.pose_seed, *POSE_MIX)
-    mix = data / "pusht_ctrl_mix"
-    merge(stages, {f"local/{scripted.name}": scripted, f"local/{pose.name}": pose}, mix.name, mix)
-    held_out = data / "pusht_goal25_eval"
-    collect(stages, held_out.name, held_out, cfg.goal25_episodes, 2)
+    mix = control_mix(stages, out / "data", cfg.episodes, cfg.scripted_seed, cfg.pose_seed)
+    held_out = goal25_held_out(stages, out / "data", cfg.goal25_episodes)
     ckpts = {name: train(stages, cfg, mix, name) for name in cfg.models}
     runs = {
         f"{name}_{v}": stock_eval.load_run(stock(stages, cfg, name, ckpt, v))
@@ -234,9 +245,9 @@ def run_fixed_goal(cfg: StateControlConfig) -> dict:
 def run_goal25(cfg: Goal25StateConfig) -> dict:
     cfg.validate()
     out, stages = Path(cfg.out), Stages(Path(cfg.out))
-    train_data, held_out = out / "data" / "pusht_ctrl_scripted", out / "data" / "pusht_goal25_eval"
+    train_data = out / "data" / "pusht_ctrl_scripted"
     collect(stages, train_data.name, train_data, cfg.episodes, cfg.scripted_seed, "--wander_prob=0.3")
-    collect(stages, held_out.name, held_out, cfg.goal25_episodes, 2)
+    held_out = goal25_held_out(stages, out / "data", cfg.goal25_episodes)
     ckpts = {name: train(stages, cfg, train_data, name) for name in cfg.models}
     draws = goal25(stages, cfg, ckpts, held_out)
     results = {"config": asdict(cfg), "stage_seconds": stages.seconds(), "goal25": draws}

@@ -32,7 +32,7 @@ import numpy as np
 
 from lerobot_orbit.bench import stock_eval
 from lerobot_orbit.bench.stages import Stages, cli, write_report
-from lerobot_orbit.bench.state_control import POSE_MIX, REPO, collect, goal25, merge
+from lerobot_orbit.bench.state_control import REPO, control_mix, goal25, goal25_held_out
 from lerobot_orbit.report import tables
 
 PRESET = REPO / "configs" / "train_tdmpc_pusht.yaml"
@@ -203,13 +203,8 @@ def run_tdmpc_control(cfg: TDMPCControlConfig) -> dict:
     if cfg.data_root:
         mix = Path(cfg.data_root)
     else:
-        scripted, pose = data / "pusht_ctrl_scripted", data / "pusht_ctrl_pose"
-        collect(stages, scripted.name, scripted, cfg.episodes, cfg.scripted_seed, "--wander_prob=0.3")
-        collect(stages, pose.name, pose, cfg.episodes, cfg.pose_seed, *POSE_MIX)
-        mix = data / "pusht_ctrl_mix"
-        merge(stages, {f"local/{scripted.name}": scripted, f"local/{pose.name}": pose}, mix.name, mix)
-    held_out = data / "pusht_goal25_eval"
-    collect(stages, held_out.name, held_out, cfg.goal25_episodes, 2)
+        mix = control_mix(stages, data, cfg.episodes, cfg.scripted_seed, cfg.pose_seed)
+    held_out = goal25_held_out(stages, data, cfg.goal25_episodes)
     ckpts = {name: train(stages, cfg, mix, name) for name in cfg.models}
     audits = audit(stages, cfg, ckpts, held_out)
     draws = goal25(stages, cfg, ckpts, held_out)

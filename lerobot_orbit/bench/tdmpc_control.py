@@ -57,13 +57,14 @@ class TDMPCControlConfig:
     # goal25: held-out state-only episodes (collect seed 2) and pairs per draw.
     goal25_episodes: int = 300
     goal25_pairs: int = 50
-    # TD-MPC's MPPI on the fixed goal: Gaussian samples and iterations a decision; episodes
-    # (env seeds eval_seed, eval_seed + 1, ...), steps an episode, processes for TDMPCAgent's rows.
+    # TD-MPC's MPPI on the fixed goal: Gaussian samples and iterations a decision.
     mppi_samples: int = 64
     mppi_iterations: int = 3
     # Steps MPPI rolls each sample before TD-MPC's value takes over (TD-MPC's own default, 5: at
     # the trained horizon of 25 a decision costs 5x, about 1 s an env on one core).
     mppi_horizon: int = 5
+    # Fixed-goal episodes (env seeds eval_seed, eval_seed + 1, ...), steps an episode, and the
+    # processes that play TDMPCAgent's rows.
     eval_episodes: int = 10
     eval_seed: int = 0
     eval_steps: int = 300

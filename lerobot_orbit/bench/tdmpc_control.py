@@ -33,6 +33,7 @@ import numpy as np
 from lerobot_orbit.bench import stock_eval
 from lerobot_orbit.bench.stages import Stages, cli, write_report
 from lerobot_orbit.bench.state_control import REPO, control_mix, goal25, goal25_held_out
+from lerobot_orbit.core.io import atomic_write_json
 from lerobot_orbit.report import tables
 
 PRESET = REPO / "configs" / "train_tdmpc_pusht.yaml"
@@ -164,10 +165,11 @@ def agent_row(
     for seed in seeds:
         torch.manual_seed(seed)
         rows.append(fixed_goal_episode(agent, env, seed, steps))
+    # gym-pusht's reward (lerobot-eval's max_reward): coverage over the env's success threshold, clipped
+    threshold = env.unwrapped.success_threshold
     env.close()
     summary = summarise(rows, agent.decision_ms, seed=0)
-    # gym-pusht's reward: coverage over its 0.95 success threshold, clipped to 1 (lerobot-eval's max_reward)
-    max_reward = np.minimum(np.array([r["max_coverage"] for r in rows]) / 0.95, 1.0)
+    max_reward = np.minimum(np.array([r["max_coverage"] for r in rows]) / threshold, 1.0)
     return {**summary, "max_reward": max_reward.tolist(), "successes": [r["success"] for r in rows]}
 
 
@@ -189,8 +191,6 @@ def agents(stages: Stages, cfg: TDMPCControlConfig, ckpts: dict[str, Path], held
                 for name, (c, v) in jobs.items()
             }
             rows = {name: f.result() for name, f in futures.items()}
-        from lerobot_orbit.core.io import atomic_write_json
-
         atomic_write_json(folder / "rows.json", rows)
 
     stages.step("mppi_agents", settings, folder / "rows.json", run)

@@ -8,7 +8,8 @@
 2. TD-MPC trained by `lerobot-orbit-train` with `configs/train_tdmpc_pusht.yaml` over
    `--horizon` steps (goal25's goal is 25 steps on; stock TD-MPC trains 5), the loss of each hop
    decayed by `--temporal_decay` (TD-MPC's 0.5 leaves hop 25 a weight of 6e-8): `stock` (TD-MPC's
-   own loss) and `lambda_16` (Eq. (repair) over abs and rel);
+   own loss) and `lambda_16` (Eq. (repair) over abs and rel), or `lambda_16_cf` (`--models`: that
+   plus the simulator's counterfactual supervision);
 3. the TD-MPC audit of both on the held-out collection, with the reward and value heads against
    the episodes' returns (`--value`) and what the rollouts know of the scene (`--scene`);
 4. goal25 with TD-MPC's latent dynamics planned by the control planner (`lerobot-orbit-plan-eval`,
@@ -37,7 +38,13 @@ from lerobot_orbit.core.io import atomic_write_json
 from lerobot_orbit.report import tables
 
 PRESET = REPO / "configs" / "train_tdmpc_pusht.yaml"
-MODELS = {"stock": [], "lambda_16": ["--orbit.lambda=16"]}
+# stock: TD-MPC's own loss; lambda_16: Eq. (repair) over abs and rel; lambda_16_cf: that, plus the
+# simulator's replay of each batch's swapped commands as supervision (half the training speed).
+MODELS = {
+    "stock": [],
+    "lambda_16": ["--orbit.lambda=16"],
+    "lambda_16_cf": ["--orbit.lambda=16", "--orbit.counterfactual=pusht", "--orbit.counterfactual_weight=16"],
+}
 
 
 @dataclass
@@ -54,7 +61,7 @@ class TDMPCControlConfig:
     batch_size: int = 64
     horizon: int = 25
     temporal_decay: float = 0.9
-    models: list[str] = field(default_factory=lambda: list(MODELS))
+    models: list[str] = field(default_factory=lambda: ["stock", "lambda_16"])
     # goal25: held-out state-only episodes (collect seed 2) and pairs per draw.
     goal25_episodes: int = 300
     goal25_pairs: int = 50

@@ -1,6 +1,7 @@
 """Shared fixtures: a tiny PushT LeRobot dataset made by the project's own collector; the order
 the suite's files are handed to pytest-xdist's workers in."""
 
+import atexit
 import json
 import logging
 import os
@@ -114,12 +115,34 @@ def save_tiny_resnet(out: Path) -> Path:
     return out
 
 
-def run_cli(name: str, *args: str, timeout: int = 600, check: bool = True) -> subprocess.CompletedProcess:
-    """Run an installed console script as a user would, returning the finished process."""
+_warm: list = []  # this worker's warm CLI server (tests/warm_cli.py), started on first use
+
+
+def run_cli(
+    name: str, *args: str, timeout: int = 600, check: bool = True, fresh: bool = False
+) -> subprocess.CompletedProcess:
+    """Run an installed console script as a user would, returning the finished process: forked
+    from this worker's warm interpreter (tests/warm_cli.py says what that keeps and what not), or
+    with `fresh` (and under ORBIT_TEST_WARM_CLI=0) as a plain subprocess."""
     env = {**os.environ, "WANDB_MODE": "offline", "HF_HUB_OFFLINE": "1", "PYTHONUNBUFFERED": "1"}
+    if not fresh and os.environ.get("ORBIT_TEST_WARM_CLI", "1") != "0":
+        from warm_cli import WarmCLI
+
+        if not (_warm and _warm[0].serves(env)):
+            if _warm:
+                _warm.pop().close()
+            _warm.append(WarmCLI(sys.executable, REPO, env))
+            atexit.register(_warm[0].close)
+        if _warm[0].serves(env):
+            proc = _warm[0].run(BIN / name, list(args), env, timeout)
+            return _checked(name, proc, check)
     proc = subprocess.run(
         [str(BIN / name), *args], capture_output=True, text=True, timeout=timeout, env=env, cwd=REPO
     )
+    return _checked(name, proc, check)
+
+
+def _checked(name: str, proc: subprocess.CompletedProcess, check: bool) -> subprocess.CompletedProcess:
     if check and proc.returncode != 0:
         raise AssertionError(
             f"{name} failed ({proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-5000:]}"
@@ -134,6 +157,7 @@ def run_lerobot_eval(
     episodes: int = 1,
     obs_type: str = "environment_state_agent_pos",
     *extra: str,
+    fresh: bool = False,
 ) -> dict:
     """Stock `lerobot-eval` on gym-pusht with a checkpoint, as a user runs it (synchronous vector
     env: LeRobot 0.6.1's async envs cannot start gym_pusht); returns eval_info.json's `overall`."""
@@ -151,6 +175,7 @@ def run_lerobot_eval(
         f"--env.episode_length={steps}",
         f"--output_dir={out}",
         *extra,
+        fresh=fresh,
     )
     info = json.loads(next(Path(out).rglob("eval_info.json")).read_text())["overall"]
     assert info["n_episodes"] == episodes, proc.stdout[-2000:]

@@ -19,7 +19,8 @@ def ablated(tiny_dataset, tmp_path_factory):
         *TINY,
     ]
     run_cli("lerobot-orbit-ablate", *args, f"--output_dir={out / 'a'}", "--wandb.enable=true")
-    run_cli("lerobot-orbit-ablate", *args, f"--output_dir={out / 'b'}", "--sweeps=[]")
+    # the second in a fresh process: the comparison also covers what a fork shares (hash seed)
+    run_cli("lerobot-orbit-ablate", *args, f"--output_dir={out / 'b'}", "--sweeps=[]", fresh=True)
     return out, cache
 
 
@@ -143,7 +144,7 @@ def test_plan_eval_smoke_and_determinism(ablated, tiny_dataset, tmp_path):
         "--goal_budget=10",
     ]
     run_cli("lerobot-orbit-plan-eval", *args, f"--output_dir={tmp_path / 'x'}", "--videos=1")
-    run_cli("lerobot-orbit-plan-eval", *args, f"--output_dir={tmp_path / 'y'}")
+    run_cli("lerobot-orbit-plan-eval", *args, f"--output_dir={tmp_path / 'y'}", fresh=True)
     x, y = load(tmp_path / "x" / "results.json"), load(tmp_path / "y" / "results.json")
     for protocol in ("fixed_goal", "goal25"):
         for model in ("teacher", "lambda_16"):

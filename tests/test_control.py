@@ -125,7 +125,9 @@ def test_control_preset_trains_and_runs_in_lerobot_eval(tiny_dataset, tmp_path):
     # decides alone as it does in the batch is test_batch_rows_are_searched_in_lockstep_...'s.
     steps = 40
     stock = run_lerobot_eval(ckpt, tmp_path / "eval1", steps, 2, "environment_state_agent_pos", "--seed=0")
-    again = run_lerobot_eval(ckpt, tmp_path / "eval2", steps, 2, "environment_state_agent_pos", "--seed=0")
+    again = run_lerobot_eval(
+        ckpt, tmp_path / "eval2", steps, 2, "environment_state_agent_pos", "--seed=0", fresh=True
+    )
     per_task = [
         [
             {k: v for k, v in task["metrics"].items() if k != "video_paths"}

@@ -135,8 +135,8 @@ def test_pixel_checkpoint_runs_in_stock_lerobot_eval_with_pixels_agent_pos(
         "--max_steps=15",
     ]
     runs = []
-    for name in ("x", "y"):
-        run_cli("lerobot-orbit-plan-eval", *args, f"--output_dir={tmp_path / name}")
+    for name in ("x", "y"):  # the second in a fresh process (tests/warm_cli.py)
+        run_cli("lerobot-orbit-plan-eval", *args, f"--output_dir={tmp_path / name}", fresh=name == "y")
         rows = json.loads((tmp_path / name / "results.json").read_text())["fixed_goal"]["lambda_16"]
         runs.append({notation: row["per_episode"] for notation, row in rows.items()})
     assert runs[0] == runs[1] and all(e["actions_sha256"] for row in runs[0].values() for e in row)

@@ -3,6 +3,7 @@ settings changed, timed; a tiny fixed-goal headline end to end through the real 
 
 import json
 import sys
+from dataclasses import replace
 
 import pytest
 from conftest import run_cli
@@ -198,6 +199,16 @@ def test_tdmpc_headline_passes_its_budget_to_the_right_stages(tmp_path, monkeypa
     assert len(rows_run) == 5 and again["fixed_goal_mppi"] == results["fixed_goal_mppi"]
     with pytest.raises(ValueError, match="--temporal_decay"):
         tc.TDMPCControlConfig(temporal_decay=0.0).validate()
+    # the counterfactual-supervised model: λ=16's flags plus the simulator's replay, its own run
+    cf = tc.run_tdmpc_control(replace(cfg, out=str(tmp_path / "cf"), models=["lambda_16_cf"]))
+    flags = commands["train_lambda_16_cf"]
+    assert {"--orbit.lambda=16", "--orbit.counterfactual=pusht", "--orbit.counterfactual_weight=16"} <= set(
+        flags
+    )
+    assert f"--output_dir={tmp_path / 'cf' / 'train' / 'lambda_16_cf'}" in flags
+    assert "lambda_16_cf_rel (TDMPCAgent)" in cf["fixed_goal_mppi"]
+    with pytest.raises(ValueError, match="--models"):
+        tc.TDMPCControlConfig(models=["lambda_16_counterfactual"]).validate()
 
 
 class _InlinePool:

@@ -6,6 +6,10 @@ import subprocess
 import pytest
 from conftest import _warm, run_cli
 
+pytestmark = pytest.mark.skipif(
+    os.environ.get("ORBIT_TEST_WARM_CLI", "1") == "0", reason="ORBIT_TEST_WARM_CLI=0: every CLI runs cold"
+)
+
 
 @pytest.mark.slow
 def test_a_forked_cli_answers_as_a_fresh_process_does(tmp_path):

@@ -2,8 +2,9 @@
 
 A console script of this project spends 7-10 s importing torch, transformers and LeRobot before it
 reads its first flag, and the suite starts dozens of them: forking them from a warm interpreter cut
-the suite's CPU time by a quarter (docs/performance.md). Each pytest worker therefore keeps one server process (this file run as a script)
-that imports those libraries once, and forks it for every CLI a test starts. The child runs the
+the suite's CPU time by a quarter (docs/performance.md). Each pytest worker therefore keeps one
+server process (this file run as a script) that imports those libraries once, and forks it for
+every CLI a test starts. The child runs the
 console script's own entry point with the same argv, environment, working directory and standard
 streams a subprocess would get, then shuts its interpreter down normally (threads joined, atexit
 run), so its exit status, stdout and stderr are the script's.

@@ -116,6 +116,7 @@ def save_tiny_resnet(out: Path) -> Path:
 
 
 _warm: list = []  # this worker's warm CLI server (tests/warm_cli.py), started on first use
+atexit.register(lambda: [server.close() for server in _warm])
 
 
 def run_cli(
@@ -128,14 +129,11 @@ def run_cli(
     if not fresh and os.environ.get("ORBIT_TEST_WARM_CLI", "1") != "0":
         from warm_cli import WarmCLI
 
-        if not (_warm and _warm[0].serves(env)):
+        if not (_warm and _warm[0].serves(env)):  # none yet, or started with another environment
             if _warm:
                 _warm.pop().close()
             _warm.append(WarmCLI(sys.executable, REPO, env))
-            atexit.register(_warm[0].close)
-        if _warm[0].serves(env):
-            proc = _warm[0].run(BIN / name, list(args), env, timeout)
-            return _checked(name, proc, check)
+        return _checked(name, _warm[0].run(BIN / name, list(args), env, timeout), check)
     proc = subprocess.run(
         [str(BIN / name), *args], capture_output=True, text=True, timeout=timeout, env=env, cwd=REPO
     )

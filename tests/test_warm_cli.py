@@ -26,6 +26,16 @@ def test_a_forked_cli_answers_as_a_fresh_process_does(tmp_path):
 
 
 @pytest.mark.slow
+def test_another_environment_gets_a_server_started_with_it(monkeypatch):
+    run_cli("lerobot-orbit-collect", "--help")
+    first = _warm[0].proc
+    monkeypatch.setenv("OMP_NUM_THREADS", "1" if os.environ.get("OMP_NUM_THREADS") != "1" else "2")
+    run_cli("lerobot-orbit-collect", "--help")  # read at import: the old server cannot serve it
+    assert _warm[0].proc.pid != first.pid and first.poll() is not None
+    assert _warm[0].env["OMP_NUM_THREADS"] == os.environ["OMP_NUM_THREADS"]
+
+
+@pytest.mark.slow
 def test_a_timeout_kills_the_cli_and_what_it_started(tmp_path):
     with pytest.raises(subprocess.TimeoutExpired):
         run_cli("lerobot-orbit-collect", f"--root={tmp_path / 'd'}", "--num_episodes=100000", timeout=3)

@@ -14,8 +14,8 @@ What a fork does not give a fresh process, and how the suite keeps it covered:
   LeRobot `main`: the child imports them as a fresh process would, so plugin discovery, the
   `--orbit.*` hook in stock `lerobot-train` and policy registration are exercised as they are.
 - Environment variables read at import time (OMP_NUM_THREADS, HF_HUB_OFFLINE, GOMP_SPINCOUNT) are
-  the server's: a call whose environment differs from the one the server started with runs as a
-  plain subprocess instead.
+  the server's: a call whose environment differs from the one the server started with (bar
+  pytest's PYTEST_CURRENT_TEST) replaces the server by one started with the call's.
 - Every child shares the server's str hash seed, where fresh processes each draw one: a test that
   compares two runs for determinism passes `fresh=True` to `run_cli`, so a result that depended on
   hash order would still differ.
@@ -32,6 +32,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import traceback
 import warnings
 from pathlib import Path
@@ -131,20 +132,22 @@ class WarmCLI:
             out, err = Path(tmp) / "stdout", Path(tmp) / "stderr"
             out.touch()
             err.touch()
-            request = {"name": script.name, "script": str(script), "args": list(args), "cwd": str(self.cwd)}
-            request["env"] = dict(env)
-            request.update(stdout=str(out), stderr=str(err))
+            request = {"name": script.name, "script": str(script), "args": list(args), "env": dict(env)}
+            request.update(cwd=str(self.cwd), stdout=str(out), stderr=str(err))
             self.proc.stdin.write(json.dumps(request) + "\n")
             self.proc.stdin.flush()
             pid = json.loads(self.proc.stdout.readline())["pid"]
-            timer = _Timer(timeout, lambda: _kill_group(pid))
+            expired = threading.Event()
+            timer = threading.Timer(timeout, lambda: (expired.set(), _kill_group(pid)))
+            timer.daemon = True
+            timer.start()
             try:
                 returncode = json.loads(self.proc.stdout.readline())["returncode"]
             finally:
                 timer.cancel()
             cmd = [str(script), *args]
             stdout, stderr = (p.read_text(errors="replace") for p in (out, err))
-            if timer.fired:
+            if expired.is_set():
                 raise subprocess.TimeoutExpired(cmd, timeout, stdout, stderr)
             return subprocess.CompletedProcess(cmd, returncode, stdout, stderr)
 
@@ -165,24 +168,6 @@ def _kill_group(pid: int) -> None:
         os.killpg(pid, signal.SIGKILL)
     except ProcessLookupError:
         pass
-
-
-class _Timer:
-    def __init__(self, seconds: float, fn):
-        import threading
-
-        self.fired = False
-
-        def fire():
-            self.fired = True
-            fn()
-
-        self.timer = threading.Timer(seconds, fire)
-        self.timer.daemon = True
-        self.timer.start()
-
-    def cancel(self) -> None:
-        self.timer.cancel()
 
 
 if __name__ == "__main__":

@@ -39,7 +39,7 @@ from lerobot_orbit.report import tables
 
 PRESET = REPO / "configs" / "train_tdmpc_pusht.yaml"
 # stock: TD-MPC's own loss; lambda_16: Eq. (repair) over abs and rel; lambda_16_cf: that, plus the
-# simulator's replay of each batch's swapped commands as supervision (half the training speed).
+# simulator's replay of each batch's swapped commands as supervision (2.4x slower at horizon 25).
 MODELS = {
     "stock": [],
     "lambda_16": ["--orbit.lambda=16"],

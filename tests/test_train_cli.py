@@ -128,6 +128,8 @@ def test_accelerate_launch_trains_with_two_cpu_processes(tiny_dataset, tmp_path)
         "--policy.device=cpu",
         "--policy.predictor.hidden_dim=128",
         "--seed=0",
+        # cold: once, forked from the warm server, rank 0 waited in gloo for a rank that had exited
+        fresh=True,
     )
     log = proc.stdout + proc.stderr
     assert "Effective batch size: 32 x 2 = 64" in log, log[-3000:]

@@ -177,13 +177,34 @@ def bench_training() -> dict:
     for seed in (0, 1, 2):
         train_models(train, HEADLINE_MODELS, TrainSettings(), seed)
     grid = time.perf_counter() - start
+    share = arithmetic_share(train)
     return {
         "step_batched_ms": 1000 * batched,
         "step_per_view_ms": 1000 * per_view,
         "speedup": per_view / batched,
         "grid_6x3_800_steps_s": grid,
-        "grid_target_s": 120,
+        "grid_target_s": 35,
+        # The share of a grid cell's time in its matrix products and GELU (forward and backward),
+        # from a profile of one lambda_16 cell in this run; times the grid, what those kernels cost.
+        "grid_arithmetic_share": share,
+        "grid_arithmetic_s": share * grid,
     }
+
+
+ARITHMETIC_OPS = ("aten::mm", "aten::addmm", "aten::bmm", "aten::gelu", "aten::gelu_backward")
+
+
+def arithmetic_share(train) -> float:
+    """Profile 100 steps of one grid cell: the matrix products' and GELU's share of its CPU time."""
+    from torch.profiler import ProfilerActivity, profile
+
+    from lerobot_orbit.audit.protocol import TrainSettings, train_predictor
+
+    with profile(activities=[ProfilerActivity.CPU]) as prof:
+        train_predictor(train, "repaired", PAPER_LAMBDA, TrainSettings(steps=100), 0)
+    events = prof.key_averages()
+    total = sum(e.self_cpu_time_total for e in events)
+    return sum(e.self_cpu_time_total for e in events if e.key in ARITHMETIC_OPS) / total
 
 
 def bench_planning() -> dict:
@@ -398,7 +419,8 @@ def markdown(res: dict) -> str:
         ),
         (
             "paper grid 6 models x 3 seeds, n 1200, 800 steps",
-            f"{t['grid_6x3_800_steps_s']:.1f} s",
+            f"{t['grid_6x3_800_steps_s']:.1f} s, of which matrix products and GELU "
+            f"{t['grid_arithmetic_s']:.1f} s",
             f"target {t['grid_target_s']} s",
         ),
         (

@@ -10,6 +10,12 @@ the `lerobot-orbit-*` scripts and the Makefile set); two side by side with
 `OMP_WAIT_POLICY=PASSIVE` (idle threads sleep at once); two side by side with half the cores
 each. Each figure is steps per second and its ratio to running alone, measured in this one run.
 Figures only: nothing here asserts a speed.
+
+`--workload loop` runs LeRobot's own training loop instead of the bare step: each job is
+`benchmarks/train_overhead.py --one orbit_wm 1024` (`lerobot-orbit-train`'s loop on a state-only
+collection, batch 1024), its rate one over the loop's median step. The loop's serial work between
+updates (data, logging) is where idle OpenMP threads either spin or sleep, which the bare step
+never shows.
 """
 
 import argparse
@@ -36,22 +42,60 @@ print(int(sys.argv[1]) / (time.perf_counter() - start))
 """
 
 
-def run_side_by_side(jobs: int, steps: int, env: dict) -> list[float]:
+HERE = Path(__file__).resolve().parent
+
+
+def command(workload: str, steps: int, out: Path) -> list[str]:
+    if workload == "step":
+        return [sys.executable, "-c", WORKLOAD, str(steps)]
+    overhead = HERE / "train_overhead.py"
+    return [sys.executable, str(overhead), f"--out={out}", f"--steps={steps}", "--one", "orbit_wm", "1024"]
+
+
+def steps_per_s(workload: str, stdout: str) -> float:
+    if workload == "step":
+        return float(stdout)
+    return 1000.0 / json.loads(stdout.strip().splitlines()[-1])["step_ms"]
+
+
+def run_side_by_side(jobs: int, steps: int, env: dict, workload: str, out: Path) -> list[float]:
     """`jobs` copies of the workload started together; each one's steps per second."""
     procs = [
         subprocess.Popen(
-            [sys.executable, "-c", WORKLOAD, str(steps)], stdout=subprocess.PIPE, text=True, env=env
+            command(workload, steps, out / f"job{k}"),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            env=env,
         )
-        for _ in range(jobs)
+        for k in range(jobs)
     ]
-    return [float(p.communicate()[0]) for p in procs]
+    return [steps_per_s(workload, p.communicate()[0]) for p in procs]
+
+
+def loop_data(out: Path, jobs: int) -> None:
+    """One state-only collection for the loop workload, linked into each job's folder."""
+    from lerobot_orbit.envs.pusht.collect import collect
+
+    data = out / "data"
+    if not (data / "meta" / "info.json").exists():
+        collect("local/bench_overhead", data, num_episodes=60, seed=0, frames=False, overwrite=True)
+    for k in range(jobs):
+        (out / f"job{k}").mkdir(parents=True, exist_ok=True)
+        link = out / f"job{k}" / "data"
+        if not link.exists():
+            link.symlink_to(data.resolve(), target_is_directory=True)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--output", type=Path)
+    parser.add_argument("--workload", choices=["step", "loop"], default="step")
+    parser.add_argument("--out", type=Path, default=Path("outputs/bench/threads"), help="the loop's data")
     args = parser.parse_args()
+    if args.workload == "loop":
+        loop_data(args.out, 2)
     cores = os.cpu_count() or 1
     drop = ("OMP_NUM_THREADS", "OMP_WAIT_POLICY", "GOMP_SPINCOUNT")
     base = {k: v for k, v in os.environ.items() if k not in drop}
@@ -64,10 +108,10 @@ def main() -> None:
         "two_jobs_passive": (2, {**base, "OMP_WAIT_POLICY": "PASSIVE"}),
         "two_jobs_half_the_cores_each": (2, {**base, "OMP_NUM_THREADS": str(max(1, cores // 2))}),
     }
-    figures: dict[str, object] = {"cores": cores, "steps": args.steps}
+    figures: dict[str, object] = {"cores": cores, "steps": args.steps, "workload": args.workload}
     for name, (jobs, env) in settings.items():
         start = time.perf_counter()
-        rates = run_side_by_side(jobs, args.steps, env)
+        rates = run_side_by_side(jobs, args.steps, env, args.workload, args.out)
         figures[name] = {
             "steps_per_s": [round(r, 1) for r in rates],
             "wall_s": round(time.perf_counter() - start, 1),

@@ -39,10 +39,21 @@ def test_bad_runs_are_refused_with_what_to_pass(tmp_path):
     bad.write_text(json.dumps({"overall": {"pc_success": 50.0}}))
     with pytest.raises(OrbitInputError, match="eval_info.json"):
         load_run(bad)
+    with pytest.raises(OrbitInputError, match="no such file"):
+        load_run(tmp_path / "missing" / "eval_info.json")
+    with pytest.raises(OrbitInputError, match="no such file"):  # a folder that holds no run
+        load_run(tmp_path)
     a = load_run(eval_info(tmp_path / "a.json", [([True], [1.0])]))
     b = load_run(eval_info(tmp_path / "b.json", [([True, False], [1.0, 0.1])]))
     with pytest.raises(OrbitInputError, match="same episode count"):
         paired(a, b)
+
+
+def test_a_run_is_read_from_its_output_dir_too(tmp_path):
+    run = tmp_path / "eval_abs"
+    run.mkdir()
+    eval_info(run / "eval_info.json", [([True, False], [1.0, 0.3])])
+    np.testing.assert_array_equal(load_run(run)["success"], load_run(run / "eval_info.json")["success"])
 
 
 def test_report_pairs_every_run_with_the_baseline_and_tables_them(tmp_path):

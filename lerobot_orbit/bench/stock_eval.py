@@ -17,7 +17,13 @@ from lerobot_orbit.core.errors import OrbitInputError
 
 
 def load_run(path: Path) -> dict[str, np.ndarray]:
-    """Per-episode successes and max rewards of one `lerobot-eval` run, its tasks in order."""
+    """Per-episode successes and max rewards of one `lerobot-eval` run, its tasks in order.
+
+    `path` is the run's eval_info.json or the `--output_dir` holding it."""
+    if path.is_dir():
+        path = path / "eval_info.json"
+    if not path.is_file():
+        raise OrbitInputError(f"{path}: no such file; pass the eval_info.json of a finished lerobot-eval run")
     info = json.loads(path.read_text())
     try:
         tasks = [task["metrics"] for task in info["per_task"]]

@@ -46,6 +46,8 @@ HERE = Path(__file__).resolve().parent
 
 
 def command(workload: str, steps: int, out: Path) -> list[str]:
+    """A job's command. The loop's child imports torch before this project, so the project's
+    `GOMP_SPINCOUNT` default never applies there: each setting's own environment decides."""
     if workload == "step":
         return [sys.executable, "-c", WORKLOAD, str(steps)]
     overhead = HERE / "train_overhead.py"

@@ -53,7 +53,9 @@ def test_a_run_is_read_from_its_output_dir_too(tmp_path):
     run = tmp_path / "eval_abs"
     run.mkdir()
     eval_info(run / "eval_info.json", [([True, False], [1.0, 0.3])])
-    np.testing.assert_array_equal(load_run(run)["success"], load_run(run / "eval_info.json")["success"])
+    from_dir = load_run(run)
+    np.testing.assert_array_equal(from_dir["success"], [1.0, 0.0])
+    np.testing.assert_array_equal(from_dir["max_reward"], load_run(run / "eval_info.json")["max_reward"])
 
 
 def test_report_pairs_every_run_with_the_baseline_and_tables_them(tmp_path):

@@ -128,7 +128,8 @@ def test_accelerate_launch_trains_with_two_cpu_processes(tiny_dataset, tmp_path)
         "--policy.device=cpu",
         "--policy.predictor.hidden_dim=128",
         "--seed=0",
-        # cold: once, forked from the warm server, rank 0 waited in gloo for a rank that had exited
+        # Started cold after a hang forked from the warm server (rank 0 waiting in gloo for a rank
+        # that had exited); it has hung cold too, once: the cause is open, not the warm server.
         fresh=True,
     )
     log = proc.stdout + proc.stderr

@@ -1,10 +1,16 @@
 """lerobot-orbit-train and stock lerobot-train, run as a user would, with a tiny budget."""
 
+import contextlib
+import os
 import re
+import signal
+import socket
+import subprocess
 
+import psutil
 import pytest
 import torch
-from conftest import run_cli
+from conftest import BIN, REPO, run_cli
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.policies.factory import make_pre_post_processors
 
@@ -103,36 +109,70 @@ def test_stock_lerobot_train_discovers_the_plugin(tiny_dataset, tmp_path):
     assert (tmp_path / "run" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
 
 
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def launch_or_dump_stacks(args: list[str], timeout: int) -> str:
+    """`accelerate launch ...`; past `timeout` the launcher and its ranks (torchrun starts each in a
+    session of its own) get SIGABRT, which faulthandler turns into each one's Python stacks, and
+    the test fails with them."""
+    env = {**os.environ, "WANDB_MODE": "offline", "HF_HUB_OFFLINE": "1", "PYTHONUNBUFFERED": "1"}
+    env["PYTHONFAULTHANDLER"] = "1"
+    proc = subprocess.Popen(
+        [str(BIN / "accelerate"), "launch", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        env=env,
+        cwd=REPO,
+    )
+    try:
+        log, _ = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        launcher = psutil.Process(proc.pid)
+        for p in [*launcher.children(recursive=True), launcher]:  # one at a time: stacks unmixed
+            with contextlib.suppress(psutil.NoSuchProcess):
+                p.send_signal(signal.SIGABRT)
+                if psutil.wait_procs([p], timeout=10)[1]:
+                    p.kill()
+        log, _ = proc.communicate()
+        pytest.fail(f"accelerate launch hung for {timeout} s; the stacks of its processes:\n{log[-20000:]}")
+    assert proc.returncode == 0, log[-5000:]
+    return log
+
+
 @pytest.mark.slow
 def test_accelerate_launch_trains_with_two_cpu_processes(tiny_dataset, tmp_path):
     """LeRobot's multi-process path: two gloo ranks on CPU, one checkpoint that reloads."""
     run = tmp_path / "run"
-    proc = run_cli(
-        "accelerate",
-        "launch",
-        "--multi_gpu",
-        "--num_processes=2",
-        "--num_machines=1",
-        "--mixed_precision=no",
-        "--dynamo_backend=no",
-        "-m",
-        "lerobot_orbit.cli.train",
-        "--dataset.repo_id=local/pusht_tiny",
-        f"--dataset.root={tiny_dataset}",
-        f"--output_dir={run}",
-        "--steps=30",
-        "--batch_size=32",
-        "--num_workers=0",
-        "--log_freq=10",
-        "--save_freq=30",
-        "--policy.device=cpu",
-        "--policy.predictor.hidden_dim=128",
-        "--seed=0",
-        # Started cold after a hang forked from the warm server (rank 0 waiting in gloo for a rank
-        # that had exited); it has hung cold too, once: the cause is open, not the warm server.
-        fresh=True,
+    log = launch_or_dump_stacks(
+        [
+            "--multi_gpu",
+            "--num_processes=2",
+            "--num_machines=1",
+            # accelerate's default rendezvous port (29500) is shared by every launch on the machine
+            f"--main_process_port={free_port()}",
+            "--mixed_precision=no",
+            "--dynamo_backend=no",
+            "-m",
+            "lerobot_orbit.cli.train",
+            "--dataset.repo_id=local/pusht_tiny",
+            f"--dataset.root={tiny_dataset}",
+            f"--output_dir={run}",
+            "--steps=30",
+            "--batch_size=32",
+            "--num_workers=0",
+            "--log_freq=10",
+            "--save_freq=30",
+            "--policy.device=cpu",
+            "--policy.predictor.hidden_dim=128",
+            "--seed=0",
+        ],
+        timeout=300,
     )
-    log = proc.stdout + proc.stderr
     assert "Effective batch size: 32 x 2 = 64" in log, log[-3000:]
     values = losses(log)
     assert len(values) == 3 and values[-1] < values[0], values

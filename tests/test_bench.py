@@ -30,6 +30,24 @@ def test_a_stage_runs_once_is_skipped_when_done_and_refused_with_other_settings(
     assert "fail" not in Stages(tmp_path / "run").record  # a failed stage is not recorded as done
 
 
+def test_control_models_name_their_orbit_flags_and_the_preset_lambda_is_the_preset_s():
+    import yaml
+
+    from lerobot_orbit.bench import state_control as sc
+
+    preset = yaml.safe_load(sc.PRESET.read_text())
+    assert preset["policy"]["orbit"]["lambda_"] == sc.PRESET_LAMBDA
+    assert sc.orbit_flags("teacher") == ["--policy.orbit.mode=teacher"]
+    assert sc.orbit_flags("lambda_16") == ["--policy.orbit.mode=repaired"]
+    assert sc.orbit_flags("lambda_1") == ["--policy.orbit.mode=repaired", "--policy.orbit.lambda_=1"]
+    assert sc.orbit_flags("lambda_0") == ["--policy.orbit.mode=pooled", "--policy.orbit.lambda_=0"]
+    for bad, message in [("lambda_x", "Unknown model 'lambda_x'"), ("orbit_mean", "needs a teacher")]:
+        with pytest.raises(ValueError, match=message):
+            sc.StateControlConfig(models=["teacher", bad]).validate()
+    with pytest.raises(ValueError, match="got none"):
+        sc.StateControlConfig(models=[]).validate()
+
+
 @pytest.mark.slow
 @pytest.mark.timeout(1500)  # a dozen CLI starts; about 160 s on 2 idle cores
 def test_fixed_goal_headline_runs_end_to_end_and_resumes(tmp_path):

@@ -2,9 +2,9 @@
 
 - `fixed_goal`: gym-pusht's own task in stock `lerobot-eval`: two state-only collections (scripted
   pushes and wanders; pose pushes towards target poses), merged with LeRobot's `merge_datasets`,
-  the control preset trained on them, a decaying tail, λ=16 and the teacher, `eval_episodes` of
-  stock `lerobot-eval` in both notations with bootstrap intervals and the paired `rel` - `abs`
-  difference, and goal25 on a held-out collection; with `pixels` (the default) the same models
+  the control preset trained on them as each of `--models` (λ=16 and the teacher by default,
+  `lambda_<x>` for another λ), a decaying tail, `eval_episodes` of stock `lerobot-eval` in both
+  notations with bootstrap intervals and the paired `rel` - `abs` difference, and goal25 on a held-out collection; with `pixels` (the default) the same models
   from camera frames: a pose encoder trained on a third state-only collection (its frames drawn),
   each model made to read the camera through it (`policies/orbit_wm/camera.py`, render-and-compare
   refinement on), stock `lerobot-eval --env.obs_type=pixels_agent_pos` on the same episodes,
@@ -22,13 +22,26 @@ from pathlib import Path
 from lerobot.datasets.dataset_tools import merge_datasets
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_orbit.audit.experiments import parse_model
 from lerobot_orbit.bench import stock_eval
 from lerobot_orbit.bench.stages import BIN, Stages, cli, write_report
 
 REPO = Path(__file__).resolve().parents[2]
 PRESET = REPO / "configs" / "train_control_pusht.yaml"
 GOAL25 = REPO / "configs" / "plan_eval_goal25.yaml"
-MODES = {"teacher": "teacher", "lambda_16": "repaired"}
+PRESET_LAMBDA = 16.0  # PRESET's orbit.lambda_ (tested)
+
+
+def orbit_flags(name: str) -> list[str]:
+    """A model name's `--policy.orbit` flags: `teacher`, or `lambda_<x>` (Eq. (repair) at λ = x,
+    `lambda_0` pooled). The preset's λ is not written out, so its runs resume under their settings."""
+    mode, lam = parse_model(name)
+    if mode == "orbit_mean":
+        raise ValueError(
+            "--models: orbit_mean needs a teacher checkpoint; the control benchmarks train none."
+        )
+    flags = [f"--policy.orbit.mode={mode}"]
+    return flags if mode == "teacher" or lam == PRESET_LAMBDA else [*flags, f"--policy.orbit.lambda_={lam:g}"]
 
 
 @dataclass
@@ -44,7 +57,7 @@ class StateControlConfig:
     steps: int = 40000
     tail_steps: int = 20000
     batch_size: int = 512
-    # Models: lambda_16, and the teacher at the same budget (its rel collapse).
+    # Models: teacher (at the same budget: its rel collapse) or lambda_<x> (lambda_0: pooled).
     models: list[str] = field(default_factory=lambda: ["lambda_16", "teacher"])
     # Extra --policy.FIELD=VALUE flags for every training (e.g. predictor.hidden_dim=64).
     policy: list[str] = field(default_factory=list)
@@ -69,9 +82,10 @@ class StateControlConfig:
     refine: bool = True
 
     def validate(self) -> None:
-        unknown = set(self.models) - set(MODES)
-        if unknown or not self.models:
-            raise ValueError(f"--models takes some of {list(MODES)}, got {self.models}.")
+        if not self.models:
+            raise ValueError("--models takes teacher or lambda_<number> names, got none.")
+        for name in self.models:
+            orbit_flags(name)
         if min(self.episodes, self.steps, self.eval_episodes, self.eval_batch_size, self.goal25_pairs) < 1:
             raise ValueError(
                 "--episodes, --steps, --eval_episodes, --eval_batch_size, --goal25_pairs must be >= 1."
@@ -107,13 +121,13 @@ def merge(stages: Stages, parts: dict[str, Path], name: str, root: Path) -> None
 
 
 def train(stages: Stages, cfg: StateControlConfig, data: Path, name: str) -> Path:
-    """The control preset in `MODES[name]`, then its decaying tail; the last checkpoint."""
+    """The control preset as model `name` (`orbit_flags`), then its decaying tail; the last checkpoint."""
     dataset = [f"--dataset.repo_id=local/{data.name}", f"--dataset.root={data}"]
     common = [*dataset, f"--batch_size={cfg.batch_size}", *[f"--policy.{p}" for p in cfg.policy]]
     run = Path(cfg.out) / "train" / name
     ckpt = run / "checkpoints" / "last" / "pretrained_model"
     flags = [f"--config_path={PRESET}", *common, f"--output_dir={run}", f"--steps={cfg.steps}"]
-    flags += [f"--save_freq={cfg.steps}", f"--policy.orbit.mode={MODES[name]}"]
+    flags += [f"--save_freq={cfg.steps}", *orbit_flags(name)]
     stages.run(f"train_{name}", cli("lerobot-orbit-train", *flags), ckpt / "model.safetensors")
     if not cfg.tail_steps:
         return ckpt

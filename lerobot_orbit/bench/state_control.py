@@ -4,11 +4,12 @@
   pushes and wanders; pose pushes towards target poses), merged with LeRobot's `merge_datasets`,
   the control preset trained on them as each of `--models` (λ=16 and the teacher by default,
   `lambda_<x>` for another λ), a decaying tail, `eval_episodes` of stock `lerobot-eval` in both
-  notations with bootstrap intervals and the paired `rel` - `abs` difference, and goal25 on a held-out collection; with `pixels` (the default) the same models
-  from camera frames: a pose encoder trained on a third state-only collection (its frames drawn),
-  each model made to read the camera through it (`policies/orbit_wm/camera.py`, render-and-compare
-  refinement on), stock `lerobot-eval --env.obs_type=pixels_agent_pos` on the same episodes,
-  paired with the state rows (docs/pixels.md);
+  notations with bootstrap intervals and the paired `rel` - `abs` difference, and goal25 on a
+  held-out collection; with `pixels` (the default) the same models from camera frames: a pose
+  encoder trained on a third state-only collection (its frames drawn), each model made to read
+  the camera through it (`policies/orbit_wm/camera.py`, render-and-compare refinement on), stock
+  `lerobot-eval --env.obs_type=pixels_agent_pos` on the same episodes, paired with the state rows
+  (docs/pixels.md);
 - `goal25`: DINO-WM's goal25 on one scripted collection, teacher and λ=16.
 
 Every stage is a CLI a user would run (`Stages`: skipped once done, refused when its settings

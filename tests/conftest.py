@@ -119,13 +119,18 @@ _warm: list = []  # this worker's warm CLI server (tests/warm_cli.py), started o
 atexit.register(lambda: [server.close() for server in _warm])
 
 
+def cli_env() -> dict[str, str]:
+    """The environment a CLI started by a test runs in: offline, unbuffered."""
+    return {**os.environ, "WANDB_MODE": "offline", "HF_HUB_OFFLINE": "1", "PYTHONUNBUFFERED": "1"}
+
+
 def run_cli(
     name: str, *args: str, timeout: int = 600, check: bool = True, fresh: bool = False
 ) -> subprocess.CompletedProcess:
     """Run an installed console script as a user would, returning the finished process: forked
     from this worker's warm interpreter (tests/warm_cli.py says what that keeps and what not), or
     with `fresh` (and under ORBIT_TEST_WARM_CLI=0) as a plain subprocess."""
-    env = {**os.environ, "WANDB_MODE": "offline", "HF_HUB_OFFLINE": "1", "PYTHONUNBUFFERED": "1"}
+    env = cli_env()
     if not fresh and os.environ.get("ORBIT_TEST_WARM_CLI", "1") != "0":
         from warm_cli import WarmCLI
 

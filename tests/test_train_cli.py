@@ -1,7 +1,6 @@
 """lerobot-orbit-train and stock lerobot-train, run as a user would, with a tiny budget."""
 
 import contextlib
-import os
 import re
 import signal
 import socket
@@ -10,7 +9,7 @@ import subprocess
 import psutil
 import pytest
 import torch
-from conftest import BIN, REPO, run_cli
+from conftest import BIN, REPO, cli_env, run_cli
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.policies.factory import make_pre_post_processors
 
@@ -119,8 +118,7 @@ def launch_or_dump_stacks(args: list[str], timeout: int) -> str:
     """`accelerate launch ...`; past `timeout` the launcher and its ranks (torchrun starts each in a
     session of its own) get SIGABRT, which faulthandler turns into each one's Python stacks, and
     the test fails with them."""
-    env = {**os.environ, "WANDB_MODE": "offline", "HF_HUB_OFFLINE": "1", "PYTHONUNBUFFERED": "1"}
-    env["PYTHONFAULTHANDLER"] = "1"
+    env = {**cli_env(), "PYTHONFAULTHANDLER": "1"}
     proc = subprocess.Popen(
         [str(BIN / "accelerate"), "launch", *args],
         stdout=subprocess.PIPE,

@@ -34,8 +34,9 @@ def test_align_applies_within_reach_only_and_pulls_only_when_weighted():
     goal = np.zeros(16)
     near, far = goal + 5.0, goal + 50.0  # 7.1 px and 70.7 px from the goal
     assert block_distance_px(near, goal) == pytest.approx(5.0 * 2**0.5)
-    assert align(far, goal, AlignConfig(reach_px=40.0)) is None
-    a = align(near, goal, AlignConfig(reach_px=40.0, steps=10, coverage=3.0, every_hop=True))
+    agent = np.array([100.0, 100.0])
+    assert align(far, goal, agent, AlignConfig(reach_px=40.0)) is None
+    a = align(near, goal, agent, AlignConfig(reach_px=40.0, steps=10, coverage=3.0, every_hop=True))
     assert (a.steps, a.coverage, a.every_hop, a.push) == (10, 3.0, True, None)
 
 
@@ -118,7 +119,7 @@ def test_alignment_pulls_to_the_push_point_when_weighted(tiny_dataset):
     goal = policy.goal_for({"observation.state": torch.zeros(1, 2)})[0]
     frame = off_goal(policy, 6.0)  # the block 6 px too far along +x and +y
     pixels = policy.world.block_pixels(policy.encode(frame)[0], goal)
-    point = align(*pixels, policy.config.planner.control.align).push
+    point = align(*pixels, frame["observation.state"][0].numpy(), policy.config.planner.control.align).push
     centre = frame["observation.environment_state"][0].reshape(8, 2).mean(0)
     assert point is not None and float((point - centre).sum()) > 0  # behind the block, on its +x+y side
     assert float((point - centre).norm()) > 30.0  # outside the T
@@ -132,3 +133,29 @@ def test_alignment_pulls_to_the_push_point_when_weighted(tiny_dataset):
     off[16] += 10.0 / encoder.SCALE
     assert float(cost(off[None])) == pytest.approx(10.0, abs=1e-2)
     assert policy.select_action(frame).shape == (1, 2)  # a decision near the goal runs with the pull
+
+
+def test_detour_walks_around_the_block_to_a_push_point_behind_it():
+    """A push point on the far side of the block: with `detour` the agent is pulled to a waypoint
+    around the block, whose straight way is clear, not through the block; in sight, straight on."""
+    from lerobot_orbit.envs.pusht.align import clear_path, pull_point
+    from lerobot_orbit.envs.pusht.sim import GOAL_POSE, local_keypoints, push_point, rotation
+
+    def kp(pose) -> np.ndarray:
+        return (local_keypoints() @ rotation(pose[2]).T + np.asarray(pose[:2])).reshape(-1)
+
+    goal = np.array(GOAL_POSE)
+    block = goal - np.array([8.4, 7.3, 0.0])  # needs +x +y: pushed from its upper left
+    push = push_point(kp(block), kp(goal))
+    below = np.array([245.0, 320.0])  # the agent under the stem, the block between it and the point
+    assert not clear_path(block, below, push)
+    waypoint = pull_point(kp(block), below, push)
+    assert np.linalg.norm(waypoint - push) > 25.0 and clear_path(block, below, waypoint)
+    beside = push + np.array([-30.0, 0.0])  # in sight of the point
+    assert clear_path(block, beside, push)
+    np.testing.assert_allclose(pull_point(kp(block), beside, push), push)
+    cfg = AlignConfig(push_weight=0.3)
+    straight = align(kp(block), kp(goal), below, cfg).push
+    torch.testing.assert_close(straight, torch.as_tensor(push, dtype=torch.float32))  # detour off
+    detoured = align(kp(block), kp(goal), below, AlignConfig(push_weight=0.3, detour=True)).push
+    torch.testing.assert_close(detoured, torch.as_tensor(waypoint, dtype=torch.float32))

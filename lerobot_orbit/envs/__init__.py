@@ -51,10 +51,10 @@ def _pusht_goal_frames(goal: Sequence[float], state: Tensor, camera_key: str) ->
     return goal_frames(goal, state, camera_key)
 
 
-def _pusht_align(block_kp: np.ndarray, goal_kp: np.ndarray, cfg) -> Alignment | None:
+def _pusht_align(block_kp: np.ndarray, goal_kp: np.ndarray, agent: np.ndarray, cfg) -> Alignment | None:
     from lerobot_orbit.envs.pusht.align import align
 
-    return align(block_kp, goal_kp, cfg)
+    return align(block_kp, goal_kp, agent, cfg)
 
 
 def _pusht_replay(state: np.ndarray, env_state: np.ndarray, actions: np.ndarray) -> dict[str, np.ndarray]:

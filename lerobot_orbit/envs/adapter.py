@@ -24,9 +24,9 @@ class Alignment:
     every_hop: bool  # score a plan by its best hop
 
 
-# align(block keypoints (K * 2,), goal keypoints (K * 2,), pixels; planner.control.align) -> the
-# decision's alignment, or None where the block is not near the goal
-Align = Callable[[np.ndarray, np.ndarray, object], Alignment | None]
+# align(block keypoints (K * 2,), goal keypoints (K * 2,), the agent's position (2,), pixels;
+# planner.control.align) -> the decision's alignment, or None where the block is not near the goal
+Align = Callable[[np.ndarray, np.ndarray, np.ndarray, object], Alignment | None]
 
 
 @dataclass(frozen=True)

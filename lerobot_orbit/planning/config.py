@@ -77,6 +77,9 @@ class AlignConfig:
     # Score a candidate by its best hop up to the deadline instead of its last: the success test
     # holds at any step, so a push through the goal pose succeeds as it passes.
     every_hop: bool = False
+    # Pull the agent to the push point by the waypoints around the block when the straight way
+    # there runs into it (envs/pusht/align.py), as the scripted pusher walks.
+    detour: bool = False
 
     def validate(self) -> None:
         if self.reach_px < 0 or self.steps < 0 or self.coverage < 0 or self.push_weight < 0:

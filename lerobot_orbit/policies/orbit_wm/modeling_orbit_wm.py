@@ -246,7 +246,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
         align, adapter = None, env_adapter(cfg.env)
         pixels = self.world.block_pixels(request.z, request.goal) if fixed_goal and adapter.align else None
         if pixels is not None:
-            align = adapter.align(*pixels, ctl.align)
+            align = adapter.align(*pixels, request.state.numpy(), ctl.align)
         if align is not None and align.steps:
             remaining = min(remaining, align.steps)  # alignment: read the cost close in
         # The cost is read at the deadline: roll out only the hops that reach it (a state predicted

@@ -48,14 +48,15 @@ policy:
       goal_steps: 0  # rolling horizon; plan-eval goal25 sets the 25-step deadline
       # gym-pusht's fixed goal: far off, pull the agent to the block; close in (envs/pusht/align.py),
       # read the cost 10 steps ahead, add the success test's coverage term, pull the agent to the
-      # push point and score a plan by its best hop. goal25 never uses them. docs/control.md
-      # says what each is worth.
+      # push point (walking around the block when it stands in the way) and score a plan by its
+      # best hop. goal25 never uses them. docs/control.md says what each is worth.
       approach_weight: 0.1
       align:
         steps: 10
         coverage: 3.0
         push_weight: 0.3
         every_hop: true
+        detour: true
 dataset:
   video_backend: pyav
 wandb:

@@ -20,7 +20,8 @@ import torch
 
 from lerobot_orbit.envs.pusht.align import block_distance_px
 from lerobot_orbit.envs.pusht.closed_loop import PlannerAgent
-from lerobot_orbit.envs.pusht.sim import GOAL_POSE, block_pose, keypoints, local_keypoints, make_env, rotation
+from lerobot_orbit.envs.pusht.refine import keypoints_of
+from lerobot_orbit.envs.pusht.sim import GOAL_POSE, block_pose, keypoints, make_env
 from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 
 STILL_PX = 0.1  # block motion in one env step under which the block counts as still
@@ -36,7 +37,7 @@ def set_field(cfg, dotted: str) -> None:
     setattr(cfg, name, value.lower() == "true" if isinstance(old, bool) else type(old)(value))
 
 
-def episode(agent, policy, env, seed: int, goal_kp: np.ndarray, reach_px: float) -> dict:
+def episode(agent, env, seed: int, goal_kp: np.ndarray, reach_px: float) -> dict:
     obs, _ = env.reset(seed=seed)
     agent.reset(None)
     coverage, trace, still, longest, success = 0.0, [], 0, 0, False
@@ -80,10 +81,10 @@ def main() -> None:
         set_field(policy.config.planner, flag)
     agent = PlannerAgent(policy, args.notation)
     env = make_env("environment_state_agent_pos", max_episode_steps=300)
-    goal_kp = (local_keypoints() @ rotation(GOAL_POSE[2]).T + np.asarray(GOAL_POSE[:2])).reshape(-1)
+    goal_kp = keypoints_of(GOAL_POSE)
     runs = []
     for seed in range(args.seed, args.seed + args.episodes):
-        runs.append(episode(agent, policy, env, seed, goal_kp, args.reach_px))
+        runs.append(episode(agent, env, seed, goal_kp, args.reach_px))
         print(json.dumps({k: v for k, v in runs[-1].items() if k != "coverage"}), flush=True)
     env.close()
     failed = [r for r in runs if not r["success"]]

@@ -139,10 +139,10 @@ def test_detour_walks_around_the_block_to_a_push_point_behind_it():
     """A push point on the far side of the block: with `detour` the agent is pulled to a waypoint
     around the block, whose straight way is clear, not through the block; in sight, straight on."""
     from lerobot_orbit.envs.pusht.align import clear_path, pull_point
-    from lerobot_orbit.envs.pusht.sim import GOAL_POSE, local_keypoints, push_point, rotation
+    from lerobot_orbit.envs.pusht.refine import keypoints_of as kp
+    from lerobot_orbit.envs.pusht.sim import GOAL_POSE, T_BOXES, push_point
 
-    def kp(pose) -> np.ndarray:
-        return (local_keypoints() @ rotation(pose[2]).T + np.asarray(pose[:2])).reshape(-1)
+    np.testing.assert_array_equal(T_BOXES, [[-60, 0, 60, 30], [-15, 30, 15, 120]])  # the bar, the stem
 
     goal = np.array(GOAL_POSE)
     block = goal - np.array([8.4, 7.3, 0.0])  # needs +x +y: pushed from its upper left

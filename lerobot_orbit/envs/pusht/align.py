@@ -13,12 +13,15 @@ import numpy as np
 import torch
 
 from lerobot_orbit.envs.adapter import Alignment
-from lerobot_orbit.envs.pusht.sim import AGENT_RADIUS, around, pose_from_keypoints, push_point, rotation
-
-# Nearer than this to its target the agent goes straight there (the scripted pusher's rule).
-DETOUR_PX = 25.0
-# The T in its body frame as two boxes (x0, y0, x1, y1): the bar over the stem (sim._T_CORNERS).
-_T_BOXES = np.array([[-60.0, 0.0, 60.0, 30.0], [-15.0, 30.0, 15.0, 120.0]])
+from lerobot_orbit.envs.pusht.sim import (
+    AGENT_RADIUS,
+    STRAIGHT_PX,
+    T_BOXES,
+    around,
+    pose_from_keypoints,
+    push_point,
+    rotation,
+)
 
 
 def block_distance_px(block_kp: np.ndarray, goal_kp: np.ndarray) -> float:
@@ -30,19 +33,20 @@ def clear_path(block: np.ndarray, start: np.ndarray, end: np.ndarray, samples: i
     """Whether the agent walks from `start` to `end` (pixels) without touching the block (x, y, theta)."""
     points = start + np.linspace(0.0, 1.0, samples)[:, None] * (end - start)
     local = (points - block[:2]) @ rotation(block[2])  # in the T's frame
-    lo, hi = _T_BOXES[None, :, :2], _T_BOXES[None, :, 2:]
+    lo, hi = T_BOXES[None, :, :2], T_BOXES[None, :, 2:]
     gap = np.linalg.norm(np.maximum(np.maximum(lo - local[:, None], local[:, None] - hi), 0.0), axis=2)
     return bool(gap.min() > AGENT_RADIUS)
 
 
 def pull_point(block_kp: np.ndarray, agent: np.ndarray, push: np.ndarray) -> np.ndarray:
     """Where the agent is pulled on its way to the push point: the point itself when it is near or
-    in straight sight, else the first waypoint around the block (`sim.around`) past `DETOUR_PX`."""
+    in straight sight, else the first waypoint around the block (`sim.around`) past
+    `sim.STRAIGHT_PX`, the scripted pusher's rule."""
     block = pose_from_keypoints(block_kp)
-    if np.linalg.norm(push - agent) < DETOUR_PX or clear_path(block, agent, push):
+    if np.linalg.norm(push - agent) < STRAIGHT_PX or clear_path(block, agent, push):
         return push
     for _, point in around(block, agent, push):
-        if np.linalg.norm(point - agent) >= DETOUR_PX:
+        if np.linalg.norm(point - agent) >= STRAIGHT_PX:
             return point
     return push
 

@@ -40,6 +40,10 @@ T_EDGES = [
     (np.array(a, float), np.array(b, float), np.array([a[1] - b[1], b[0] - a[0]], float) / math.dist(a, b))
     for a, b in zip(_T_CORNERS, _T_CORNERS[1:] + _T_CORNERS[:1], strict=True)
 ]
+# The same T as two boxes (x0, y0, x1, y1): the bar, and the stem under it.
+T_BOXES = np.array([[*_T_CORNERS[0], *_T_CORNERS[2]], [*_T_CORNERS[6], *_T_CORNERS[4]]], dtype=float)
+# Farther than this from where it must stand, the scripted pusher walks there around the block.
+STRAIGHT_PX = 25.0
 
 
 def outline_points(spacing: float = 10.0, margin: float = 5.0) -> tuple[np.ndarray, np.ndarray]:
@@ -252,7 +256,7 @@ class ScriptedPusher:
         pre = stand_point(contact, n)
         depth = float(np.clip(along, 2.0, 40.0))
         end = contact + n * (depth - AGENT_RADIUS + self.rng.normal(0, 1.0))
-        plan = [] if np.linalg.norm(agent - pre) < 25 else around(block, agent, pre)
+        plan = [] if np.linalg.norm(agent - pre) < STRAIGHT_PX else around(block, agent, pre)
         self._plan = plan + [("go", pre), ("nudge", end)]
         self._push_steps = int(np.ceil(depth / self.pose_push_step)) + int(self.rng.integers(2, 6))
 

@@ -157,6 +157,7 @@ def test_checkpoint_naming_removed_options_loads_without_them_and_says_so(
     policy.save_pretrained(tmp_path)
     raw = json.loads((tmp_path / "config.json").read_text())
     raw["ensemble"] = 1
+    raw["train_hops"] = 5
     raw["predictor"]["dropout"] = 0.0
     control = raw["planner"]["control"]
     del control["align"]
@@ -182,6 +183,7 @@ def test_checkpoint_naming_removed_options_loads_without_them_and_says_so(
     assert (
         "dropped ensemble=1" in said and "planner.control.retrieve" in said and "window_bank_context" in said
     )
+    assert "dropped train_hops=5" in said
     processed = pre(batch)
     z, _, _ = policy.eval().training_latents(processed)
     assert_close(

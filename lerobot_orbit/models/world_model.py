@@ -133,39 +133,6 @@ class OrbitWorldModel:
             preds.__getitem__, target, orbit=orbit, task=self.task_loss(), teacher_predict=teacher_predict
         )
 
-    def rollout_objective(
-        self,
-        z: Tensor,
-        targets: Tensor,
-        windows_abs: Tensor,
-        state: Tensor,
-        teacher: "OrbitWorldModel | None" = None,
-    ) -> tuple[Tensor, dict]:
-        """Eq. (repair) over an H-hop rollout: z (B, D'), targets (B, H, D'), absolute windows
-        (B, H * T, A), state (B, S). Each view's rollout is `outcome`'s, each hop's window written
-        against the start state read off the previous prediction (as the planner rolls it out);
-        the loss and its disagreement term average over every hop's prediction."""
-        orbit, hops = self.config.orbit, targets.shape[1]
-
-        def rollout(model: "OrbitWorldModel", view: str) -> Tensor:
-            return model.outcome(z, windows_abs, state, view, hops=hops, every_hop=True).flatten(0, 1)
-
-        preds = {v: rollout(self, v) for v in orbit.views}
-        teacher_predict = None
-        if teacher is not None:
-            teacher_predict = lambda v: rollout(teacher, v)  # noqa: E731
-        loss, info = orbit_objective(
-            preds.__getitem__,
-            targets.flatten(0, 1),
-            orbit=orbit,
-            task=self.task_loss(),
-            teacher_predict=teacher_predict,
-        )
-        with torch.no_grad():
-            last = preds[orbit.canonical].view(targets.shape)[:, -1]
-            info["last_hop_mse"] = float((last - targets[:, -1]).pow(2).mean())
-        return loss, info
-
     def task_loss(self) -> Callable[[Tensor, Tensor], Tensor] | None:
         """With `balance_proprio`, an mse whose camera and robot-state dims weigh half each (the
         velocity dims alike); None leaves `orbit.task`."""

@@ -58,10 +58,6 @@ class OrbitWMConfig(PreTrainedConfig):
     # Hops of Delta the planner rolls the model out over (each hop's rel view anchored at that
     # hop's own start state, predicted); 1 is the paper's one-hop model.
     hops: int = 1
-    # Hops the training loss rolls the model out over from each sample (`outcome`: each hop's
-    # window written against the start state read off the previous prediction, as the planner
-    # rolls it out), Eq. (repair) averaged over every hop's prediction; 1 trains each hop alone.
-    train_hops: int = 1
 
     # Planner (select_action, lerobot-eval).
     planner: PlannerConfig = field(default_factory=PlannerConfig)
@@ -103,14 +99,6 @@ class OrbitWMConfig(PreTrainedConfig):
             )
         if self.hops < 1:
             raise ValueError(f"--policy.hops must be >= 1, got {self.hops=}.")
-        if self.train_hops < 1:
-            raise ValueError(f"--policy.train_hops must be >= 1, got {self.train_hops=}.")
-        if self.train_hops > 1 and not (self.latent_space == "standardised" and self.orbit.task == "mse"):
-            raise ValueError(
-                "--policy.train_hops > 1 reads each hop's start state off the prediction: it needs "
-                f"--policy.latent_space=standardised and --policy.orbit.task=mse, got {self.latent_space=}, "
-                f"{self.orbit.task=}."
-            )
         if self.predictor.frame == "block" and self.latent_space != "standardised":
             raise ValueError(
                 "--policy.predictor.frame=block needs --policy.latent_space=standardised "
@@ -147,23 +135,20 @@ class OrbitWMConfig(PreTrainedConfig):
     @property
     def drop_n_last_frames(self) -> int:
         """LeRobot's `EpisodeAwareSampler` drops these: no anchor lacks its future frame Delta ahead."""
-        return self.horizon_steps * self.train_hops
+        return self.horizon_steps
 
     @property
     def observation_delta_indices(self) -> list[int]:
-        """Frames read per sample: t and each hop's end t + k Delta (k = 1..train_hops), then
-        each one's previous frame for the velocity.
+        """Frames read per sample: t, the future t + Delta, and t - 1, t + Delta - 1 for the velocity.
 
         t comes first: processor steps anchor the rel view at the first frame's state.
         """
-        ends = [k * self.horizon_steps for k in range(self.train_hops + 1)]
-        return ends + ([e - 1 for e in ends] if self.velocity else [])
+        h = self.horizon_steps
+        return [0, h] + ([-1, h - 1] if self.velocity else [])
 
     @property
     def action_delta_indices(self) -> list[int]:
-        """The window of each of the train_hops hops, one after the other."""
-        h = self.horizon_steps
-        return [k * h + o for k in range(self.train_hops) for o in self.window_offsets]
+        return self.window_offsets
 
     @property
     def reward_delta_indices(self) -> None:
@@ -282,6 +267,7 @@ REMOVED_FIELDS: tuple[tuple[str, ...], ...] = (
     ("planner", "control", "block_frame"),
     ("planner", "control", "ensemble_std"),
     ("planner", "control", "subgoals"),
+    ("train_hops",),
 )
 
 # TD-MPC's own orbit fields, which configs written before `TDMPCOrbitConfig` held at their

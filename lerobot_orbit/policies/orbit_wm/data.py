@@ -41,34 +41,24 @@ def check_cache(cache: LatentCache, dataset_meta, encoder) -> None:
 def training_latents(
     world: OrbitWorldModel, cache: LatentCache | None, batch: dict[str, Tensor]
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """Model input at t (z_t, and its velocity), embedded z_{t+Delta} and validity (B,); with
-    `train_hops` H > 1 the targets of every hop, z_{t+k Delta} (B, H, D'), valid when the last
-    is inside the episode."""
+    """Model input at t (z_t, and its velocity), embedded z_{t+Delta}, validity mask (B,)."""
     cfg, embed = world.config, world.predictor.embed
-    hops = cfg.train_hops
     if cache is not None:
         index = batch["index"].long().cpu()
-        ends = [index]
-        for k in range(1, hops + 1):
-            end, valid = cache.future_index(index, k * cfg.horizon_steps)
-            ends.append(end)
-        prev = [ends[0] - (cache.frame_index[index] > 0).long()] + [e - 1 for e in ends[1:]]
-        frames = list(embed(cache.rows(torch.cat(ends + prev)).to(world.device)).chunk(2 * (hops + 1)))
-        valid = valid.to(world.device)
-    else:
-        # Frames per sample: t, each hop's end t + k Delta, then each one's previous frame
-        # (observation_delta_indices).
-        keys = world.encoder.input_keys
-        frames = [world.encode({k: batch[k][:, i] for k in keys}) for i in range(batch[keys[0]].shape[1])]
-        pad = batch.get(f"{keys[0]}_is_pad")
-        n = frames[0].shape[0]
-        valid = torch.ones(n, dtype=torch.bool, device=frames[0].device) if pad is None else ~pad[:, hops]
-    now, ends = frames[0], frames[1 : hops + 1]
+        target, valid = cache.future_index(index, cfg.horizon_steps)
+        prev = index - (cache.frame_index[index] > 0).long()
+        rows = cache.rows(torch.cat([index, prev, target, target - 1])).to(world.device)  # one read
+        z, z_prev, nxt, nxt_prev = embed(rows).chunk(4)
+        return world.model_input(z, z_prev), world.model_input(nxt, nxt_prev), valid.to(world.device)
+    # Frames per sample are t, t + Delta[, t - 1, t + Delta - 1] (observation_delta_indices).
+    keys = world.encoder.input_keys
+    frames = [world.encode({k: batch[k][:, i] for k in keys}) for i in range(batch[keys[0]].shape[1])]
+    pad = batch.get(f"{keys[0]}_is_pad")
+    now = frames[0]
+    valid = torch.ones(now.shape[0], dtype=torch.bool, device=now.device) if pad is None else ~pad[:, 1]
     if cfg.velocity:
-        now = world.model_input(now, frames[hops + 1])
-        ends = [world.model_input(e, p) for e, p in zip(ends, frames[hops + 2 :], strict=True)]
-    target = ends[0] if hops == 1 else torch.stack(ends, dim=1)
-    return now, target, valid
+        return world.model_input(now, frames[2]), world.model_input(frames[1], frames[3]), valid
+    return now, frames[1], valid
 
 
 def statistics_and_bank(

@@ -144,18 +144,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
             raise ValueError("no sample in this batch has a future frame Delta ahead inside its episode.")
         windows = torch.stack([batch[view_key(v)][valid] for v in orbit.views])
         teacher = None if self.teacher is None else self.teacher[0].to(z.device).world
-        if self.config.train_hops > 1:
-            if view_key("abs") not in batch:
-                raise KeyError(
-                    f"--policy.train_hops > 1 rolls the model out from absolute targets: the batch lacks "
-                    f"{view_key('abs')!r}; keep 'abs' in --policy.orbit.views."
-                )
-            state = first_frame_state(batch[OBS_STATE])[valid]
-            loss, info = self.world.rollout_objective(
-                z[valid], target[valid], batch[view_key("abs")][valid], state, teacher
-            )
-        else:
-            loss, info = self.world.objective(z[valid], target[valid], windows, teacher)
+        loss, info = self.world.objective(z[valid], target[valid], windows, teacher)
         info["valid_fraction"] = float(valid.float().mean())
         if self.training and "rel" in orbit.views:
             self.remember_windows(windows[orbit.views.index("rel")])

@@ -178,6 +178,34 @@ def test_accelerate_launch_trains_with_two_cpu_processes(tiny_dataset, tmp_path)
     assert policy.config.orbit.lambda_ == 16.0
 
 
+def test_end_training_keeps_a_multi_process_group_to_the_exit(tmp_path):
+    """A multi-process run's group outlives `train()` (its destructor can deadlock on the GIL with
+    a gloo worker, see `keep_process_group_to_exit`); a one-process run is left as it was."""
+    import types
+
+    import torch.distributed as dist
+    from accelerate import Accelerator
+
+    from lerobot_orbit.cli import train as cli
+
+    cli.keep_process_group_to_exit()
+    cli.keep_process_group_to_exit()  # installed once
+    assert Accelerator.end_training._keeps_group
+    dist.init_process_group("gloo", init_method=f"file://{tmp_path / 'store'}", rank=0, world_size=1)
+    group = dist.distributed_c10d._get_default_group()
+    destroyed = []
+    state = types.SimpleNamespace(destroy_process_group=lambda: destroyed.append(True))
+    try:
+        Accelerator.end_training(types.SimpleNamespace(num_processes=1, trackers=[], state=state))
+        assert cli._KEPT_GROUP == [] and destroyed == [True]
+        cli.leave_multi_process_run()  # nothing kept: returns
+        Accelerator.end_training(types.SimpleNamespace(num_processes=2, trackers=[], state=state))
+        assert cli._KEPT_GROUP == [group] and destroyed == [True, True]
+    finally:
+        cli._KEPT_GROUP.clear()
+        dist.destroy_process_group()
+
+
 @pytest.mark.parametrize(
     "flag,message",
     [

@@ -10,6 +10,7 @@ orbit settings), installs the same hooks stock `lerobot-train` gets from the plu
 """
 
 import logging
+import os
 import sys
 from collections.abc import Sequence
 
@@ -20,6 +21,52 @@ from lerobot_orbit.integration import (
     install_column_reader,
     install_tdmpc_orbit,
 )
+
+# The process group of a multi-process run, held from LeRobot's `end_training` to the exit.
+_KEPT_GROUP: list = []
+
+
+def keep_process_group_to_exit() -> None:
+    """Make `Accelerator.end_training` leave the process group's teardown to the process's exit.
+
+    In a multi-process CPU run (gloo) `end_training` unregisters the group, and the group's C++
+    object then dies with the DDP model's reducer, when `train()` returns. Its destructor joins the
+    gloo worker threads while holding the GIL; a worker that is still freeing the last barrier's
+    work (tensors with Python objects) waits for the GIL, and the rank hangs for good (a native
+    stack of such a rank: `~ProcessGroupGloo` -> `std::thread::join` in the main thread,
+    `~AsyncBarrierWork` -> `decref_pyobject` -> `take_gil` in `pt_gloo_runloop`). Holding a
+    reference keeps the destructor from running; `leave_multi_process_run` then ends the process
+    without it.
+    """
+    from accelerate import Accelerator
+
+    original = Accelerator.end_training
+    if getattr(original, "_keeps_group", False):
+        return
+
+    def end_training(self) -> None:
+        import torch.distributed as dist
+
+        if self.num_processes > 1 and dist.is_available() and dist.is_initialized():
+            _KEPT_GROUP.append(dist.distributed_c10d._get_default_group())
+        original(self)
+
+    end_training._keeps_group = True
+    Accelerator.end_training = end_training
+
+
+def leave_multi_process_run() -> None:
+    """After a multi-process `train()` returned: flush what was written, close a wandb run, and
+    leave without the interpreter's teardown, which would run the group's destructor (above)."""
+    if not _KEPT_GROUP:
+        return
+    wandb = sys.modules.get("wandb")
+    if wandb is not None and getattr(wandb, "run", None) is not None:
+        wandb.finish()
+    logging.shutdown()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -38,6 +85,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     register_third_party_plugins()
     install_column_reader()
     install_array_sampler()
+    keep_process_group_to_exit()
     if TDMPC_ORBIT:
         install_tdmpc_orbit()
     logging.getLogger(__name__).info("lerobot-train %s", " ".join(args))
@@ -49,6 +97,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             raise
         logging.getLogger(__name__).debug("traceback of the error below", exc_info=True)
         raise SystemExit(f"error: {e}") from e
+    leave_multi_process_run()
 
 
 if __name__ == "__main__":

@@ -6,6 +6,7 @@ import sys
 import numpy as np
 import pytest
 import torch
+from accelerate.utils import send_to_device
 from conftest import REPO, run_cli
 from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets.sampler import EpisodeAwareSampler
@@ -36,6 +37,10 @@ def test_column_reader_matches_lerobot_items(tiny_dataset):
         missing = set(want) - set(got) - frames
         assert not missing, missing
         assert "observation.image" not in got
+    batch = fast.get_batch(torch.as_tensor(rows))
+    assert batch["task"] == [ds[row]["task"] for row in rows]
+    # accelerate's device move hands the strings back as they are, not walked one by one
+    assert send_to_device(batch, "cpu")["task"] is batch["task"]
 
 
 @pytest.mark.slow

@@ -81,8 +81,21 @@ class ColumnWindowDataset(torch.utils.data.Dataset):
             clamped = torch.maximum(torch.minimum(query, end[:, None] - 1), start[:, None])
             out[key] = self.columns[key][self.row_of[clamped]]
         if "task_index" in out:
-            out["task"] = [self.tasks[int(t)] for t in out["task_index"].reshape(-1)]
+            tasks = self.tasks
+            out["task"] = TaskStrings(tasks[t] for t in out["task_index"].reshape(-1).tolist())
         return out
+
+
+class TaskStrings(list):
+    """A batch's task strings: a list, which `.to(device)` returns as it is.
+
+    accelerate's `send_to_device` moves whatever has a `.to` and walks every other list element
+    by element; a batch of 256 strings cost it a quarter of a millisecond a step, for strings
+    that never leave the CPU.
+    """
+
+    def to(self, *args, **kwargs) -> "TaskStrings":
+        return self
 
 
 class BatchRow(Mapping):

@@ -381,9 +381,9 @@ def markdown(res: dict) -> str:
     lt = res["lerobot_train"]
     rows = [
         (
-            "lerobot-orbit-train step (batch 256, video dataset) vs bare step",
+            "lerobot-orbit-train step (control preset, batch 256, video dataset) vs its bare step",
             f"{lt['train_steps_per_s']:.0f} steps/s, {lt['train_step_ms']:.1f}/{lt['bare_step_ms']:.1f} ms",
-            f"{lt['ratio_to_bare']:.2f}x, valid {lt['valid_fraction']:.2f}",
+            f"{lt['ratio_to_bare']:.2f}x (target {lt['target_ratio']}x)",
         ),
         (
             "PushT frames drawn from recorded states vs gym-pusht's render, one core",
@@ -464,61 +464,32 @@ def markdown(res: dict) -> str:
 
 
 def bench_lerobot_train(root: Path, out: Path) -> dict:
-    """lerobot-orbit-train steps/s at batch 256 on a video dataset vs the bare step, same shapes.
+    """lerobot-orbit-train at batch 256 on a video dataset against the policy's own bare step.
 
-    The bare step is the predictor's forward over both views, Eq. (repair), backward and an Adam
-    step on in-memory tensors of the same batch: what the model costs without LeRobot's loop.
+    `benchmarks/train_overhead.py` trains the control preset through LeRobot's loop in a child
+    process and times, on the loop's last batch and in the same process before and after: the
+    policy's forward, backward and optimizer step (`bare`), and LeRobot's `update_policy`. The
+    step is the loop's median wall time from one update's start to the next (data included).
     """
-    import re
-    import subprocess
-    import sys
-
-    from lerobot_orbit.core.loss import orbit_consistency_loss
-    from lerobot_orbit.models.predictor import OrbitPredictor
-
-    model = OrbitPredictor(18, 2, 16, ("abs", "rel"))
-    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
-    z, y, w = torch.randn(256, 18), torch.randn(256, 18), torch.randn(2, 256, 16, 2)
-
-    def bare_step():
-        loss, _ = orbit_consistency_loss(model.forward_views(z, w, list(VIEWS)), y, PAPER_LAMBDA)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-
-    bare_before = timeit(bare_step, repeat=100, warmup=10)
-    run = out / "bench_train"
     cmd = [
-        str(Path(sys.executable).parent / "lerobot-orbit-train"),
-        "--dataset.repo_id=local/bench",
-        f"--dataset.root={root}",
-        f"--output_dir={run}",
+        sys.executable,
+        str(Path(__file__).resolve().parent / "train_overhead.py"),
+        f"--out={out / 'bench_train'}",
+        f"--data={root}",
         "--steps=400",
-        "--batch_size=256",
-        "--log_freq=100",
-        "--save_freq=100000",
-        "--policy.device=cpu",
-        "--policy.horizon_s=2.0",
+        "--one",
+        "orbit_wm",
+        "256",
     ]
-    import shutil
-
-    shutil.rmtree(run, ignore_errors=True)
-    log = subprocess.run(cmd, capture_output=True, text=True, check=True).stderr
-    last = re.findall(r"updt_s:([0-9.]+) data_s:([0-9.]+).*valid_fraction:([0-9.]+)", log)[-1]
-    # LeRobot logs updt_s/data_s to the millisecond; tqdm's closing rate resolves the step better.
-    rate = float(re.findall(r"([0-9.]+)step/s\]", log)[-1])
-    # The bare step timed before and after the run: this machine's speed drifts by tens of percent
-    # between minutes, and the ratio is against the mean of the two.
-    bare_after = timeit(bare_step, repeat=100, warmup=10)
-    bare = (bare_before + bare_after) / 2
+    r = json.loads(subprocess.run(cmd, capture_output=True, text=True, check=True).stdout.splitlines()[-1])
     return {
-        "bare_step_ms": 1000 * bare,
-        "bare_step_before_after_ms": [1000 * bare_before, 1000 * bare_after],
-        "train_step_ms": 1000 / rate,
-        "train_steps_per_s": rate,
-        "ratio_to_bare": bare * rate,
-        "logged_updt_data_ms": [1000 * float(last[0]), 1000 * float(last[1])],
-        "valid_fraction": float(last[2]),
+        "bare_step_ms": r["bare_step_ms"],
+        "bare_step_before_after_ms": r["bare_step_before_after_ms"],
+        "update_ms": r["update_ms"],
+        "train_step_ms": r["step_ms"],
+        "train_steps_per_s": 1000 / r["step_ms"],
+        "ratio_to_bare": r["bare_over_step"],
+        "target_ratio": 0.8,
     }
 
 

@@ -167,12 +167,13 @@ def main() -> None:
         default="--policy.latent_dim=32 --policy.mlp_dim=64",
         help="TD-MPC's size, so that its bare step costs about what orbit_wm's does",
     )
+    parser.add_argument("--data", type=Path, help="a PushT collection to train on (default: --out/data)")
     parser.add_argument("--profile", action="store_true", help="cProfile orbit_wm's loops")
     parser.add_argument("--only", choices=["orbit_wm", "tdmpc"], help="run one policy's rows")
     parser.add_argument("--one", nargs=2, metavar=("POLICY", "BATCH"), help=argparse.SUPPRESS)
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
-    root = args.out / "data"
+    root = args.data or args.out / "data"
     if args.one:  # a child: one run, its figures as the last line of stdout
         kind, batch = args.one[0], int(args.one[1])
         profile = args.profile and kind == "orbit_wm"

@@ -11,7 +11,7 @@ state-only PushT collection (written under --out by the project's collector):
   project's hooks), its batch chosen so that its bare step costs about what orbit_wm's does.
 
 Each runs in its own process with LeRobot's `update_policy` wrapped: the wrapper times every
-call and keeps the last call's policy, batch and optimizer. After the run, on that batch:
+call and keeps the last call's policy and optimizer and the last full batch. After the run, on it:
 
 - `bare`: the policy's forward, backward and its optimizer's step, nothing else;
 - `update`: LeRobot's `update_policy` itself (accelerate's autocast and clipping, the optimizer,
@@ -64,7 +64,11 @@ def measure(
             train_metrics, policy, batch_, optimizer, grad_clip_norm, accelerator, *args, **kwargs
         )
         updates.append(time.perf_counter() - starts[-1])
-        kept.update(policy=policy, batch=batch_, optimizer=optimizer, clip=grad_clip_norm)
+        # The bare step is timed on the last full batch: an epoch's last batch is short
+        # (LeRobot's loader keeps it), and timing on it would flatter the bare step.
+        if len(batch_["index"]) == batch:
+            kept.update(batch=batch_)
+        kept.update(policy=policy, optimizer=optimizer, clip=grad_clip_norm)
         kept.update(accelerator=accelerator, metrics=train_metrics, args=args, kwargs=kwargs)
         return result
 

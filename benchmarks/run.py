@@ -467,7 +467,7 @@ def bench_lerobot_train(root: Path, out: Path) -> dict:
     """lerobot-orbit-train at batch 256 on a video dataset against the policy's own bare step.
 
     `benchmarks/train_overhead.py` trains the control preset through LeRobot's loop in a child
-    process and times, on the loop's last batch and in the same process before and after: the
+    process and times, on the loop's last full batch and in that process before and after: the
     policy's forward, backward and optimizer step (`bare`), and LeRobot's `update_policy`. The
     step is the loop's median wall time from one update's start to the next (data included).
     """

@@ -101,6 +101,10 @@ def measure(
         lerobot_train.train()
     if profiler is not None:
         profiler.disable()
+    if "batch" not in kept:
+        raise SystemExit(
+            f"no batch of {batch} rows in {steps} steps: train on more episodes or a smaller batch"
+        )
     policy, batch_, optimizer = kept["policy"], kept["batch"], kept["optimizer"]
 
     def bare() -> None:

@@ -81,8 +81,7 @@ class ColumnWindowDataset(torch.utils.data.Dataset):
             clamped = torch.maximum(torch.minimum(query, end[:, None] - 1), start[:, None])
             out[key] = self.columns[key][self.row_of[clamped]]
         if "task_index" in out:
-            tasks = self.tasks
-            out["task"] = TaskStrings(tasks[t] for t in out["task_index"].reshape(-1).tolist())
+            out["task"] = TaskStrings(self.tasks[t] for t in out["task_index"].reshape(-1).tolist())
         return out
 
 

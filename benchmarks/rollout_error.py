@@ -1,10 +1,10 @@
 """Where a PushT keypoint model's 25-step error sits, and whether two models share it.
 
 Draws `--starts` steps of a state-only PushT collection (seeded; each with its previous step and
-25 more in the same episode), rolls each checkpoint out over the dataset's own actions, 5 hops of
-5 steps, with the true previous frame for the velocity, and prints in pixels of block-keypoint
-distance:
-- the 25-step error in both notations (mean, median, quantiles);
+the checkpoints' horizon ahead in the same episode: 5 hops of 5 steps for the control preset),
+rolls each checkpoint out over the dataset's own actions with the true previous frame for the
+velocity, and prints in pixels of block-keypoint distance:
+- the error at the horizon in both notations (mean, median, quantiles);
 - the starts whose `abs` error passes `--big` px (the success test's 20 px by default): their
   share, the block's true and predicted motion, the error after each hop, and the error of one
   hop from the true state at each hop (no feedback), against the other starts';
@@ -23,9 +23,9 @@ import torch
 import torch.nn.functional as F
 
 from lerobot_orbit.datasets.reading import open_dataset, read_columns
+from lerobot_orbit.envs.pusht.closed_loop import SUCCESS_XY_PX
 from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 
-STEPS, HOP = 25, 5
 KEYS = ("observation.state", "observation.environment_state")
 
 
@@ -35,7 +35,8 @@ class Model:
     def __init__(self, path: str, cols: dict):
         self.policy, self.cols = load_orbit_checkpoint(path), cols
         self.world, self.name = self.policy.world, path
-        if not self.world.pixel_cost:
+        self.hop, self.hops = self.policy.config.window_points, self.policy.config.hops
+        if not self.world.pixel_cost or not set(self.policy.encoder.input_keys) <= set(KEYS):
             raise SystemExit(f"{path}: needs a keypoint checkpoint (state input), not a camera copy.")
 
     def block(self, z: torch.Tensor) -> torch.Tensor:
@@ -49,7 +50,8 @@ class Model:
     def rollout(self, rows: np.ndarray, notation: str, hops: int) -> torch.Tensor:
         """Block keypoints after each of `hops` hops from `rows`: (N, hops, K, 2)."""
         z_in = self.world.model_input(self.encode(rows), self.encode(rows - 1))
-        actions = torch.from_numpy(np.stack([self.cols["action"][t : t + hops * HOP] for t in rows])).float()
+        steps = hops * self.hop
+        actions = torch.from_numpy(np.stack([self.cols["action"][t : t + steps] for t in rows])).float()
         state = torch.from_numpy(self.cols["observation.state"][rows]).float()
         preds = self.world.outcome(z_in, actions, state, notation, hops, every_hop=True)
         return torch.stack([self.block(preds[:, h]) for h in range(hops)], dim=1)
@@ -69,36 +71,39 @@ def main() -> None:
     parser.add_argument("--checkpoints", nargs="+", required=True)
     parser.add_argument("--starts", type=int, default=300)
     parser.add_argument("--seed", type=int, default=123)
-    parser.add_argument("--big", type=float, default=20.0)
+    parser.add_argument("--big", type=float, default=SUCCESS_XY_PX)
     args = parser.parse_args()
     torch.set_grad_enabled(False)
     ds = open_dataset(args.repo_id, args.root)
     cols = read_columns(ds, [*KEYS, "action", "episode_index"])
     ep = cols["episode_index"].reshape(-1)
-    starts = [t for t in range(1, len(ep) - STEPS) if ep[t - 1] == ep[t] == ep[t + STEPS]]
-    if len(starts) < args.starts:
-        raise SystemExit(
-            f"{args.root} holds {len(starts)} starts with {STEPS} steps ahead; pass fewer --starts."
-        )
-    rows = np.sort(np.random.default_rng(args.seed).choice(starts, args.starts, replace=False))
     models = [Model(p, cols) for p in args.checkpoints]
     first = models[0]
-    truth = torch.stack([first.block(first.encode(rows + HOP * (h + 1))) for h in range(STEPS // HOP)], 1)
+    if any((m.hop, m.hops) != (first.hop, first.hops) for m in models):
+        raise SystemExit("--checkpoints must share window_points and hops, to be compared step for step.")
+    hop, steps = first.hop, first.hop * first.hops
+    starts = [t for t in range(1, len(ep) - steps) if ep[t - 1] == ep[t] == ep[t + steps]]
+    if len(starts) < args.starts:
+        raise SystemExit(
+            f"{args.root} holds {len(starts)} starts with {steps} steps ahead; pass fewer --starts."
+        )
+    rows = np.sort(np.random.default_rng(args.seed).choice(starts, args.starts, replace=False))
+    truth = torch.stack([first.block(first.encode(rows + hop * (h + 1))) for h in range(first.hops)], 1)
     moved = distance(truth[:, -1], first.block(first.encode(rows)))
     print(
         f"{len(rows)} starts of {args.root} (seed {args.seed}); "
-        f"the block moves {moved.mean():.1f} px in {STEPS} steps"
+        f"the block moves {moved.mean():.1f} px in {steps} steps"
     )
     ends = {}
     for m in models:
         print(f"\n{m.name}")
         for notation in ("abs", "rel"):
-            hops = m.rollout(rows, notation, STEPS // HOP)
+            hops = m.rollout(rows, notation, m.hops)
             ends[m.name, notation] = hops[:, -1]
             err = distance(hops[:, -1], truth[:, -1])
             q = torch.quantile(err, torch.tensor([0.5, 0.75, 0.9, 0.95])).tolist()
             print(
-                f"  {notation}: {STEPS}-step error {err.mean():.1f} px, "
+                f"  {notation}: {steps}-step error {err.mean():.1f} px, "
                 f"p50 / p75 / p90 / p95 {' / '.join(f'{x:.1f}' for x in q)}"
             )
             if notation != "abs":
@@ -113,15 +118,15 @@ def main() -> None:
             )
             for h in range(hops.shape[1]):
                 e = distance(hops[:, h], truth[:, h])
-                one = distance(m.rollout(rows + HOP * h, "abs", 1)[:, 0], truth[:, h])
+                one = distance(m.rollout(rows + hop * h, "abs", 1)[:, 0], truth[:, h])
                 print(
-                    f"    after {HOP * (h + 1)} steps: {e[big].mean():.1f} px on those, "
+                    f"    after {hop * (h + 1)} steps: {e[big].mean():.1f} px on those, "
                     f"{e[~big].mean():.1f} elsewhere; one hop from the true state: "
                     f"{one[big].mean():.2f} / {one[~big].mean():.2f}"
                 )
     if len(models) > 1:
         a, b = models[0].name, models[1].name
-        print(f"\nthe first two checkpoints, {STEPS} steps")
+        print(f"\nthe first two checkpoints, {steps} steps")
         for notation in ("abs", "rel"):
             pa, pb, t = ends[a, notation], ends[b, notation], truth[:, -1]
             cos = F.cosine_similarity((pa - t).flatten(1), (pb - t).flatten(1), dim=-1)

@@ -8,6 +8,8 @@ velocity, and prints in pixels of block-keypoint distance:
 - the starts whose `abs` error passes `--big` px (the success test's 20 px by default): their
   share, the block's true and predicted motion, the error after each hop, and the error of one
   hop from the true state at each hop (no feedback), against the other starts';
+- the starts whose block comes within `--wall` px of the arena's walls (at the start or a hop's
+  end, true trajectory): their share and error, against the starts clear of them;
 - for the first two checkpoints: how far apart their predictions are, the error of their mean,
   and the median cosine between their error vectors (1: the same error).
 Figures only.
@@ -24,6 +26,8 @@ import torch.nn.functional as F
 
 from lerobot_orbit.datasets.reading import open_dataset, read_columns
 from lerobot_orbit.envs.pusht.closed_loop import SUCCESS_XY_PX
+from lerobot_orbit.latents.encoders import KeypointEncoder
+from lerobot_orbit.models.frames import wall_distances
 from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 
 KEYS = ("observation.state", "observation.environment_state")
@@ -72,6 +76,7 @@ def main() -> None:
     parser.add_argument("--starts", type=int, default=300)
     parser.add_argument("--seed", type=int, default=123)
     parser.add_argument("--big", type=float, default=SUCCESS_XY_PX)
+    parser.add_argument("--wall", type=float, default=10.0)
     args = parser.parse_args()
     torch.set_grad_enabled(False)
     ds = open_dataset(args.repo_id, args.root)
@@ -94,6 +99,9 @@ def main() -> None:
         f"{len(rows)} starts of {args.root} (seed {args.seed}); "
         f"the block moves {moved.mean():.1f} px in {steps} steps"
     )
+    track = torch.cat([first.block(first.encode(rows))[:, None], truth], 1)
+    wall = wall_distances(torch.view_as_complex(track.contiguous()), KeypointEncoder.ARENA).amin((-1, -2, -3))
+    near = wall < args.wall
     ends = {}
     for m in models:
         print(f"\n{m.name}")
@@ -115,6 +123,11 @@ def main() -> None:
                 f"the block moves {moved[big].mean():.1f} px there "
                 f"(predicted {distance(hops[big, -1], start[big]).mean():.1f}), "
                 f"{moved[~big].mean():.1f} elsewhere"
+            )
+            print(
+                f"  abs: {float(near.float().mean()):.2f} of starts bring the block within {args.wall:g} px "
+                f"of a wall; they err {err[near].mean():.1f} px, the rest {err[~near].mean():.1f}; "
+                f"{float(near[big].float().mean()):.2f} of the starts erring more than {args.big:g} px"
             )
             for h in range(hops.shape[1]):
                 e = distance(hops[:, h], truth[:, h])

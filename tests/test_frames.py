@@ -138,15 +138,17 @@ def test_block_frame_refuses_what_it_cannot_read():
         )
 
 
-def test_block_frame_policy_trains_and_round_trips(tiny_dataset, tmp_path):
+@pytest.mark.parametrize("walls", [False, True])
+def test_block_frame_policy_trains_and_round_trips(tiny_dataset, tmp_path, walls):
     from lerobot.policies.factory import make_pre_post_processors
     from test_control import control_policy
     from test_policy import training_batch
 
     from lerobot_orbit.policies.orbit_wm.modeling_orbit_wm import OrbitWMPolicy
 
-    policy = control_policy(tiny_dataset, predictor=PredictorConfig(hidden_dim=32, frame="block"))
-    assert policy.predictor.frame is not None
+    predictor = PredictorConfig(hidden_dim=32, frame="block", walls=walls)
+    policy = control_policy(tiny_dataset, predictor=predictor)
+    assert policy.predictor.frame is not None and policy.predictor.walls == walls
     pre, _ = make_pre_post_processors(policy.config, dataset_stats=None)
     _, batch = training_batch(tiny_dataset, policy.config)
     batch = pre(batch)
@@ -156,7 +158,7 @@ def test_block_frame_policy_trains_and_round_trips(tiny_dataset, tmp_path):
     assert torch.isfinite(loss) and policy.predictor.net[0].weight.grad.abs().sum() > 0
     policy.eval().save_pretrained(tmp_path)
     loaded = OrbitWMPolicy.from_pretrained(tmp_path).eval()
-    assert loaded.config.predictor.frame == "block"
+    assert loaded.config.predictor.frame == "block" and loaded.predictor.walls == walls
     z, _, _ = policy.training_latents(batch)
     for view in ("abs", "rel"):
         window = batch[f"action.{view}"]
@@ -185,3 +187,91 @@ def test_a_layout_in_another_order_reads_the_same_scene():
             got = moved(torch.cat([z[:, :18][:, order], z[:, 18:][:, order]], -1), w, view)
             assert_close(got[:, :18], want[:, :18][:, order], atol=1e-5, rtol=1e-5)
             assert_close(got[:, 18:], want[:, 18:][:, order], atol=1e-5, rtol=1e-5)
+
+
+def wall_predictor(seed: int = 0) -> OrbitPredictor:
+    torch.manual_seed(seed)
+    m = OrbitPredictor(
+        18,
+        2,
+        5,
+        ["abs", "rel"],
+        64,
+        3,
+        space="standardised",
+        extra_dim=18,
+        predict_extra=True,
+        view_token=True,
+        frame=KeypointLayout.of(KeypointEncoder()),
+        walls=True,
+    )
+    reference = control_predictor(frame=True)
+    m.set_statistics(
+        reference.latent_mean,
+        {"abs": reference.view_mean[0], "rel": reference.view_mean[1]},
+        {"abs": reference.view_std[0], "rel": reference.view_std[1]},
+        reference.latent_std,
+    )
+    return m.eval()
+
+
+def walls_of(m: OrbitPredictor, theta: float, shift: torch.Tensor) -> torch.Tensor:
+    """The wall features (40,) the predictor reads in the scene turned by theta and moved by shift."""
+    points, _, _ = scene(theta, shift)
+    z = ((points.flatten() - 256) / 128 - m.latent_mean) / m.latent_std
+    local, origin, turn, _ = m.block_local(torch.cat([z, torch.zeros(18)])[None])
+    return m.wall_features(local, origin, turn)[0]
+
+
+def test_walls_are_seen_only_within_reach_and_in_the_block_frame():
+    from lerobot_orbit.models.predictor import WALL_REACH_PX
+
+    m = wall_predictor()
+    # The scene's block spans x 134-266 and y 207-328 px: more than the reach from every wall.
+    assert_close(walls_of(m, 0.0, torch.zeros(2)), torch.zeros(40), atol=1e-5, rtol=0)
+    # Moved left until its leftmost keypoint is 30 px from the low-x wall (its face at 7 px).
+    points, _, _ = scene(0.0, torch.zeros(2))
+    dx = float(points[:8, 0].min()) - (7.0 + 30.0)
+    near_left = walls_of(m, 0.0, torch.tensor([-dx, 0.0]))
+    keypoints, normal_part = near_left[:32].view(8, 4), near_left[32:]
+    # Each keypoint's nearness to that wall follows its own distance; the other walls stay unseen.
+    want = (1 - (points[:8, 0] - dx - 7.0) / WALL_REACH_PX).clamp_min(0)
+    assert_close(keypoints[:, 0], want, atol=1e-4, rtol=0)
+    assert float(keypoints[:, 0].max()) == pytest.approx(1 - 30.0 / WALL_REACH_PX, abs=1e-4)
+    assert_close(keypoints[:, 1:], torch.zeros(8, 3), atol=1e-5, rtol=0)
+    # The wall's normal (-1, 0) read in the block's frame: turned like every other vector there.
+    moved_z = (
+        (points.flatten() - 256 - torch.tensor([dx, 0.0]).repeat(9)) / 128 - m.latent_mean
+    ) / m.latent_std
+    turn = m.block_local(torch.cat([moved_z, torch.zeros(18)])[None])[2][0]
+    normal = torch.view_as_real(torch.tensor(-1 + 0j) * turn) * keypoints[:, 0].max()
+    assert_close(normal_part[:2], normal, atol=1e-4, rtol=0)
+    assert_close(normal_part[2:], torch.zeros(6), atol=1e-5, rtol=0)
+
+
+def test_a_wall_changes_the_prediction_only_within_reach():
+    m = wall_predictor()
+    theta = 0.7
+    turn = rotation(theta)
+    center = torch.tensor([256.0, 256.0])
+    shift = center - center @ turn.T + torch.tensor([10.0, -10.0])  # turned about the table's middle
+    assert_close(walls_of(m, theta, shift), torch.zeros(40), atol=1e-5, rtol=0)
+    # Away from the walls the scene is still one pattern at every pose.
+    points, _ = predict_scene(m, 0.0, torch.zeros(2), "abs")
+    moved, _ = predict_scene(m, theta, shift, "abs")
+    assert_close(moved, points @ turn.T + shift, atol=1e-3, rtol=0)
+    # Against a wall it is not: the same scene moved there predicts another motion.
+    scene_points, _, _ = scene(0.0, torch.zeros(2))
+    to_wall = torch.tensor([8.0 - float(scene_points[:8, 0].min()), 0.0])
+    at_wall, _ = predict_scene(m, 0.0, to_wall, "abs")
+    assert (at_wall - (points + to_wall)).abs().max() > 1e-3
+
+
+def test_walls_need_the_block_frame_of_an_encoder_with_an_arena():
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match="frame=block"):
+        PredictorConfig(walls=True).validate()
+    layout = replace(KeypointLayout.of(KeypointEncoder()), arena=None)
+    with pytest.raises(ValueError, match="arena"):
+        OrbitPredictor(18, 2, 5, ["abs", "rel"], 8, 2, space="standardised", frame=layout, walls=True)

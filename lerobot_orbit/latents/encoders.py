@@ -143,6 +143,9 @@ class KeypointEncoder(FrozenEncoder):
     # The block's rectangles (the T's two bars) by keypoint index, corners in order around each
     # (gym-pusht's keypoints are its shapes' vertices), for the success test's coverage.
     BLOCK_PARTS = ((0, 1, 2, 3), (4, 5, 6, 7))
+    # Where the block meets gym-pusht's walls (segments at 5 and 506 px of radius 2), the same on
+    # both axes, in pixels: the predictor's `walls` input.
+    ARENA = (7.0, 504.0)
 
     def to_pixels(self, z: Tensor) -> Tensor:
         """Latents (..., 18) back to pixel coordinates (the inverse of the standardisation)."""

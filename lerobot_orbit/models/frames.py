@@ -8,6 +8,10 @@ keypoints' mean, x axis along its own axis) every contact is one pattern, met at
 The frame is read off the block's keypoints alone, so it turns and moves with the block: rotating
 and shifting the whole scene (block, agent, targets, velocities) leaves every coordinate in it
 unchanged. Plain functions on tensors; the predictor composes them (`OrbitPredictor`).
+
+The walls are the exception: where the block meets one, where it stands on the table matters.
+`--policy.predictor.walls=true` gives the predictor the walls within reach, read in the same frame
+(`OrbitPredictor.wall_features`), and nothing away from them.
 """
 
 from dataclasses import dataclass
@@ -24,7 +28,8 @@ class KeypointLayout:
 
     `parts` are two groups of block keypoints (the T's bar and stem); the frame's x axis points from
     the second group's mean to the first's. `center` and `scale` invert the encoder's
-    standardisation (pixels = raw * scale + center).
+    standardisation (pixels = raw * scale + center). `arena` is where the block meets the walls
+    (low, high, the same on both axes, in pixels), None for an encoder that does not say.
     """
 
     block_dims: tuple[int, ...]
@@ -32,6 +37,7 @@ class KeypointLayout:
     parts: tuple[tuple[int, ...], tuple[int, ...]]
     center: float
     scale: float
+    arena: tuple[float, float] | None = None
 
     @property
     def order(self) -> list[int]:
@@ -49,7 +55,15 @@ class KeypointLayout:
                 f"(--policy.encoder.name=keypoints); {type(encoder).__name__} has no {missing}."
             )
         parts = tuple(tuple(p) for p in encoder.BLOCK_PARTS)
-        return cls(tuple(encoder.BLOCK_DIMS), tuple(encoder.AGENT_DIMS), parts, encoder.CENTER, encoder.SCALE)
+        arena = getattr(encoder, "ARENA", None)
+        return cls(
+            tuple(encoder.BLOCK_DIMS),
+            tuple(encoder.AGENT_DIMS),
+            parts,
+            encoder.CENTER,
+            encoder.SCALE,
+            None if arena is None else tuple(arena),
+        )
 
 
 def as_points(flat: Tensor) -> Tensor:
@@ -71,6 +85,19 @@ def pose_weights(parts: tuple[tuple[int, ...], tuple[int, ...]], keypoints: int)
     weights[list(parts[1]), 1] = -1 / len(parts[1])
     # x and y are mapped alike and apart: (K, 2) -> (2K, 4), [k, xy] x [origin|axis, xy].
     return torch.kron(weights, torch.eye(2))
+
+
+# Walls as their outward normals (complex), in the order of `wall_distances`: low x, high x, low y, high y.
+WALL_NORMALS = (-1 + 0j, 1 + 0j, -1j, 1j)
+
+
+def wall_distances(block_px: Tensor, arena: tuple[float, float]) -> Tensor:
+    """Block keypoints (..., K) in pixels, complex -> each keypoint's distance to each wall
+    (..., K, 4) in pixels, in `WALL_NORMALS` order; negative once it presses into one. The T's
+    outline is a polygon of its keypoints, so the block's distance to a wall is its keypoints' least."""
+    low, high = arena
+    x, y = block_px.real, block_px.imag
+    return torch.stack([x - low, high - x, y - low, high - y], -1)
 
 
 def block_pose(block: Tensor, weights: Tensor) -> tuple[Tensor, Tensor]:

@@ -16,7 +16,16 @@ from einops import rearrange
 from torch import Tensor, nn
 
 from lerobot_orbit.core.views import to_view
-from lerobot_orbit.models.frames import FRAMES, KeypointLayout, as_flat, as_points, block_pose, pose_weights
+from lerobot_orbit.models.frames import (
+    FRAMES,
+    WALL_NORMALS,
+    KeypointLayout,
+    as_flat,
+    as_points,
+    block_pose,
+    pose_weights,
+    wall_distances,
+)
 
 ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU, "silu": nn.SiLU}
 
@@ -56,6 +65,10 @@ class PredictorConfig:
     # world: the MLP reads the scene in table coordinates. block: in the block's own frame
     # (models/frames.py), so a contact is one pattern at every pose (keypoint encoder, standardised).
     frame: str = "world"
+    # block frame only: also read the arena's walls within reach, in the block's frame
+    # (`OrbitPredictor.wall_features`). The block frame hides where the table ends, and a push
+    # into a wall is where a model without them errs most.
+    walls: bool = False
 
     def validate(self, flag: str = "--predictor") -> None:
         if self.hidden_dim < 1 or self.depth < 1:
@@ -66,6 +79,10 @@ class PredictorConfig:
             )
         if self.frame not in FRAMES:
             raise ValueError(f"Unknown {flag}.frame={self.frame!r}; expected one of {list(FRAMES)}.")
+        if self.walls and self.frame != "block":
+            raise ValueError(
+                f"{flag}.walls=true reads the walls in the block's frame: pass {flag}.frame=block."
+            )
 
 
 class OrbitPredictor(nn.Module):
@@ -79,7 +96,8 @@ class OrbitPredictor(nn.Module):
     With `extra_dim > 0` the MLP also reads a context vector beside z (a velocity, say), and with
     `predict_extra` predicts it at the horizon too (residually, like z).
     With a keypoint `frame` layout the MLP reads and predicts the scene in the block's own frame
-    (`block_forward`); inputs and outputs stay standardised world latents.
+    (`block_forward`); inputs and outputs stay standardised world latents. With `walls` it also
+    reads the walls within reach in that frame (`wall_features`).
     """
 
     def __init__(
@@ -96,6 +114,7 @@ class OrbitPredictor(nn.Module):
         predict_extra: bool = False,
         view_token: bool = False,
         frame: KeypointLayout | None = None,
+        walls: bool = False,
     ):
         super().__init__()
         if activation not in ACTIVATIONS:
@@ -104,10 +123,16 @@ class OrbitPredictor(nn.Module):
             raise ValueError(f"unknown latent space {space!r}; expected one of {list(LATENT_SPACES)}.")
         self.views, self.space, self.extra_dim = list(views), space, extra_dim
         self.view_token, self.latent_dim = view_token, latent_dim
-        self.frame = frame
+        self.frame, self.walls = frame, walls
         if frame is not None:
             self.check_frame(frame, latent_dim, extra_dim)
+        if walls and (frame is None or frame.arena is None):
+            raise ValueError(
+                "--policy.predictor.walls=true needs the block frame of an encoder that knows its arena "
+                "(the PushT keypoint encoders' ARENA)."
+            )
         in_dim = latent_dim + extra_dim + window_points * action_dim + (len(self.views) if view_token else 0)
+        in_dim += wall_features_dim(len(frame.block_dims) // 2) if walls else 0
         # With `predict_extra` the MLP also predicts the context at the horizon (the velocity there),
         # so its output can be fed back in for the next hop.
         out_dim = latent_dim + (extra_dim if predict_extra else 0)
@@ -255,6 +280,8 @@ class OrbitPredictor(nn.Module):
             # views side by side: a 0/1 tensor moves the abs rows only
             window = window - (origin_px if anchored is True else origin_px * anchored)
         feats = [local] + ([] if vel is None else [vel]) + [window * (turn[..., None] / scale)]
+        if self.walls:
+            tokens = [self.wall_features(local, origin, turn), *tokens]
         out = self.net(torch.cat([*map(as_flat, feats), *tokens], dim=-1))
         back = turn.conj()[..., None]
         raw = as_flat((local + as_points(out[..., :d])) * back + origin[..., None])
@@ -264,6 +291,30 @@ class OrbitPredictor(nn.Module):
         v_new = as_flat((vel + as_points(out[..., d:])) * back)
         v_next = permute(v_new, self.unorder) / (lay.scale / VELOCITY_PX) / self.latent_std
         return torch.cat([z_next, v_next], dim=-1)
+
+    def wall_features(self, local: Tensor, origin: Tensor, turn: Tensor) -> Tensor:
+        """The walls within `WALL_REACH_PX` of the block, in its frame (..., 4K + 8): each block
+        keypoint's nearness to each wall (1 at contact, 0 from the reach on), and each wall's outward
+        normal turned into the frame, scaled by its nearest keypoint's nearness. Away from every
+        wall all are 0, so there the scene is still one pattern at every pose."""
+        lay = self.frame
+        k = len(lay.block_dims) // 2
+        world = local[..., :k] * turn.conj()[..., None] + origin[..., None]
+        block_px = world * lay.scale + lay.center * (1 + 1j)
+        near = (1 - wall_distances(block_px, lay.arena) / WALL_REACH_PX).clamp_min(0)
+        normals = torch.tensor(WALL_NORMALS, dtype=turn.dtype, device=turn.device) * turn[..., None]
+        return torch.cat([near.flatten(-2), as_flat(normals * near.amax(-2))], dim=-1)
+
+
+def wall_features_dim(keypoints: int) -> int:
+    """`wall_features`' width for a block of `keypoints` keypoints: a nearness per keypoint and
+    wall, and a normal (x, y) per wall."""
+    return 4 * keypoints + 4 * 2
+
+
+# How near a wall the block must be for `wall_features` to see it: about the most a fast push
+# carries the block in one 5-step hop.
+WALL_REACH_PX = 100.0
 
 
 def permute(x: Tensor, order: list[int] | None) -> Tensor:

@@ -75,6 +75,7 @@ class OrbitWMPolicy(PreTrainedPolicy):
             predict_extra=config.velocity,
             view_token=config.view_token,
             frame=KeypointLayout.of(self.encoder) if config.predictor.frame == "block" else None,
+            walls=config.predictor.walls,
         )
         self.world = OrbitWorldModel(self.predictor, self._encoder, config)
         self.register_buffer("window_offsets", torch.tensor(config.window_offsets))

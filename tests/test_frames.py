@@ -22,7 +22,7 @@ def rotation(theta: float) -> torch.Tensor:
     return torch.tensor([[c, -s], [s, c]])
 
 
-def velocity_predictor(layout: KeypointLayout | None) -> OrbitPredictor:
+def velocity_predictor(layout: KeypointLayout | None, walls: bool = False) -> OrbitPredictor:
     """A control-style predictor (velocity in and out, view token) in `layout`'s frame, or the table's."""
     return OrbitPredictor(
         18,
@@ -36,6 +36,7 @@ def velocity_predictor(layout: KeypointLayout | None) -> OrbitPredictor:
         predict_extra=True,
         view_token=True,
         frame=layout,
+        walls=walls,
     )
 
 
@@ -190,21 +191,9 @@ def test_a_layout_in_another_order_reads_the_same_scene():
 
 
 def wall_predictor(seed: int = 0) -> OrbitPredictor:
+    """The control-style block-frame predictor with the walls, its statistics `control_predictor`'s."""
     torch.manual_seed(seed)
-    m = OrbitPredictor(
-        18,
-        2,
-        5,
-        ["abs", "rel"],
-        64,
-        3,
-        space="standardised",
-        extra_dim=18,
-        predict_extra=True,
-        view_token=True,
-        frame=KeypointLayout.of(KeypointEncoder()),
-        walls=True,
-    )
+    m = velocity_predictor(KeypointLayout.of(KeypointEncoder()), walls=True)
     reference = control_predictor(frame=True)
     m.set_statistics(
         reference.latent_mean,

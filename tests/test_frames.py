@@ -208,8 +208,8 @@ def walls_of(m: OrbitPredictor, theta: float, shift: torch.Tensor) -> torch.Tens
     """The wall features (40,) the predictor reads in the scene turned by theta and moved by shift."""
     points, _, _ = scene(theta, shift)
     z = ((points.flatten() - 256) / 128 - m.latent_mean) / m.latent_std
-    local, origin, turn, _ = m.block_local(torch.cat([z, torch.zeros(18)])[None])
-    return m.wall_features(local, origin, turn)[0]
+    _, _, turn, _, raw = m.block_local(torch.cat([z, torch.zeros(18)])[None])
+    return m.wall_features(raw[..., :16], turn)[0]
 
 
 def test_walls_are_seen_only_within_reach_and_in_the_block_frame():

@@ -24,7 +24,6 @@ from lerobot_orbit.models.frames import (
     as_points,
     block_pose,
     pose_weights,
-    wall_distances,
 )
 
 ACTIVATIONS = {"relu": nn.ReLU, "gelu": nn.GELU, "silu": nn.SiLU}
@@ -132,7 +131,9 @@ class OrbitPredictor(nn.Module):
                 "(the PushT keypoint encoders' ARENA)."
             )
         in_dim = latent_dim + extra_dim + window_points * action_dim + (len(self.views) if view_token else 0)
-        in_dim += wall_features_dim(len(frame.block_dims) // 2) if walls else 0
+        if walls:
+            self.build_wall_map(frame)
+            in_dim += wall_features_dim(len(frame.block_dims) // 2)
         # With `predict_extra` the MLP also predicts the context at the horizon (the velocity there),
         # so its output can be fed back in for the next hop.
         out_dim = latent_dim + (extra_dim if predict_extra else 0)
@@ -249,19 +250,20 @@ class OrbitPredictor(nn.Module):
         weights = pose_weights(frame.parts, len(frame.block_dims) // 2)
         self.register_buffer("pose_weights", weights, persistent=False)
 
-    def block_local(self, z: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor | None]:
+    def block_local(self, z: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor | None, Tensor]:
         """Embedded z (..., D [+ D]) -> its points in the block frame (..., P), complex, in raw
         encoder units (pixels / scale), the frame's origin (...,) in those units and its turn (...,),
-        and the velocities in it (..., P) in VELOCITY_PX, or None. The frame's shift cancels the
-        encoder's centring, so raw units serve as they are."""
+        the velocities in it (..., P) in VELOCITY_PX, or None, and the points where they stand
+        (..., 2P), flat, in raw units. The frame's shift cancels the encoder's centring, so raw units
+        serve as they are."""
         lay, d = self.frame, self.latent_dim
         raw = permute(torch.addcmul(self.latent_mean, z[..., :d], self.latent_std), self.order)
         origin, turn = block_pose(raw[..., : len(lay.block_dims)], self.pose_weights)
         local = (as_points(raw) - origin[..., None]) * turn[..., None]
         if not self.extra_dim:
-            return local, origin, turn, None
+            return local, origin, turn, None, raw
         vel = permute(z[..., d:] * self.latent_std, self.order) * (lay.scale / VELOCITY_PX)
-        return local, origin, turn, as_points(vel) * turn[..., None]
+        return local, origin, turn, as_points(vel) * turn[..., None], raw
 
     def block_forward(
         self, z: Tensor, w: Tensor, anchored: bool | Tensor, scale: Tensor, tokens: list
@@ -273,7 +275,7 @@ class OrbitPredictor(nn.Module):
         the frame (points in raw units, velocities in VELOCITY_PX); the result is mapped back to
         embedded world latents (..., D [+ D])."""
         lay, d = self.frame, self.latent_dim
-        local, origin, turn, vel = self.block_local(z)
+        local, origin, turn, vel, raw = self.block_local(z)
         window = torch.view_as_complex(w.contiguous())
         if anchored is not False:  # abs windows hold positions: move them to the frame's origin
             origin_px = (origin * lay.scale + lay.center * (1 + 1j))[..., None]
@@ -281,7 +283,7 @@ class OrbitPredictor(nn.Module):
             window = window - (origin_px if anchored is True else origin_px * anchored)
         feats = [local] + ([] if vel is None else [vel]) + [window * (turn[..., None] / scale)]
         if self.walls:
-            tokens = [self.wall_features(local, origin, turn), *tokens]
+            tokens = [self.wall_features(raw[..., : len(lay.block_dims)], turn), *tokens]
         out = self.net(torch.cat([*map(as_flat, feats), *tokens], dim=-1))
         back = turn.conj()[..., None]
         raw = as_flat((local + as_points(out[..., :d])) * back + origin[..., None])
@@ -292,18 +294,39 @@ class OrbitPredictor(nn.Module):
         v_next = permute(v_new, self.unorder) / (lay.scale / VELOCITY_PX) / self.latent_std
         return torch.cat([z_next, v_next], dim=-1)
 
-    def wall_features(self, local: Tensor, origin: Tensor, turn: Tensor) -> Tensor:
-        """The walls within `WALL_REACH_PX` of the block, in its frame (..., 4K + 8): each block
-        keypoint's nearness to each wall (1 at contact, 0 from the reach on), and each wall's outward
-        normal turned into the frame, scaled by its nearest keypoint's nearness. Away from every
-        wall all are 0, so there the scene is still one pattern at every pose."""
-        lay = self.frame
+    def wall_features(self, block: Tensor, turn: Tensor) -> Tensor:
+        """The walls within `WALL_REACH_PX` of the block, in its frame (..., 4K + 8), from its
+        keypoints (..., 2K), flat, in raw units, and the frame's turn (...,): each keypoint's
+        nearness to each wall (1 at contact, 0 from the reach on), and each wall's outward normal
+        turned into the frame, scaled by its nearest keypoint's nearness. Away from every wall all
+        are 0, so there the scene is still one pattern at every pose. The nearness is linear in the
+        keypoints up to its clamp: one matrix product (`wall_map`, built once)."""
+        near = torch.addmm(self.wall_bias, block.flatten(0, -2), self.wall_map).clamp_min(0)
+        near = near.view(*block.shape[:-1], -1)
+        wall_near = near.unflatten(-1, (-1, len(WALL_NORMALS))).amax(-2)
+        return torch.cat([near, as_flat(self.wall_normals * turn[..., None] * wall_near)], dim=-1)
+
+    def build_wall_map(self, lay: KeypointLayout) -> None:
+        """`wall_features`' nearness as a linear map of flat raw keypoints, (2K, 4K) and (4K,): per
+        keypoint and wall (`WALL_NORMALS` order) 1 - distance / reach, the distance in pixels
+        (`wall_distances`) of coordinates raw * scale + center."""
         k = len(lay.block_dims) // 2
-        world = local[..., :k] * turn.conj()[..., None] + origin[..., None]
-        block_px = world * lay.scale + lay.center * (1 + 1j)
-        near = (1 - wall_distances(block_px, lay.arena) / WALL_REACH_PX).clamp_min(0)
-        normals = torch.tensor(WALL_NORMALS, dtype=turn.dtype, device=turn.device) * turn[..., None]
-        return torch.cat([near.flatten(-2), as_flat(normals * near.amax(-2))], dim=-1)
+        low, high = lay.arena
+        step = lay.scale / WALL_REACH_PX  # nearness lost per raw unit towards the table's middle
+        # distance to each wall = sign * (raw * scale + center) + offset, as wall_distances has it
+        sign = torch.tensor([1.0, -1.0, 1.0, -1.0])
+        offset = torch.tensor([-low, high, -low, high])
+        axis = torch.tensor([0, 0, 1, 1])  # x for the x walls, y for the y walls
+        weights, bias = torch.zeros(2 * k, 4 * k), torch.zeros(4 * k)
+        for i in range(k):
+            for j in range(4):
+                weights[2 * i + axis[j], 4 * i + j] = -sign[j] * step
+                bias[4 * i + j] = 1 - (sign[j] * lay.center + offset[j]) / WALL_REACH_PX
+        self.register_buffer("wall_map", weights, persistent=False)
+        self.register_buffer("wall_bias", bias, persistent=False)
+        self.register_buffer(
+            "wall_normals", torch.tensor(WALL_NORMALS, dtype=torch.complex64), persistent=False
+        )
 
 
 def wall_features_dim(keypoints: int) -> int:

@@ -22,13 +22,14 @@ import argparse
 import numpy as np
 
 from lerobot_orbit.envs.pusht.sim import ScriptedPusher, make_env
+from lerobot_orbit.envs.pusht.sim import keypoints as flat_keypoints
 
 HOP = 5  # the control preset's hop: 5 env steps
 
 
 def keypoints(env) -> np.ndarray:
-    u = env.unwrapped
-    return u.get_keypoints(u._block_shapes)
+    """The block's 8 keypoints (8, 2), pixels."""
+    return flat_keypoints(env).reshape(-1, 2)
 
 
 def perturbations(agent_v: tuple, block_v: tuple, block_w: float, offset: tuple) -> dict:

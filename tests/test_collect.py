@@ -280,3 +280,17 @@ def test_collect_cli_refuses_pose_pushes_out_of_range(tmp_path):
         )
         assert proc.returncode != 0 and flag.split("=")[0] in proc.stderr, proc.stderr
     assert not (tmp_path / "d").exists()
+
+
+def test_video_collection_leaves_the_callers_scheduling_policy(tmp_path):
+    """LeRobot's default codec (SVT-AV1) turns the encoding thread real-time (SCHED_FIFO 99) when
+    run as root; the writer must hand the collector's thread back as it was, or every thread
+    started later (torch's pool, wandb) inherits a policy that can starve the machine."""
+    import os
+
+    if not hasattr(os, "sched_getscheduler"):
+        pytest.skip("scheduling policies are Linux's")
+    before = (os.sched_getscheduler(0), os.sched_getparam(0))
+    collect("local/video_sched", tmp_path / "v", num_episodes=1, seed=0, min_steps=12, max_steps=12)
+    assert (tmp_path / "v" / "videos").is_dir()
+    assert (os.sched_getscheduler(0), os.sched_getparam(0)) == before

@@ -4,6 +4,7 @@ Both collectors (PushT, ALOHA) write through `atomic_dataset`; only their episod
 """
 
 import contextlib
+import os
 import shutil
 from collections.abc import Iterator
 from pathlib import Path
@@ -44,10 +45,41 @@ def atomic_dataset(
         video_backend="pyav",
         video_files_size_in_mb=VIDEO_FILE_MB,
     )
+    save_episode = ds.save_episode
+
+    def save_keeping_scheduling(*args, **kwargs):
+        with own_scheduling():
+            return save_episode(*args, **kwargs)
+
+    ds.save_episode = save_keeping_scheduling
     with no_image_embedding(enabled=not has_camera):
         yield ds
-        ds.finalize()
+        with own_scheduling():
+            ds.finalize()
     replace_dir(partial, root)
+
+
+@contextlib.contextmanager
+def own_scheduling() -> Iterator[None]:
+    """Give the calling thread its scheduling policy back after the block.
+
+    The SVT-AV1 encoder behind LeRobot's default video codec (`libsvtav1`, through PyAV) switches
+    the thread that encodes to SCHED_FIFO at priority 99 when it runs as root, and leaves it there.
+    Every thread and process started from that thread afterwards inherits the policy: torch's
+    OpenMP pool, wandb's service process. Where the kernel lets real-time threads take the whole
+    CPU (`/proc/sys/kernel/sched_rt_runtime_us` equal to its period), a real-time thread that spins
+    keeps ordinary threads off its core for as long as it spins; a collection with frames made the
+    rest of `make demo` run that way (docs/log/2026-12-25-demo-stall.md).
+    """
+    if not hasattr(os, "sched_getscheduler"):  # not Linux
+        yield
+        return
+    policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        yield
+    finally:
+        if (os.sched_getscheduler(0), os.sched_getparam(0)) != (policy, param):
+            os.sched_setscheduler(0, policy, param)
 
 
 @contextlib.contextmanager

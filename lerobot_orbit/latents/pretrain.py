@@ -30,6 +30,7 @@ to wandb and saves the backbone with `save_pretrained`.
 import hashlib
 import json
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -377,7 +378,8 @@ def train_encoder(
     progress: Callable[[int, dict[str, float]], None] | None = None,
 ) -> list[dict[str, float]]:
     """Train `model` with its objective on windows of the training episodes; returns the loss
-    history (one entry per step). `progress(step, info)` is called after every step."""
+    history (one entry per step, with its wall time `step_s`). `progress(step, info)` is called
+    after every step."""
     s = model.settings
     rows = anchors(data.episode, s.horizon, train_episodes)
     if len(rows) < s.batch_size:
@@ -389,6 +391,7 @@ def train_encoder(
     model.train()
     torch.set_grad_enabled(True)  # a caller may have turned gradients off (an evaluation CLI does)
     for step in range(s.steps):
+        start = time.perf_counter()
         picked = draw_anchors(rows, data.episode, s.batch_size, s.per_episode, rng)
         frames, future, actions = data.windows(picked, s.horizon)
         states = data.state[np.concatenate([picked, picked + s.horizon])]
@@ -397,7 +400,7 @@ def train_encoder(
         opt.zero_grad()
         loss.backward()
         opt.step()
-        history.append(info)
+        history.append({**info, "step_s": time.perf_counter() - start})
         if progress:
             progress(step, info)
     return history

@@ -11,10 +11,13 @@ stock `lerobot-train` alike.
   no camera frame is served by `ColumnWindowDataset`;
 - `install_array_sampler`: LeRobot's `EpisodeAwareSampler` replaced in its training loop by one
   that yields the same indices, mapped as one array (`lerobot_orbit.datasets.sampler`);
+- `install_step_timer`: each step of LeRobot's loop timed (`core.steps`), the median and the
+  slowest written to `<output_dir>/step_times.json` when the run ends;
 - `hook_stock_lerobot_train`: all of these on stock `lerobot-train`'s command line, called when
   LeRobot imports the plugin (`lerobot_policy_orbit`).
 """
 
+import atexit
 import json
 import logging
 import sys
@@ -26,6 +29,8 @@ import draccus
 import yaml
 
 from lerobot_orbit.core.config import OrbitConfig
+from lerobot_orbit.core.io import atomic_write_json
+from lerobot_orbit.core.steps import LOOPS, step_timer, summary
 from lerobot_orbit.datasets.reading import check_dataset_files
 from lerobot_orbit.datasets.sampler import ArrayEpisodeAwareSampler
 from lerobot_orbit.datasets.windows import ColumnWindowDataset
@@ -274,6 +279,39 @@ def install_array_sampler() -> None:
     lerobot_train.EpisodeAwareSampler = ArrayEpisodeAwareSampler
 
 
+TRAIN_LOOP = "lerobot-train"  # the loop's name in `core.steps.LOOPS`
+STEP_TIMES = "step_times.json"
+
+
+def install_step_timer() -> None:
+    """Time each step of `lerobot-train`'s loop, from the end of one `update_policy` to the end of
+    the next (the next batch's loading included), the first from its own start (idempotent)."""
+    import lerobot.scripts.lerobot_train as lerobot_train
+
+    original = lerobot_train.update_policy
+    if getattr(original, "orbit_step_timer", False):
+        return
+    timer, started = step_timer(TRAIN_LOOP), []
+
+    def update_policy(*args, **kwargs):
+        if not started:  # the first step is timed from its own start, not from the set-up
+            timer.restart()
+            started.append(True)
+        out = original(*args, **kwargs)
+        timer.lap()
+        return out
+
+    update_policy.orbit_step_timer = True
+    lerobot_train.update_policy = update_policy
+
+
+def write_step_times(output_dir: str | None) -> None:
+    """`<output_dir>/step_times.json`: the loop's steps, median and slowest (nothing without steps)."""
+    times = LOOPS.get(TRAIN_LOOP)
+    if output_dir and times and Path(output_dir).is_dir():
+        atomic_write_json(Path(output_dir) / STEP_TIMES, summary(times))
+
+
 def is_stock_lerobot_train(argv0: str) -> bool:
     name = Path(argv0).name
     return name in ("lerobot-train", "lerobot_train.py") or argv0.endswith("lerobot.scripts.lerobot_train")
@@ -297,3 +335,5 @@ def hook_stock_lerobot_train() -> None:
     if policy_type(args) == "orbit_wm" or TDMPC_ORBIT:  # a stock TD-MPC run is left as it is
         install_column_reader()
         install_array_sampler()
+        install_step_timer()
+        atexit.register(write_step_times, flag_value(args, "output_dir"))

@@ -26,6 +26,7 @@ from lerobot_orbit.audit.metrics import (
 )
 from lerobot_orbit.core.config import TEMPERATURE, OrbitConfig
 from lerobot_orbit.core.loss import orbit_objective
+from lerobot_orbit.core.steps import step_timer
 from lerobot_orbit.core.views import HORIZON_S, VIEWS, WINDOW_POINTS, to_view  # noqa: F401  (re-exported)
 from lerobot_orbit.models.predictor import LR, OrbitPredictor, PredictorConfig, view_statistics
 
@@ -267,6 +268,7 @@ def train_predictor(
     z_all, y_all = model.embed(train.z), model.embed(train.z_next)
     written = torch.stack([to_view(train.windows, train.state, v) for v in all_views])  # (K, N, T, A)
     bs = min(settings.batch_size, len(train))
+    timer = step_timer("audit predictor")
     for step in range(settings.steps):
         idx = torch.randperm(len(train), generator=gen)[:bs]
         loss = batch_objective(
@@ -280,6 +282,7 @@ def train_predictor(
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
+        timer.lap()
         if progress:
             progress(step, float(loss))
     return model.eval()

@@ -17,9 +17,12 @@ from collections.abc import Sequence
 from lerobot_orbit.integration import (
     TDMPC_ORBIT,
     build_argv,
+    flag_value,
     install_array_sampler,
     install_column_reader,
+    install_step_timer,
     install_tdmpc_orbit,
+    write_step_times,
 )
 
 # The process group of a multi-process run, held from LeRobot's `end_training` to the exit.
@@ -85,6 +88,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     register_third_party_plugins()
     install_column_reader()
     install_array_sampler()
+    install_step_timer()
     keep_process_group_to_exit()
     if TDMPC_ORBIT:
         install_tdmpc_orbit()
@@ -97,6 +101,7 @@ def main(argv: Sequence[str] | None = None) -> None:
             raise
         logging.getLogger(__name__).debug("traceback of the error below", exc_info=True)
         raise SystemExit(f"error: {e}") from e
+    write_step_times(flag_value(args, "output_dir"))
     leave_multi_process_run()
 
 

@@ -30,7 +30,6 @@ to wandb and saves the backbone with `save_pretrained`.
 import hashlib
 import json
 import math
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,6 +40,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from lerobot_orbit.core.io import atomic_write
+from lerobot_orbit.core.steps import step_timer
 from lerobot_orbit.datasets.reading import dataset_fingerprint, iter_frames, read_columns
 from lerobot_orbit.latents.encoders import (
     DRAWN_CAMERA,
@@ -390,8 +390,8 @@ def train_encoder(
     history = []
     model.train()
     torch.set_grad_enabled(True)  # a caller may have turned gradients off (an evaluation CLI does)
+    timer = step_timer(f"pretrain {s.objective}")
     for step in range(s.steps):
-        start = time.perf_counter()
         picked = draw_anchors(rows, data.episode, s.batch_size, s.per_episode, rng)
         frames, future, actions = data.windows(picked, s.horizon)
         states = data.state[np.concatenate([picked, picked + s.horizon])]
@@ -400,7 +400,7 @@ def train_encoder(
         opt.zero_grad()
         loss.backward()
         opt.step()
-        history.append({**info, "step_s": time.perf_counter() - start})
+        history.append({**info, "step_s": timer.lap()})
         if progress:
             progress(step, info)
     return history

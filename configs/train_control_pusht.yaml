@@ -1,11 +1,15 @@
-# Training preset of the planning-grade PushT world model (closed-loop control).
-# Hops of 0.5 s (5 steps at 10 fps, every step in the window) rolled out 5 times for the 25-step
-# goal; the keypoint latent standardised with a residual prediction read in the block's frame,
-# the agent's velocity as input and output, squared-error task loss, both views with Eq. (repair)
-# at lambda 16; its planner is the guarded control planner (planning/control.py).
+# Training preset of the shipped PushT controller (pretrained/orbit_wm_pusht_state, its card):
+# the planning-grade world model on the keypoint encoder, trained with Eq. (repair) at lambda 1,
+# planned by the guarded control planner (planning/control.py) with its defaults, which are the
+# settings measured best on gym-pusht's fixed goal (docs/control.md). This file carries the model's
+# shape (hops of 0.5 s, 5 steps each, every step in the window, rolled out 5 times; the keypoint
+# latent standardised with a residual prediction read in the block's frame; the agent's velocity
+# as input and output; squared-error task loss; a view token) and the budget; `orbit_wm`'s own
+# defaults are the paper's audit model (4 s windows, InfoNCE), so the file is needed.
 #   lerobot-orbit-train --config_path=configs/train_control_pusht.yaml \
 #       --dataset.repo_id=local/pusht_ctrl --dataset.root=outputs/data/pusht_ctrl --output_dir=...
-# Override the mode for the teacher: --policy.orbit.mode=teacher.
+# The shipped model: `lerobot-orbit-bench fixed_goal` (data, this preset, the decaying tail, stock
+# lerobot-eval). The teacher: --policy.orbit.mode=teacher.
 steps: 40000
 batch_size: 512
 num_workers: 0
@@ -34,29 +38,18 @@ policy:
   optimizer_lr: 0.001
   orbit:
     mode: repaired
-    lambda_: 16.0
+    # Control's lambda (docs/control.md: 1 against 16 at the full budget, on validation seeds);
+    # the paper's audit keeps 16.
+    lambda_: 1.0
     task: mse
   planner:
     mode: control
     num_candidates: 32
-    n_action_steps: 5
+    # Replan every 3 env steps (0.3 s).
+    n_action_steps: 3
     bank_size: 4096
     control:
-      rounds: 8
-      refine_rounds: 8
-      refine_elites: 8  # perturb the best 8 so far
       goal_steps: 0  # rolling horizon; plan-eval goal25 sets the 25-step deadline
-      # gym-pusht's fixed goal: far off, pull the agent to the block; close in (envs/pusht/align.py),
-      # read the cost 10 steps ahead, add the success test's coverage term, pull the agent to the
-      # push point (walking around the block when it stands in the way) and score a plan by its
-      # best hop. goal25 never uses them. docs/control.md says what each is worth.
-      approach_weight: 0.1
-      align:
-        steps: 10
-        coverage: 3.0
-        push_weight: 0.3
-        every_hop: true
-        detour: true
 dataset:
   video_backend: pyav
 wandb:

@@ -20,6 +20,7 @@ import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import yaml
 from lerobot.datasets.dataset_tools import merge_datasets
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -30,7 +31,7 @@ from lerobot_orbit.bench.stages import BIN, Stages, cli, write_report
 REPO = Path(__file__).resolve().parents[2]
 PRESET = REPO / "configs" / "train_control_pusht.yaml"
 GOAL25 = REPO / "configs" / "plan_eval_goal25.yaml"
-PRESET_LAMBDA = 16.0  # PRESET's orbit.lambda_ (tested)
+PRESET_LAMBDA = float(yaml.safe_load(PRESET.read_text())["policy"]["orbit"]["lambda_"])
 
 
 def orbit_flags(name: str) -> list[str]:
@@ -58,12 +59,13 @@ class StateControlConfig:
     steps: int = 40000
     tail_steps: int = 20000
     batch_size: int = 512
-    # Models: teacher (at the same budget: its rel collapse) or lambda_<x> (lambda_0: pooled).
-    models: list[str] = field(default_factory=lambda: ["lambda_16", "teacher"])
+    # Models: teacher (at the same budget: its rel collapse) or lambda_<x> (lambda_0: pooled);
+    # lambda_1 is the preset's, the shipped state model.
+    models: list[str] = field(default_factory=lambda: ["lambda_1", "teacher"])
     # Extra --policy.FIELD=VALUE flags for every training (e.g. predictor.hidden_dim=64).
     policy: list[str] = field(default_factory=list)
     # Extra --policy.planner.FIELD=VALUE flags for every stock lerobot-eval, the checkpoint's
-    # planner settings otherwise (e.g. n_action_steps=3: replan every 3 env steps, not the preset's 5).
+    # planner settings otherwise (e.g. n_action_steps=5: replan every 5 env steps, not the preset's 3).
     planner: list[str] = field(default_factory=list)
     # Stock lerobot-eval on the fixed goal: episodes, rows a batch, env seed, steps an episode.
     eval_episodes: int = 500

@@ -61,25 +61,26 @@ class SelectConfig:
 class AlignConfig:
     """Near a fixed goal pose (`--policy.planner.control.align.X`): the block within `reach_px`
     of the goal, the environment adapter reads the success test's last pixels into the request
-    (`EnvAdapter.align`). Every weight at 0 leaves the request as it is."""
+    (`EnvAdapter.align`). The defaults are the settings measured best on gym-pusht's fixed goal
+    (docs/control.md, "What the pieces are worth"); every weight at 0 leaves the request as it is."""
 
     # The block's mean keypoint distance to the goal (pixels) under which alignment applies.
     reach_px: float = 40.0
     # Read the cost this many env steps ahead instead of the whole horizon (0: the horizon).
-    steps: int = 0
+    steps: int = 10
     # Keypoint cost: weight of the success test's own term, 100 x (1 - the predicted block's
     # coverage of the goal's area); at 1 a point of coverage weighs as a pixel (0: off).
-    coverage: float = 0.0
+    coverage: float = 3.0
     # Keypoint cost: weight of the predicted agent's distance (pixels) to the push point, where it
     # stands to push the block's worst-placed outline point towards the goal pose, in place of
     # `control.approach_weight`'s pull to the block's centre (0: off).
-    push_weight: float = 0.0
+    push_weight: float = 0.3
     # Score a candidate by its best hop up to the deadline instead of its last: the success test
     # holds at any step, so a push through the goal pose succeeds as it passes.
-    every_hop: bool = False
+    every_hop: bool = True
     # Pull the agent to the push point by the waypoints around the block when the straight way
     # there runs into it (envs/pusht/align.py), as the scripted pusher walks.
-    detour: bool = False
+    detour: bool = True
 
     def validate(self) -> None:
         if self.reach_px < 0 or self.steps < 0 or self.coverage < 0 or self.push_weight < 0:
@@ -91,23 +92,24 @@ class AlignConfig:
 
 @dataclass
 class ControlConfig:
-    """`control` (`--policy.planner.control.X`): the search rounds and the cost's weights."""
+    """`control` (`--policy.planner.control.X`): the search rounds and the cost's weights; the
+    defaults are the shipped controller's (docs/control.md)."""
 
     # Rounds of `num_candidates` drawn from the data manifold, then rounds of local refinement.
     rounds: int = 8
-    refine_rounds: int = 4
+    refine_rounds: int = 8
     # Standard deviation (action units) of the smooth local perturbations, and the reach of the
     # local wanders around the agent.
     refine_std: float = 15.0
     # Windows the refinement rounds perturb: the best 1 (a local search around the best so far)
     # or the best k so far, num_candidates / k perturbations each (alternatives stay in play).
-    refine_elites: int = 1
+    refine_elites: int = 8
     wander_reach: float = 80.0
     # Weight of the agent's distance to its goal against the block's in the cost (pixels).
     agent_weight: float = 1.0
     # Fixed goal, keypoint cost: weight of the predicted agent's distance to the block (pixels), so
     # that far from the block the plans that reach it win (0: off; goal25 never uses it).
-    approach_weight: float = 0.0
+    approach_weight: float = 0.1
     # Camera encoders with proprioception: weight of the mean squared standardised latent distance
     # over the camera's dims, against the agent's distance in pixels.
     latent_weight: float = 100.0
@@ -192,4 +194,4 @@ class PlanRequest:
     warm: Tensor | None = None  # the previous plan, shifted (T, A)
     goal_agent: Tensor | None = None  # where the agent must end, when the goal says
     hops: int = 0  # hops of the model `outcome` rolls out (to the deadline)
-    every_hop: bool = False  # `outcome` answers every hop's prediction (N, hops, D), `cost` reads them
+    every_hop: bool = True  # `outcome` answers every hop's prediction (N, hops, D), `cost` reads them

@@ -4,9 +4,10 @@
         --checkpoints.lambda_16=outputs/ablate/checkpoints/lambda_16 \\
         --dataset.root=outputs/data/pusht_orbit --output_dir=outputs/plan_eval
 
-Rows: each checkpoint planning in `abs` and in `rel`, plus two baselines, a random policy and
-`hold` (the agent stays where it starts: the no-op floor), and (goal25) the replay of the
-dataset actions (the oracle). Writes results.json shaped
+Rows: each checkpoint planning in `abs` and in `rel`, plus the baselines: a random policy,
+`hold` (the agent stays where it starts: the no-op floor), (fixed_goal) the data's scripted pusher
+aimed at the goal pose with no model, and (goal25) the replay of the dataset actions (the oracle).
+Writes results.json shaped
 {PROTOCOL: {MODEL: {NOTATION: {"success", "success_ci", "decision_ms", "episodes"}}}} and a
 markdown table; `--videos=N` saves the first N episodes of each row as GIFs.
 
@@ -44,6 +45,7 @@ from lerobot_orbit.envs.pusht.closed_loop import (
     PlannerAgent,
     RandomAgent,
     ReplayAgent,
+    ScriptedAgent,
     fixed_goal_episode,
     goal25_episode,
     obs_type_for,
@@ -57,7 +59,7 @@ from lerobot_orbit.report.tables import table
 
 log = logging.getLogger(__name__)
 PROTOCOLS = ("fixed_goal", "goal25")
-BASELINES = ("random", "hold", "replay")
+BASELINES = ("random", "hold", "scripted", "replay")
 
 
 def pop_named_flags(argv: list[str], group: str) -> tuple[dict[str, str], list[str]]:
@@ -247,6 +249,8 @@ def run(cfg: PlanEvalConfig) -> dict:
         rows = [(m, nt, make(notation=nt)) for m, make in makers.items() for nt in cfg.notations]
         rows.append(("random", "abs", RandomAgent(cfg.seed)))
         rows.append(("hold", "abs", HoldAgent()))
+        if protocol == "fixed_goal":
+            rows.append(("scripted", "abs", ScriptedAgent(cfg.seed)))
         if protocol == "goal25":
             rows.append(("replay", "abs", ReplayAgent()))
         total = sum(fixed_goal_count(cfg) if protocol == "fixed_goal" else len(pairs) for _ in rows)

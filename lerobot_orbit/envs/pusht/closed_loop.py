@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from lerobot_orbit.audit.metrics import bootstrap_ci
-from lerobot_orbit.envs.pusht.sim import agent_xy, block_pose, keypoints, reset_request
+from lerobot_orbit.envs.pusht.sim import ScriptedPusher, agent_xy, block_pose, keypoints, reset_request
 
 SUCCESS_XY_PX = 20.0
 SUCCESS_ANGLE = math.pi / 9
@@ -112,6 +112,27 @@ class HoldAgent:
         if self.target is None:
             self.target = agent_xy(env).astype(np.float32)
         return self.target
+
+
+class ScriptedAgent:
+    """The data's scripted pusher aimed at the fixed goal, with no model: only slow pose pushes
+    of the outline point with the most to move towards gym-pusht's goal pose, no wanders, no
+    random segments (seeded). The floor a model-based planner has to beat on the fixed goal."""
+
+    camera_key = None
+
+    def __init__(self, seed: int):
+        self.seed, self.episode, self.decision_ms = seed, 0, []
+
+    def reset(self, goal_frames=None) -> None:
+        rng = np.random.default_rng([self.seed, self.episode])
+        self.episode += 1
+        self.pusher = ScriptedPusher(
+            rng, random_segment_prob=0.0, pose_push_prob=1.0, goal_pose_share=1.0, pose_push_noise=0.0
+        )
+
+    def act(self, env, obs) -> np.ndarray:
+        return self.pusher(env)
 
 
 class ReplayAgent:

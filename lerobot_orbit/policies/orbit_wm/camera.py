@@ -10,7 +10,9 @@ can plan from the camera with its weights unchanged: the new checkpoint is the s
 with `--policy.encoder.name=pose`, and its input features are `observation.image` and
 `observation.state` only. By default the pose encoder's reading is refined by render and
 compare (`--encoder.refine=true`, `envs/pusht/refine.py`): the head reads the block to a few
-pixels, the refinement to under one, which the fixed goal's close in needs. Training used the
+pixels, the refinement to under one, which the fixed goal's close in needs. The pose encoder is
+copied into the new checkpoint (`pose_encoder/`, named relative to the folder), so the folder is
+whole: stock `lerobot-eval --policy.path=<folder>` reads it wherever the folder is moved. Training used the
 simulator's state (the model's keypoints, the pose head's supervision); acting reads the camera
 and the agent's position. The other camera path
 trains the model on the pose encoder's own latents (`lerobot-orbit-encode --encoder.name=pose`,
@@ -28,6 +30,8 @@ from lerobot_orbit.latents.encoders import DRAWN_CAMERA, EncoderConfig, make_enc
 from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 
 STATE_FEATURE = "observation.environment_state"
+# The pose encoder's folder inside a camera checkpoint (`encoder.name_or_path`, relative to it).
+ENCODER_DIR = "pose_encoder"
 FILES_WITH_FEATURES = ("config.json", "policy_preprocessor.json", "train_config.json")
 
 
@@ -69,7 +73,7 @@ def check_inputs(policy_path: Path, encoder_path: Path, refine: bool = True) -> 
     camera = {"type": "VISUAL", "shape": [3, 96, 96]}
     group = {
         "name": "pose",
-        "name_or_path": str(encoder_path.resolve()),
+        "name_or_path": ENCODER_DIR,
         "camera_key": DRAWN_CAMERA,
         "refine": refine,
     }
@@ -89,6 +93,7 @@ def read_camera(
     with tempfile.TemporaryDirectory(dir=output_dir.parent) as tmp:
         staged = Path(tmp) / "checkpoint"
         shutil.copytree(policy_path, staged)
+        shutil.copytree(encoder_path, staged / ENCODER_DIR)
         for name in FILES_WITH_FEATURES:
             file = staged / name
             if file.is_file():

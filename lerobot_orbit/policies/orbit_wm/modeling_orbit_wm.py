@@ -11,8 +11,10 @@ what the policy reads from its training data is `data.py`; the planners are
 import logging
 from collections import deque
 from dataclasses import replace
+from pathlib import Path
 
 import torch
+from lerobot.configs import PreTrainedConfig
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import OBS_STATE
 from torch import Tensor
@@ -33,6 +35,25 @@ from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 from lerobot_orbit.policies.orbit_wm.statistics import model_views
 
 log = logging.getLogger(__name__)
+
+
+def with_checkpoint_encoder(config: OrbitWMConfig, checkpoint, revision: str | None = None) -> OrbitWMConfig:
+    """`config` with a relative `encoder.name_or_path` that names a folder inside `checkpoint` (a
+    local folder, or a hub id whose snapshot holds it) made absolute; otherwise `config` itself."""
+    inner = config.encoder.name_or_path
+    if not inner or Path(inner).is_absolute():
+        return config
+    root = Path(checkpoint)
+    if not root.is_dir():
+        if config.encoder.name != "pose":  # a hub encoder id (facebook/ijepa_vith14_1k), not a folder
+            return config
+        from huggingface_hub import snapshot_download
+
+        root = Path(snapshot_download(str(checkpoint), revision=revision, allow_patterns=[f"{inner}/*"]))
+    if not (root / inner).is_dir():
+        return config
+    return replace(config, encoder=replace(config.encoder, name_or_path=str((root / inner).resolve())))
+
 
 # Buffers of options that were removed (docs/log/): checkpoints that carry them load without them.
 REMOVED_BUFFERS = ("window_bank_context", "subgoal_bank", "subgoal_episode", "members.")
@@ -98,6 +119,19 @@ class OrbitWMPolicy(PreTrainedPolicy):
         if config.orbit.mode == "orbit_mean":
             self.teacher = [load_orbit_checkpoint(config.orbit.teacher_path, "--policy.orbit.teacher_path")]
         self.reset()
+
+    @classmethod
+    def from_pretrained(cls, pretrained_name_or_path, *, config: OrbitWMConfig | None = None, **kwargs):
+        """LeRobot's loader, with an encoder saved inside the checkpoint folder (a relative
+        `encoder.name_or_path`, such as the camera model's `pose_encoder`) read from there, for a
+        local folder or a hub id alike."""
+        if config is None:
+            hub = ("force_download", "token", "cache_dir", "local_files_only", "revision")
+            config = PreTrainedConfig.from_pretrained(
+                pretrained_name_or_path, **{k: v for k, v in kwargs.items() if k in hub}
+            )
+        config = with_checkpoint_encoder(config, pretrained_name_or_path, kwargs.get("revision"))
+        return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
 
     @staticmethod
     def _drop_removed_buffers(state_dict, prefix, *args) -> None:

@@ -1,0 +1,242 @@
+"""A shipped model: a checkpoint folder with its LeRobot-style card and the stock evaluation behind it.
+
+    python -m lerobot_orbit.bench.card --model=state --checkpoint=<pretrained_model folder> \\
+        --eval abs=<lerobot-eval output_dir> --eval rel=<lerobot-eval output_dir> \\
+        --out=pretrained/orbit_wm_pusht_state
+
+`--out` receives what `lerobot-eval --policy.path=<out>` loads (config.json, model.safetensors,
+train_config.json, the processors, a camera model's `pose_encoder/`), `eval_info.json` (each
+notation's stock `lerobot-eval` eval_info.json, keyed by notation) and `README.md`: the model card
+(YAML front matter, what the model reads, the command that rebuilds it, the evaluation table with
+95% bootstrap intervals and avg_max_reward, the paired rel - abs difference). The card's text per
+model is `MODELS` below; its figures are read off the runs, never written by hand.
+"""
+
+import argparse
+import json
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from lerobot_orbit.bench import stock_eval
+from lerobot_orbit.bench.state_control import StateControlConfig
+from lerobot_orbit.core.errors import OrbitInputError
+from lerobot_orbit.core.io import replace_dir
+
+# What a checkpoint folder holds that a shipped model keeps (the rest is training state).
+KEEP = (
+    "config.json",
+    "model.safetensors",
+    "train_config.json",
+    "policy_preprocessor.json",
+    "policy_postprocessor.json",
+    "orbit_split.json",
+    "pose_encoder",
+)
+KEEP_PREFIXES = ("policy_preprocessor_step_", "policy_postprocessor_step_")
+
+STATE_ENV = "--env.type=pusht --env.obs_type=environment_state_agent_pos"
+PIXEL_ENV = (
+    "--env.type=pusht --env.obs_type=pixels_agent_pos --env.observation_height=96 --env.observation_width=96"
+)
+EVAL_FLAGS = "--eval.n_episodes=500 --eval.batch_size=50 --eval.use_async_envs=false --seed=0"
+
+
+@dataclass(frozen=True)
+class ModelText:
+    """The words of one shipped model's card; every figure comes from its runs."""
+
+    title: str
+    summary: str
+    reads: str
+    env_flags: str
+
+
+# The headline that rebuilds all three (λ=1 and the teacher from state, λ=1 read from the camera).
+REBUILD = "lerobot-orbit-bench fixed_goal --out=outputs/headline/fixed_goal"
+MODELS: dict[str, ModelText] = {
+    "state": ModelText(
+        title="orbit_wm on PushT from state (Eq. (repair) at λ=1)",
+        summary=(
+            "A latent world model of gym-pusht trained with the orbit-consistency loss over the "
+            "`abs` and `rel` action views, planned by the guarded control planner (32 candidates a "
+            "round) to gym-pusht's fixed goal. The same checkpoint plans in either notation."
+        ),
+        reads="`observation.environment_state` (the block's 8 keypoints) and `observation.state` (the agent)",
+        env_flags=STATE_ENV,
+    ),
+    "pixels": ModelText(
+        title="orbit_wm on PushT from the camera (the state model reading 96 x 96 frames)",
+        summary=(
+            "The state model's predictor, unchanged, reading the block's keypoints off the camera "
+            "through a pose encoder trained here on frames drawn from recorded states (supervised by "
+            "their keypoints; `pose_encoder/`), refined by render and compare. No simulator state is "
+            "read while acting."
+        ),
+        reads="`observation.image` (96 x 96 RGB) and `observation.state` (the agent) only",
+        env_flags=PIXEL_ENV,
+    ),
+    "teacher": ModelText(
+        title="orbit_wm teacher on PushT from state (the `abs` view only)",
+        summary=(
+            "The same model and budget trained on the canonical `abs` view alone: the notation trap. "
+            "It controls in `abs` and collapses when the same planner writes its candidates in `rel`."
+        ),
+        reads="`observation.environment_state` (the block's 8 keypoints) and `observation.state` (the agent)",
+        env_flags=STATE_ENV,
+    ),
+}
+
+
+def checkpoint_files(checkpoint: Path) -> list[Path]:
+    """The files and folders of `checkpoint` that a shipped model keeps."""
+    keep = [p for p in sorted(checkpoint.iterdir()) if p.name in KEEP or p.name.startswith(KEEP_PREFIXES)]
+    names = {p.name for p in keep}
+    for required in ("config.json", "model.safetensors"):
+        if required not in names:
+            raise OrbitInputError(
+                f"--checkpoint={checkpoint} has no {required}: pass a pretrained_model folder."
+            )
+    return keep
+
+
+def results_table(figures: dict[str, dict]) -> str:
+    rows = [
+        "| notation | episodes | pc_success | 95% CI | avg_max_reward | 95% CI |",
+        "|---|---|---|---|---|---|",
+    ]
+    for notation, r in figures.items():
+        s, m = r["success_ci"], r["max_reward_ci"]
+        rows.append(
+            f"| `{notation}` | {r['episodes']} | **{100 * r['success']:.1f}%** | [{100 * s[0]:.1f}, "
+            f"{100 * s[1]:.1f}] | {r['max_reward']:.3f} | [{m[0]:.3f}, {m[1]:.3f}] |"
+        )
+    return "\n".join(rows)
+
+
+def training_lines(config: dict, train_config: dict) -> list[str]:
+    """What the checkpoint was trained on and with, read off its config.json and train_config.json."""
+    orbit, bench = config["orbit"], StateControlConfig()
+    objective = (
+        "the `abs` view alone (teacher)"
+        if orbit["mode"] == "teacher"
+        else f"Eq. (repair) over the `{'`, `'.join(orbit['views'])}` views at λ={orbit['lambda_']:g}"
+    )
+    return [
+        f"- **Objective**: {objective}, task loss `{orbit['task']}`.",
+        f"- **Model**: MLP {config['predictor']['hidden_dim']} x {config['predictor']['depth']}, hops of "
+        f"{config['horizon_s']} s x {config['hops']}, predictor frame `{config['predictor']['frame']}`.",
+        f"- **Data**: `{train_config['dataset']['repo_id']}`, two state-only scripted collections of "
+        f"{bench.episodes:,} episodes (collect seeds {bench.scripted_seed} and {bench.pose_seed}) merged.",
+        f"- **Budget**: {bench.steps:,} steps of batch {train_config['batch_size']}, then a "
+        f"{bench.tail_steps:,}-step decaying tail (training seed {train_config['seed']}).",
+    ]
+
+
+def card(name: str, text: ModelText, figures: dict[str, dict], seed: int, training: list[str]) -> str:
+    """The model card (README.md) of shipped model `name`."""
+    folder = f"pretrained/{name}"
+    evals = "\n".join(
+        f"lerobot-eval --policy.path={folder} {text.env_flags} \\\n    {EVAL_FLAGS}"
+        + ("" if notation == "abs" else f" --policy.planner.notation={notation}")
+        for notation in figures
+    )
+    lines = [
+        "---",
+        "license: apache-2.0",
+        "library_name: lerobot",
+        "pipeline_tag: robotics",
+        "tags: [lerobot, robotics, world-model, orbit_wm, pusht]",
+        "datasets: [generated in gym-pusht by lerobot-orbit-collect]",
+        "---",
+        "",
+        f"# {text.title}",
+        "",
+        text.summary,
+        "",
+        f"- **Reads**: {text.reads}; writes absolute targets in [0, 512]² for gym-pusht.",
+        "- **Policy type**: `orbit_wm`, from the `lerobot_policy_orbit` plugin (`pip install -e .` in "
+        "this repository).",
+        "",
+        "## Evaluate",
+        "",
+        "```bash",
+        evals,
+        "```",
+        "",
+        f"## Stock `lerobot-eval` on gym-pusht's fixed goal (`--seed={seed}`)",
+        "",
+        "Success is gym-pusht's: coverage of the goal above 0.95 within 300 steps. Intervals are 2,000 "
+        "bootstrap draws over episodes; `eval_info.json` holds every episode of each run.",
+        "",
+        results_table(figures),
+    ]
+    paired = {
+        n: r[f"vs_{next(iter(figures))}"] for n, r in figures.items() if len(figures) > 1 and n != "abs"
+    }
+    for notation, delta in paired.items():
+        lo, hi = delta["delta_success_ci"]
+        lines += [
+            "",
+            f"Paired on the same episodes, `{notation}` − `abs`: {100 * delta['delta_success']:+.1f} points "
+            f"[{100 * lo:+.1f}, {100 * hi:+.1f}].",
+        ]
+    lines += ["", "## Training", "", *training, "", "Rebuild it (stage by stage, resumable):"]
+    lines += ["", "```bash", REBUILD, "```", ""]
+    return "\n".join(lines)
+
+
+def ship(name: str, model: str, checkpoint: Path, runs: dict[str, Path], out: Path, seed: int = 0) -> Path:
+    """Write shipped model `name` (text `MODELS[model]`) to `out`, atomically; returns `out`."""
+    if model not in MODELS:
+        raise OrbitInputError(f"--model={model!r}: expected one of {list(MODELS)}")
+    files = checkpoint_files(checkpoint)
+    loaded = {notation: stock_eval.load_run(path) for notation, path in runs.items()}
+    figures = stock_eval.report(loaded, next(iter(loaded)))
+    infos = {
+        n: json.loads(((p / "eval_info.json") if p.is_dir() else p).read_text()) for n, p in runs.items()
+    }
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=out.parent) as tmp:
+        staged = Path(tmp) / name
+        staged.mkdir()
+        for f in files:
+            (shutil.copytree if f.is_dir() else shutil.copy2)(f, staged / f.name)
+        (staged / "eval_info.json").write_text(json.dumps(infos, indent=2) + "\n")
+        config = json.loads((checkpoint / "config.json").read_text())
+        train_config = json.loads((checkpoint / "train_config.json").read_text())
+        text = card(name, MODELS[model], figures, seed, training_lines(config, train_config))
+        (staged / "README.md").write_text(text)
+        replace_dir(staged, out)
+    return out
+
+
+def main(argv=None) -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--model", required=True, choices=list(MODELS))
+    parser.add_argument("--checkpoint", type=Path, required=True)
+    parser.add_argument("--eval", action="append", required=True, metavar="NOTATION=DIR")
+    parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument("--seed", type=int, default=0, help="the lerobot-eval --seed of the runs")
+    args = parser.parse_args(argv)
+    runs = dict(item.split("=", 1) for item in args.eval)
+    try:
+        print(
+            ship(
+                args.out.name,
+                args.model,
+                args.checkpoint,
+                {k: Path(v) for k, v in runs.items()},
+                args.out,
+                args.seed,
+            )
+        )
+    except (OrbitInputError, FileNotFoundError, ValueError) as e:
+        raise SystemExit(f"error: {e}") from e
+
+
+if __name__ == "__main__":
+    main()

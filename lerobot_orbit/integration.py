@@ -20,6 +20,7 @@ stock `lerobot-train` alike.
 import atexit
 import json
 import logging
+import os
 import sys
 import tempfile
 from collections.abc import Sequence
@@ -136,6 +137,9 @@ def default_args(args: list[str], fps: int | None) -> list[str]:
         extra.append(f"--policy.fps={fps}")
     if flag_value(args, "wandb.enable") in ("true", "True", "1") and not has_flag(args, "wandb.mode"):
         extra.append("--wandb.mode=offline")
+    # LeRobot's logger samples the machine's metrics every few seconds in wandb's service process;
+    # off unless the user's environment turns it on (WANDB__DISABLE_STATS=false, docs/training.md).
+    os.environ.setdefault("WANDB__DISABLE_STATS", "true")
     if not has_flag(args, "dataset.video_backend"):
         extra.append("--dataset.video_backend=pyav")
     if not has_flag(args, "num_workers"):

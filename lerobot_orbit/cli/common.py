@@ -151,6 +151,9 @@ class WandbArgs:
     mode: str = "offline"
     project: str = "lerobot-orbit"
     entity: str | None = None
+    # Sample the machine's CPU, memory and disk into each run (wandb's system metrics); off, since
+    # the sampling runs beside the work for as long as the run is open.
+    system_metrics: bool = False
 
 
 def wandb_cell(
@@ -172,7 +175,7 @@ def wandb_cell(
         name=name,
         config=config,
         reinit="create_new",
-        settings=wandb.Settings(console="off", x_disable_stats=True),
+        settings=wandb.Settings(console="off", x_disable_stats=not args.system_metrics),
     )
     run.log({k: v for k, v in flatten(metrics).items()})
     for key, path in (images or {}).items():

@@ -140,7 +140,7 @@ def log_wandb(cfg: PretrainConfig, history: list[dict], summary: dict) -> None:
         dir=str(cfg.output_dir),
         name=f"pretrain-{cfg.output_dir.name}",
         config=asdict(cfg),
-        settings=wandb.Settings(console="off", x_disable_stats=True),
+        settings=wandb.Settings(console="off", x_disable_stats=not cfg.wandb.system_metrics),
     )
     for step, info in enumerate(history):
         run.log({f"train/{k}": v for k, v in info.items()}, step=step)

@@ -23,10 +23,14 @@ def off_goal(policy, shift_px: float) -> dict[str, torch.Tensor]:
     }
 
 
+# Every alignment term off (the defaults are the shipped model's, all on): a test turns on its own.
+ALIGN_OFF = {"steps": 0, "coverage": 0.0, "push_weight": 0.0, "every_hop": False, "detour": False}
+
+
 def aligning_policy(root, **align):
     from test_control import control_policy
 
-    control = ControlConfig(rounds=1, refine_rounds=0, align=AlignConfig(**align))
+    control = ControlConfig(rounds=1, refine_rounds=0, align=AlignConfig(**{**ALIGN_OFF, **align}))
     return control_policy(root, planner=PlannerConfig(mode="control", control=control))
 
 
@@ -36,7 +40,7 @@ def test_align_applies_within_reach_only_and_pulls_only_when_weighted():
     assert block_distance_px(near, goal) == pytest.approx(5.0 * 2**0.5)
     agent = np.array([100.0, 100.0])
     assert align(far, goal, agent, AlignConfig(reach_px=40.0)) is None
-    a = align(near, goal, agent, AlignConfig(reach_px=40.0, steps=10, coverage=3.0, every_hop=True))
+    a = align(near, goal, agent, AlignConfig(**{**ALIGN_OFF, "steps": 10, "coverage": 3.0, "every_hop": True}))
     assert (a.steps, a.coverage, a.every_hop, a.push) == (10, 3.0, True, None)
 
 
@@ -154,7 +158,7 @@ def test_detour_walks_around_the_block_to_a_push_point_behind_it():
     beside = push + np.array([-30.0, 0.0])  # in sight of the point
     assert clear_path(block, beside, push)
     np.testing.assert_allclose(pull_point(kp(block), beside, push), push)
-    cfg = AlignConfig(push_weight=0.3)
+    cfg = AlignConfig(push_weight=0.3, detour=False)
     straight = align(kp(block), kp(goal), below, cfg).push
     torch.testing.assert_close(straight, torch.as_tensor(push, dtype=torch.float32))  # detour off
     detoured = align(kp(block), kp(goal), below, AlignConfig(push_weight=0.3, detour=True)).push

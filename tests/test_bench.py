@@ -38,8 +38,9 @@ def test_control_models_name_their_orbit_flags_and_the_preset_lambda_is_the_pres
     preset = yaml.safe_load(sc.PRESET.read_text())
     assert preset["policy"]["orbit"]["lambda_"] == sc.PRESET_LAMBDA
     assert sc.orbit_flags("teacher") == ["--policy.orbit.mode=teacher"]
-    assert sc.orbit_flags("lambda_16") == ["--policy.orbit.mode=repaired"]
-    assert sc.orbit_flags("lambda_1") == ["--policy.orbit.mode=repaired", "--policy.orbit.lambda_=1"]
+    assert sc.PRESET_LAMBDA == 1.0  # the shipped state model's (pretrained/orbit_wm_pusht_state)
+    assert sc.orbit_flags("lambda_1") == ["--policy.orbit.mode=repaired"]
+    assert sc.orbit_flags("lambda_16") == ["--policy.orbit.mode=repaired", "--policy.orbit.lambda_=16"]
     assert sc.orbit_flags("lambda_0") == ["--policy.orbit.mode=pooled", "--policy.orbit.lambda_=0"]
     for bad, message in [("lambda_x", "Unknown model 'lambda_x'"), ("orbit_mean", "needs a teacher")]:
         with pytest.raises(ValueError, match=message):

@@ -24,18 +24,22 @@ def load_run(path: Path) -> dict[str, np.ndarray]:
         path = path / "eval_info.json"
     if not path.is_file():
         raise OrbitInputError(f"{path}: no such file; pass the eval_info.json of a finished lerobot-eval run")
-    info = json.loads(path.read_text())
+    return per_episode(json.loads(path.read_text()), str(path))
+
+
+def per_episode(info: dict, where: str) -> dict[str, np.ndarray]:
+    """Per-episode successes and max rewards of one run's eval_info (read from `where`)."""
     try:
         tasks = [task["metrics"] for task in info["per_task"]]
         successes = [s for m in tasks for s in m["successes"]]
         max_rewards = [r for m in tasks for r in m["max_rewards"]]
     except (KeyError, TypeError) as err:
         raise OrbitInputError(
-            f"{path}: no per-episode metrics ({err!r}); pass the eval_info.json that "
+            f"{where}: no per-episode metrics ({err!r}); pass the eval_info.json that "
             "lerobot-eval writes in its --output_dir"
         ) from None
     if not successes:
-        raise OrbitInputError(f"{path}: the run holds no episodes")
+        raise OrbitInputError(f"{where}: the run holds no episodes")
     return {
         "success": np.asarray(successes, dtype=np.float64),
         "max_reward": np.asarray(max_rewards, dtype=np.float64),

@@ -226,8 +226,11 @@ def validate(cfg: PlanEvalConfig) -> None:
     ):
         if value < low:
             raise ValueError(f"{flag} must be >= {low}, got {value}.")
-    if not cfg.checkpoints:
-        raise ValueError("pass at least one checkpoint, e.g. --checkpoints.lambda_16=<folder>.")
+    if not cfg.checkpoints and "goal25" in cfg.protocols:  # the fixed goal's baselines run alone
+        raise ValueError(
+            "pass at least one checkpoint, e.g. --checkpoints.lambda_16=<folder> (or "
+            "--protocols=[fixed_goal] for the baselines alone)."
+        )
     clash = [n for n in cfg.checkpoints if n in BASELINES]
     if clash:
         raise ValueError(f"--checkpoints names {clash} are taken by the baselines {list(BASELINES)}.")

@@ -1,22 +1,25 @@
-"""`make demo`: the whole pipeline on the embedded default, in a few minutes on 2 CPU cores.
+"""`make demo`: the project on 2 CPU cores in about 15 minutes, led by the models it ships.
 
-collect (120 scripted PushT episodes) -> encode (keypoint encoder) -> ablate (headline models,
-3 seeds) -> audit (repaired vs teacher) -> plan-eval (both protocols, short) -> control
-(state-only data, the control preset's teacher and lambda 16, goal25 on held-out episodes)
--> ALOHA (80 state-only bimanual transfers from gym-aloha, the ALOHA preset's headline models x
-3 seeds, its own results.json under outputs/demo/aloha/) -> pixels (an encoder pretrained on the
-frames of 40 separately collected episodes, frozen; teacher, orbit-mean, pooled and lambda 16 on
-its latents of the same 120 episodes, outputs/demo/pixels/results.json with the encoder's probe)
--> pixel control (a pose encoder trained on that collection's camera frames, supervised by its
-recorded keypoints; the control section's lambda 16 made to read its keypoints from the camera
-through it; goal25 and the fixed goal from pixels, outputs/demo/pixels/control/results.json)
--> outputs/demo/.
-Idempotent: an existing dataset and latent cache are reused; results are recomputed.
+1. shipped models (`pretrained/`): stock `lerobot-eval` on gym-pusht's fixed goal, from state and
+   from the camera, in both notations, the teacher's `rel` collapse beside them, hold and the
+   scripted pusher as baselines, each card's 500-episode figures beside the demo's few episodes;
+2. the audit from scratch: 120 scripted PushT episodes, the keypoint encoder, the headline models
+   x 3 seeds, make/break of λ=16 against the teacher, the paper's one-shot 32-candidate selection
+   in closed loop (a plumbing check at this budget);
+3. control from scratch: the shipped model's preset on 1,000 state-only episodes and 3,000 steps
+   (the shipped model: 20,000 episodes, 60,000 steps), teacher and λ=1, goal25 on held-out pairs;
+4. ALOHA: gym-aloha bimanual transfers, the ALOHA preset's headline models x 3 seeds;
+5. pixels: an encoder pretrained on a separate collection's frames (self-supervised), frozen, the
+   headline models on its latents; then a pose encoder on those frames and section 3's λ=1
+   reading the camera through it, goal25 from pixels.
+Every training loop's median and slowest step, wandb's share of the CPU and each stage's wall
+time close the report (outputs/demo/report.md). Idempotent: datasets and latent caches are reused.
 """
 
 import argparse
 import json
 import logging
+import os
 import shutil
 import subprocess
 import sys
@@ -25,10 +28,14 @@ from pathlib import Path
 
 from tqdm import tqdm
 
+from lerobot_orbit.bench import card, stock_eval
 from lerobot_orbit.cli import ablate, audit, plan_eval
 from lerobot_orbit.cli.common import DatasetArgs, parse, setup_logging
 from lerobot_orbit.core.io import atomic_write_json
+from lerobot_orbit.core.steps import summaries
 from lerobot_orbit.envs.pusht.collect import collect, summarize
+from lerobot_orbit.integration import STEP_TIMES
+from lerobot_orbit.report import shipped
 
 # Wall time of every stage, in order (written to the report and to timings.json).
 STAGE_S: dict[str, float] = {}
@@ -41,19 +48,6 @@ def step(name: str, fn):
     STAGE_S[name] = round(time.perf_counter() - start, 1)
     print(f"== {name}: {STAGE_S[name]:.1f} s", flush=True)
     return out
-
-
-def timing_table(grids: dict[str, dict]) -> str:
-    """Each stage's wall time, then each grid's cells: every cell's training time is in its
-    results.json (`cell_s`); the table gives the median, the slowest and their ratio."""
-    rows = ["| stage | wall s |", "|---|---|"]
-    rows += [f"| {name} | {s:.1f} |" for name, s in STAGE_S.items()]
-    rows += ["", "| grid | cells | median s | slowest s | slowest / median |", "|---|---|---|---|---|"]
-    for name, cells in grids.items():
-        c = cells["cells"]
-        figures = (c["median_s"], c["slowest_s"], c["slowest_over_median"])
-        rows.append(f"| {name} | {c['cells']} | " + " | ".join(f"{x:.2f}" for x in figures) + " |")
-    return "\n".join(rows) + "\n"
 
 
 def ensure_dataset(root: Path, episodes: int, seed: int) -> dict:
@@ -72,6 +66,9 @@ def ensure_dataset(root: Path, episodes: int, seed: int) -> dict:
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "configs"
 CONTROL_PRESET = CONFIGS / "train_control_pusht.yaml"
+BIN = Path(sys.executable).parent
+# The control section's models: name -> --policy.orbit.mode (the preset's λ is the shipped model's).
+CONTROL_MODELS = {"teacher": "teacher", "lambda_1": "repaired"}
 
 
 def ensure_state_dataset(root: Path, repo_id: str, episodes: int, seed: int, wander: float) -> None:
@@ -91,35 +88,58 @@ def ensure_state_dataset(root: Path, repo_id: str, episodes: int, seed: int, wan
         )
 
 
-def train_control(data_root: Path, out: Path, mode: str, steps: int) -> Path:
-    """The control preset trained through lerobot-orbit-train (a subprocess: LeRobot's own loop)."""
-    ckpt = out / "checkpoints" / "last" / "pretrained_model"
-    shutil.rmtree(out, ignore_errors=True)
-    cmd = [
-        str(Path(sys.executable).parent / "lerobot-orbit-train"),
+def one_thread_env() -> dict:
+    """The environment of a subprocess run beside another: one intra-op thread each, so two share
+    the two cores without their thread pools fighting."""
+    return {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+
+
+def in_parallel(jobs: dict[str, tuple[list[str], Path]]) -> None:
+    """Run {name: (command, log file)} side by side, one thread each; raise if any failed."""
+    procs = {}
+    for name, (cmd, log) in jobs.items():
+        log.parent.mkdir(parents=True, exist_ok=True)
+        procs[name] = (
+            subprocess.Popen(cmd, stdout=open(log, "w"), stderr=subprocess.STDOUT, env=one_thread_env()),
+            log,
+        )
+    failed = [f"{name} (see {log})" for name, (p, log) in procs.items() if p.wait()]
+    if failed:
+        raise SystemExit(f"demo: {', '.join(failed)} failed")
+
+
+def train_command(data_root: Path, repo_id: str, out: Path, mode: str, steps: int) -> list[str]:
+    """The control preset trained through lerobot-orbit-train (LeRobot's own loop)."""
+    return [
+        str(BIN / "lerobot-orbit-train"),
         f"--config_path={CONTROL_PRESET}",
-        "--dataset.repo_id=local/pusht_ctrl_demo",
+        f"--dataset.repo_id={repo_id}",
         f"--dataset.root={data_root}",
         f"--output_dir={out}",
         f"--steps={steps}",
         f"--save_freq={steps}",
         f"--policy.orbit.mode={mode}",
     ]
-    out.parent.mkdir(parents=True, exist_ok=True)
-    with open(out.parent / f"train_{mode}.log", "w") as log:
-        subprocess.run(cmd, stdout=log, stderr=subprocess.STDOUT, check=True)
-    return ckpt
 
 
-def control_section(out: Path, episodes: int, steps: int, pairs: int, fixed_goal_episodes: int) -> dict:
-    """Closed-loop control on the embedded default: state-only data, teacher and lambda 16, on
-    goal25 and on gym-pusht's own fixed goal."""
+def control_section(out: Path, episodes: int, steps: int, pairs: int) -> dict:
+    """Control from scratch: state-only data, the shipped model's preset as teacher and λ=1 (trained
+    side by side), goal25 on held-out pairs."""
     data, held_out = out / "data" / "pusht_ctrl_demo", out / "data" / "pusht_ctrl_eval"
     ensure_state_dataset(data, "local/pusht_ctrl_demo", episodes, seed=1, wander=0.3)
     ensure_state_dataset(held_out, "local/pusht_ctrl_eval", 100, seed=2, wander=0.0)
-    ckpts = {}
-    for name, mode in (("teacher", "teacher"), ("lambda_16", "repaired")):
-        ckpts[name] = str(train_control(data, out / "control" / name, mode, steps))
+    runs = {name: out / "control" / name for name in CONTROL_MODELS}
+    for run in runs.values():
+        shutil.rmtree(run, ignore_errors=True)
+    jobs = {
+        name: (
+            train_command(data, "local/pusht_ctrl_demo", runs[name], mode, steps),
+            run.parent / f"train_{name}.log",
+        )
+        for (name, mode), run in zip(CONTROL_MODELS.items(), runs.values(), strict=True)
+    }
+    in_parallel(jobs)
+    ckpts = {name: str(run / "checkpoints" / "last" / "pretrained_model") for name, run in runs.items()}
     cfg = parse(
         plan_eval.PlanEvalConfig,
         [
@@ -128,12 +148,12 @@ def control_section(out: Path, episodes: int, steps: int, pairs: int, fixed_goal
             f"--dataset.root={held_out}",
             f"--output_dir={out / 'control' / 'plan_eval'}",
             f"--episodes={pairs}",
-            "--protocols=[goal25,fixed_goal]",  # gym-pusht's own task after goal25 (its digits unchanged)
-            f"--fixed_goal_episodes={fixed_goal_episodes}",
         ],
     )
     cfg.checkpoints = ckpts
-    return plan_eval.run(cfg)
+    results = plan_eval.run(cfg)
+    results["step_times"] = {name: json.loads((run / STEP_TIMES).read_text()) for name, run in runs.items()}
+    return results
 
 
 def aloha_section(out: Path, episodes: int) -> dict:
@@ -223,10 +243,10 @@ def pixel_section(out: Path, audit_root: Path, episodes: int, steps: int) -> dic
     return results
 
 
-def pixel_control_section(out: Path, steps: int, pairs: int, fixed_goal_episodes: int) -> dict:
+def pixel_control_section(out: Path, steps: int, pairs: int) -> dict:
     """Control from the camera: a pose encoder pretrained on the pixel section's frames (supervised
-    by their recorded keypoints), the control section's lambda 16 reading its keypoints through it
-    (`policies/orbit_wm/camera.py`), goal25 and the fixed goal from pixels."""
+    by their recorded keypoints), the control section's λ=1 reading its keypoints through it
+    (`policies/orbit_wm/camera.py`), goal25 from pixels."""
     from lerobot_orbit.cli import pretrain
     from lerobot_orbit.policies.orbit_wm.camera import read_camera
 
@@ -245,47 +265,155 @@ def pixel_control_section(out: Path, steps: int, pairs: int, fixed_goal_episodes
         ],
     )
     encoder = pretrain.run(pcfg)
-    state_ckpt = out / "control" / "lambda_16" / "checkpoints" / "last" / "pretrained_model"
-    camera_ckpt = out / "pixels" / "control" / "lambda_16" / "checkpoints" / "last" / "pretrained_model"
+    state_ckpt = out / "control" / "lambda_1" / "checkpoints" / "last" / "pretrained_model"
+    camera_ckpt = out / "pixels" / "control" / "lambda_1" / "checkpoints" / "last" / "pretrained_model"
     read_camera(state_ckpt, encoder_dir, camera_ckpt, overwrite=True)
-    held_out = out / "data" / "pusht_ctrl_eval"
     cfg = parse(
         plan_eval.PlanEvalConfig,
         [
             f"--config_path={CONFIGS / 'plan_eval_goal25.yaml'}",
             "--dataset.repo_id=local/pusht_ctrl_eval",
-            f"--dataset.root={held_out}",
+            f"--dataset.root={out / 'data' / 'pusht_ctrl_eval'}",
             f"--output_dir={out / 'pixels' / 'control'}",
             f"--episodes={pairs}",
-            "--protocols=[goal25,fixed_goal]",
-            f"--fixed_goal_episodes={fixed_goal_episodes}",
         ],
     )
-    cfg.checkpoints = {"lambda_16": str(camera_ckpt)}
+    cfg.checkpoints = {"lambda_1": str(camera_ckpt)}
     results = plan_eval.run(cfg)
     results["encoder"] = {"path": str(encoder_dir), **{k: encoder[k] for k in ("probe", "train_s")}}
     atomic_write_json(out / "pixels" / "control" / "results.json", results)
     return results
 
 
+# The shipped models the demo runs in stock lerobot-eval: folder -> gym-pusht's observation flags.
+SHIPPED_ENV = {
+    "orbit_wm_pusht_state": card.STATE_ENV,
+    "orbit_wm_pusht_teacher": card.STATE_ENV,
+    "orbit_wm_pusht_pixels": card.PIXEL_ENV,
+}
+
+
+def lerobot_eval(folder: Path, env_flags: str, notation: str, episodes: int, out: Path) -> list[str]:
+    """Stock lerobot-eval on gym-pusht's fixed goal, `episodes` episodes of --seed=0 in one batch."""
+    shutil.rmtree(out, ignore_errors=True)
+    return [
+        str(BIN / "lerobot-eval"),
+        f"--policy.path={folder}",
+        *env_flags.split(),
+        f"--eval.n_episodes={episodes}",
+        f"--eval.batch_size={episodes}",
+        "--eval.use_async_envs=false",
+        "--seed=0",
+        f"--policy.planner.notation={notation}",
+        f"--output_dir={out}",
+    ]
+
+
+def shipped_section(out: Path, episodes: dict[str, int]) -> dict:
+    """The shipped models in stock lerobot-eval (both notations side by side, one thread each),
+    each beside its card's figures; hold and the scripted pusher on the same episodes."""
+    results: dict = {}
+    for name, env_flags in SHIPPED_ENV.items():
+        folder = shipped.SHIPPED_DIR / name
+        if not (folder / "eval_info.json").is_file():
+            print(f"{folder}: not shipped in this checkout, skipped")
+            continue
+        n = episodes[name]
+        runs = {v: out / "shipped" / f"{name}_{v}" for v in ("abs", "rel")}
+        in_parallel(
+            {
+                f"lerobot-eval {name} {v}": (
+                    lerobot_eval(folder, env_flags, v, n, run),
+                    run.with_suffix(".log"),
+                )
+                for v, run in runs.items()
+            }
+        )
+        cards = shipped.shipped_figures(folder)
+        results[name] = {
+            v: {"demo": stock_eval.summarise(stock_eval.load_run(run)), "card": cards[v]}
+            for v, run in runs.items()
+        }
+    cfg = parse(
+        plan_eval.PlanEvalConfig,
+        [
+            "--protocols=[fixed_goal]",
+            f"--episodes={max(episodes.values())}",
+            "--notations=[abs]",
+            f"--output_dir={out / 'shipped' / 'baselines'}",
+        ],
+    )
+    results["baselines"] = plan_eval.run(cfg)["fixed_goal"]
+    return results
+
+
+def shipped_table(results: dict) -> str:
+    rows = [
+        "| model | notation | demo: success (episodes of `--seed=0`) | card: success over 500 [95% CI] "
+        "| card: avg_max_reward |",
+        "|---|---|---|---|---|",
+    ]
+    for name, label in shipped.SHIPPED.items():
+        for v, r in results.get(name, {}).items():
+            d, c = r["demo"], r["card"]
+            lo, hi = c["success_ci"]
+            rows.append(
+                f"| {label} | `{v}` | {100 * d['success']:.0f}% ({d['episodes']}) "
+                f"| **{100 * c['success']:.1f}%** [{100 * lo:.1f}, {100 * hi:.1f}] ({c['episodes']}) "
+                f"| {c['max_reward']:.3f} |"
+            )
+    for name, r in results["baselines"].items():
+        r = r["abs"]
+        rows.append(f"| {name} (no model) | | {100 * r['success']:.0f}% ({r['episodes']}) | | |")
+    return "\n".join(rows) + "\n"
+
+
+def step_table(loops: dict[str, dict]) -> str:
+    """Every training loop's steps, median and slowest step, and their ratio."""
+    rows = ["| training loop | steps | median s | slowest s | slowest / median |", "|---|---|---|---|---|"]
+    for name, t in loops.items():
+        rows.append(
+            f"| {name} | {t['steps']} | {t['median_s']:.4f} | {t['slowest_s']:.4f} "
+            f"| {t['slowest_over_median']:.1f} |"
+        )
+    return "\n".join(rows) + "\n"
+
+
+def wandb_cpu() -> dict:
+    """CPU seconds of wandb's service processes still running under this one (wandb-core)."""
+    import psutil
+
+    procs = [p for p in psutil.Process().children(recursive=True) if "wandb" in " ".join(p.cmdline())]
+    seconds = sum(sum(p.cpu_times()[:2]) for p in procs)
+    return {"processes": len(procs), "cpu_s": round(seconds, 2)}
+
+
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
+    parser.add_argument("--shipped_episodes", type=int, default=10, help="stock lerobot-eval episodes a row")
+    parser.add_argument("--pixel_shipped_episodes", type=int, default=4, help="the same, the camera model")
     parser.add_argument("--episodes", type=int, default=120)
-    parser.add_argument("--plan_episodes", type=int, default=10)
+    parser.add_argument("--plan_episodes", type=int, default=5)
     parser.add_argument("--control_episodes", type=int, default=1000)
     parser.add_argument("--control_steps", type=int, default=3000)
-    parser.add_argument("--control_pairs", type=int, default=30)
-    parser.add_argument("--control_fixed_goal", type=int, default=10, help="fixed_goal episodes per row")
-    parser.add_argument("--aloha_episodes", type=int, default=80, help="0 skips the ALOHA section")
-    parser.add_argument("--pixel_episodes", type=int, default=40, help="0 skips the pixel section")
-    parser.add_argument("--pixel_steps", type=int, default=400, help="pretraining steps of the encoder")
-    parser.add_argument("--pose_steps", type=int, default=600, help="pretraining steps of the pose encoder")
+    parser.add_argument("--control_pairs", type=int, default=20)
+    parser.add_argument("--aloha_episodes", type=int, default=60, help="0 skips the ALOHA section")
+    parser.add_argument("--pixel_episodes", type=int, default=40, help="0 skips the pixel sections")
+    parser.add_argument("--pixel_steps", type=int, default=300, help="pretraining steps of the encoder")
+    parser.add_argument("--pose_steps", type=int, default=400, help="pretraining steps of the pose encoder")
+    parser.add_argument("--pixel_pairs", type=int, default=10, help="goal25 pairs from the camera")
     args = parser.parse_args()
     setup_logging(logging.WARNING)
     out, data_root = args.out, args.out / "data" / "pusht_orbit_demo"
+    start = time.perf_counter()
+    n_shipped = {name: args.shipped_episodes for name in SHIPPED_ENV}
+    n_shipped["orbit_wm_pusht_pixels"] = args.pixel_shipped_episodes
+    lead = step("1. shipped models in stock lerobot-eval", lambda: shipped_section(out, n_shipped))
     dataset = DatasetArgs(repo_id="local/pusht_orbit_demo", root=str(data_root))
-    summary = step("collect", lambda: ensure_dataset(data_root, args.episodes, seed=0))
+    summary = step("2a. collect", lambda: ensure_dataset(data_root, args.episodes, seed=0))
     dataset_flags = [f"--dataset.repo_id={dataset.repo_id}", f"--dataset.root={dataset.root}"]
     acfg = parse(
         ablate.AblateConfig,
@@ -296,7 +424,7 @@ def main() -> None:
             f"--output_dir={out}",
         ],
     )
-    results = step("encode + ablate (headline models x 3 seeds)", lambda: ablate.run(acfg))
+    results = step("2b. encode + ablate (headline models x 3 seeds)", lambda: ablate.run(acfg))
     ck = results["checkpoints"]
     audit_cfg = audit.AuditConfig(
         policy_path=Path(ck["lambda_16"]),
@@ -305,7 +433,7 @@ def main() -> None:
         cache_dir=out / "cache",
         output_dir=out / "audit",
     )
-    audited = step("audit lambda_16 against the teacher", lambda: audit.run(audit_cfg))
+    audited = step("2c. audit lambda_16 against the teacher", lambda: audit.run(audit_cfg))
     pcfg = parse(
         plan_eval.PlanEvalConfig,
         [
@@ -316,89 +444,132 @@ def main() -> None:
         ],
     )
     pcfg.checkpoints = {name: str(ck[name]) for name in ("teacher", "lambda_0", "lambda_16")}
-    planned = step("closed-loop plan-eval", lambda: plan_eval.run(pcfg))
+    planned = step("2d. one-shot 32-candidate selection in closed loop", lambda: plan_eval.run(pcfg))
     control = step(
-        "closed-loop control (state-only data, control preset, goal25 and fixed_goal)",
-        lambda: control_section(
-            out, args.control_episodes, args.control_steps, args.control_pairs, args.control_fixed_goal
-        ),
+        "3. control from scratch (state-only data, the shipped preset, goal25)",
+        lambda: control_section(out, args.control_episodes, args.control_steps, args.control_pairs),
     )
     aloha = None
     if args.aloha_episodes:
         aloha = step(
-            "ALOHA: gym-aloha bimanual transfers, headline models x 3 seeds",
+            "4. ALOHA: bimanual transfers, headline models x 3 seeds",
             lambda: aloha_section(out, args.aloha_episodes),
         )
-    pixels = None
+    pixels = pixel_control = None
     if args.pixel_episodes:
         pixels = step(
-            "pixels: encoder pretrained on frames, headline models x 3 seeds on its latents",
+            "5a. pixels: encoder pretrained on frames, headline models x 3 seeds on its latents",
             lambda: pixel_section(out, data_root, args.pixel_episodes, args.pixel_steps),
         )
-    pixel_control = None
-    if args.pixel_episodes:
         pixel_control = step(
-            "pixel control: pose encoder, lambda 16 from the camera, goal25 and fixed_goal",
-            lambda: pixel_control_section(out, args.pose_steps, args.control_pairs, args.control_fixed_goal),
+            "5b. pixel control: pose encoder, section 3's λ=1 from the camera, goal25",
+            lambda: pixel_control_section(out, args.pose_steps, args.pixel_pairs),
         )
-    with open(out / "report.md", "a") as f:
-        f.write("\n## Audit of the λ=16 checkpoint against the teacher\n")
-        f.write(ablate.report.make_break_table(audited["make_break"]) + "\n")
-        f.write(f"\n## Closed loop in gym-pusht ({args.plan_episodes} episodes per row)\n")
-        f.write(plan_eval.markdown({k: v for k, v in planned.items() if k != "meta"}))
-        f.write(
-            f"\n## Closed-loop control: control preset, {args.control_episodes} state-only episodes, "
-            f"{args.control_steps} steps, {args.control_pairs} held-out goal25 pairs, "
-            f"{args.control_fixed_goal} fixed_goal episodes per row\n"
-        )
-        f.write(plan_eval.markdown({k: v for k, v in control.items() if k != "meta"}))
-        f.write(f"\n## Dataset\n```\n{json.dumps(summary, indent=2)}\n```\n")
-        if aloha is not None:
-            f.write(f"\n## ALOHA ({args.aloha_episodes} episodes; full report in aloha/report.md)\n")
-            f.write(ablate.report.gap_table(aloha["models"]) + "\n\n")
-            f.write(ablate.report.repair_table(aloha["models"]) + "\n")
-        if pixels is not None:
-            f.write("\n## From camera frames (pretrained ResNet encoder; full report in pixels/report.md)\n")
-            f.write(ablate.report.gap_table(pixels["models"]) + "\n\n")
-            f.write(ablate.report.repair_table(pixels["models"]) + "\n")
-            f.write(f"\nEncoder probe on held-out episodes: {json.dumps(pixels['encoder']['probe'])}\n")
-        if pixel_control is not None:
-            f.write(
-                "\n## Closed-loop control from camera frames (the control section's λ=16 reading its "
-                "keypoints through the pose encoder; pixels/control/results.json)\n"
-            )
-            f.write(
-                plan_eval.markdown({k: v for k, v in pixel_control.items() if k not in ("meta", "encoder")})
-            )
-            probe = json.dumps(pixel_control["encoder"]["probe"])
-            f.write(f"\nPose encoder probe on held-out episodes: {probe}\n")
-    grids = {"headline (keypoints)": results}
-    grids.update({"ALOHA": aloha} if aloha is not None else {})
-    grids.update({"pixels": pixels} if pixels is not None else {})
-    timings = timing_table(grids)
-    with open(out / "report.md", "a") as f:
-        f.write("\n## Wall time of each stage and of each grid's cells\n" + timings)
+    wall = time.perf_counter() - start
+    loops = {**summaries(), **{f"lerobot-train ({n})": t for n, t in control["step_times"].items()}}
+    wandb = {**wandb_cpu(), "wall_s": round(wall, 1)}
+    sections = {
+        "lead": lead,
+        "summary": summary,
+        "audited": audited,
+        "planned": planned,
+        "control": control,
+        "aloha": aloha,
+        "pixels": pixels,
+        "pixel_control": pixel_control,
+        "loops": loops,
+        "wandb": wandb,
+    }
+    report = write_report(out, args, sections)
     atomic_write_json(
         out / "timings.json",
-        {
-            "stages_s": STAGE_S,
-            "grids": {k: {"cells": v["cells"], "cell_s": v["cell_s"]} for k, v in grids.items()},
-        },
+        {"stages_s": STAGE_S, "wall_s": round(wall, 1), "step_times": loops, "wandb": wandb},
     )
-    print(ablate.report.repair_table(results["models"]))
-    print(plan_eval.markdown({k: v for k, v in planned.items() if k != "meta"}))
-    print(plan_eval.markdown({k: v for k, v in control.items() if k != "meta"}))
-    if aloha is not None:
-        print("\nALOHA\n" + ablate.report.repair_table(aloha["models"]))
-    if pixels is not None:
-        print("\nPixels\n" + ablate.report.repair_table(pixels["models"]))
-    if pixel_control is not None:
-        print(
-            "\nControl from pixels\n"
-            + plan_eval.markdown({k: v for k, v in pixel_control.items() if k not in ("meta", "encoder")})
-        )
-    print("\n" + timings)
-    print(f"\nreport: {out / 'report.md'}")
+    print(report)
+    print(f"\nreport: {out / 'report.md'} ({wall / 60:.1f} min)")
+
+
+def write_report(out: Path, args, r: dict) -> str:
+    """report.md: the shipped models first, then each from-scratch section under its budget."""
+    no_meta = lambda res: {k: v for k, v in res.items() if k not in ("meta", "encoder", "step_times")}  # noqa: E731
+    parts = [
+        "# make demo",
+        "",
+        "## 1. Shipped models, stock `lerobot-eval` on gym-pusht's fixed goal",
+        "",
+        "The demo's few episodes beside each model card's 500 (`pretrained/<model>/README.md`). The",
+        "teacher was trained on `abs` alone: the same planner writing its candidates in `rel` collapses.",
+        "",
+        shipped_table(r["lead"]),
+        f"## 2. The audit from scratch ({args.episodes} scripted episodes, keypoint encoder, 3 seeds)",
+        "",
+        "The paper's offline protocol at the demo's budget (docs/results.md has it at the paper's). "
+        "Make/break of λ=16 against the teacher:",
+        "",
+        ablate.report.make_break_table(r["audited"]["make_break"]),
+        "",
+        f"### The paper's one-shot 32-candidate selection in closed loop ({args.plan_episodes} episodes "
+        "a row)",
+        "",
+        "A plumbing check: one-shot selection with the audit's 4-s models does not control gym-pusht; "
+        "the controller is section 1's.",
+        "",
+        plan_eval.markdown(no_meta(r["planned"])),
+        f"## 3. Control from scratch: the shipped preset on {args.control_episodes:,} state-only episodes, "
+        f"{args.control_steps:,} steps",
+        "",
+        "The shipped state model is this preset on 20,000 episodes and 60,000 steps (section 1). goal25, "
+        f"{args.control_pairs} held-out pairs:",
+        "",
+        plan_eval.markdown(no_meta(r["control"])),
+    ]
+    if r["aloha"] is not None:
+        parts += [f"## 4. ALOHA ({args.aloha_episodes} transfers; aloha/report.md)", ""]
+        parts += [
+            ablate.report.gap_table(r["aloha"]["models"]),
+            "",
+            ablate.report.repair_table(r["aloha"]["models"]),
+            "",
+        ]
+    if r["pixels"] is not None:
+        parts += [
+            f"## 5. From camera frames ({args.pixel_episodes} episodes of frames, {args.pixel_steps} "
+            "pretraining steps)",
+            "",
+            ablate.report.gap_table(r["pixels"]["models"]),
+            "",
+            ablate.report.repair_table(r["pixels"]["models"]),
+            "",
+            f"Encoder probe on held-out episodes: {json.dumps(r['pixels']['encoder']['probe'])}",
+            "",
+            f"### goal25 from the camera ({args.pose_steps} pose-encoder steps, {args.pixel_pairs} pairs)",
+            "",
+            plan_eval.markdown(no_meta(r["pixel_control"])),
+            f"Pose encoder probe: {json.dumps(r['pixel_control']['encoder']['probe'])}",
+            "",
+        ]
+    wandb = r["wandb"]
+    share = wandb["cpu_s"] / wandb["wall_s"]
+    parts += [
+        f"## Dataset\n```\n{json.dumps(r['summary'], indent=2)}\n```",
+        "",
+        "## Training loops: median and slowest step",
+        "",
+        step_table(r["loops"]),
+        f"wandb (offline, system metrics off): {wandb['cpu_s']} CPU s in {wandb['processes']} service "
+        f"process(es) over {wandb['wall_s']} s, {100 * share:.1f}% of a core.",
+        "",
+        "## Wall time of each stage",
+        "",
+        "| stage | wall s |",
+        "|---|---|",
+        *[f"| {name} | {sec:.1f} |" for name, sec in STAGE_S.items()],
+        f"| total | {wandb['wall_s']:.1f} |",
+        "",
+    ]
+    text = "\n".join(parts)
+    (out / "report.md").write_text(text)
+    return text
 
 
 if __name__ == "__main__":

@@ -7,7 +7,8 @@ module of the same name; importing the policy configuration registers `orbit_wm`
 `lerobot_orbit.integration.hook_stock_lerobot_train`), which is why `lerobot-train
 --orbit.lambda=16 ...` works once the package is installed. It also pins gym-pusht's coverage to
 one order of the block's shapes (`lerobot_orbit/envs/pusht/coverage.py`), so a seeded
-`lerobot-eval` episode reports the same max reward on every run.
+`lerobot-eval` episode reports the same max reward on every run, and registers the env type
+`pusht_camera`: gym-pusht through a perturbed camera (`lerobot_orbit/envs/pusht/perturb.py`).
 """
 
 from lerobot_orbit.core.processor import OrbitAbsoluteActionsStep, OrbitActionViewsStep  # noqa: F401
@@ -18,6 +19,7 @@ hook_stock_lerobot_train()
 
 try:  # stock lerobot-eval on gym-pusht: the same coverage on every run of an episode
     from lerobot_orbit.envs.pusht.coverage import pin_coverage_order
+    from lerobot_orbit.envs.pusht.perturb import PushtCameraEnv  # noqa: F401  (--env.type=pusht_camera)
 
     pin_coverage_order()
 except ImportError:  # gym-pusht is not installed: nothing to pin

@@ -93,7 +93,8 @@ def read_camera(
     with tempfile.TemporaryDirectory(dir=output_dir.parent) as tmp:
         staged = Path(tmp) / "checkpoint"
         shutil.copytree(policy_path, staged)
-        shutil.copytree(encoder_path, staged / ENCODER_DIR)
+        # the encoder's weights and settings; its training's offline wandb runs stay behind
+        shutil.copytree(encoder_path, staged / ENCODER_DIR, ignore=shutil.ignore_patterns("wandb"))
         for name in FILES_WITH_FEATURES:
             file = staged / name
             if file.is_file():

@@ -134,7 +134,42 @@ def training_lines(config: dict, train_config: dict) -> list[str]:
     ]
 
 
-def card(name: str, text: ModelText, figures: dict[str, dict], seed: int, training: list[str]) -> str:
+def perturbation_lines(results: dict) -> list[str]:
+    """The camera perturbations' table (`benchmarks/camera_perturbations.py`'s results.json):
+    the block's reading on held-out frames and, where measured, closed-loop success."""
+    closed = any("abs" in r for r in results.values())
+    lines = [
+        "## A real camera: moved, light, colour, noise",
+        "",
+        "The block's reading on held-out frames drawn from recorded states, then perturbed "
+        "(`benchmarks/camera_perturbations.py`, `--env.type=pusht_camera` for `lerobot-eval`): mean "
+        "keypoint error in workspace pixels (the fixed goal needs about 2.5), its 90th percentile, the "
+        "mean angle error; the pose head alone, and refined by render and compare as the model reads.",
+        "",
+        "| perturbation | head px | head p90 | refined px | refined p90 | refined angle rad |"
+        + (" abs success | rel success |" if closed else ""),
+        "|---|---|---|---|---|---|" + ("---|---|" if closed else ""),
+    ]
+    for name, r in results.items():
+        h, f = r["reading"]["head"], r["reading"]["refined"]
+        row = f"| {name} | {h['mean_px']:.2f} | {h['p90_px']:.2f} | {f['mean_px']:.2f} | {f['p90_px']:.2f} "
+        row += f"| {f['angle_rad']:.3f} |"
+        if closed:
+            row += "".join(f" {100 * r[v]['success']:.1f}% ({r[v]['episodes']}) |" for v in ("abs", "rel"))
+        lines.append(row)
+    if not closed:
+        lines += ["", "Closed-loop success under these perturbations was not measured for this card."]
+    return [*lines, ""]
+
+
+def card(
+    name: str,
+    text: ModelText,
+    figures: dict[str, dict],
+    seed: int,
+    training: list[str],
+    perturbations: dict | None = None,
+) -> str:
     """The model card (README.md) of shipped model `name`."""
     folder = f"pretrained/{name}"
     evals = "\n".join(
@@ -182,13 +217,28 @@ def card(name: str, text: ModelText, figures: dict[str, dict], seed: int, traini
             f"Paired on the same episodes, `{notation}` − `abs`: {100 * delta['delta_success']:+.1f} points "
             f"[{100 * lo:+.1f}, {100 * hi:+.1f}].",
         ]
+    if perturbations:
+        lines += ["", *perturbation_lines(perturbations)]
     lines += ["", "## Training", "", *training, "", "Rebuild it (stage by stage, resumable):"]
     lines += ["", "```bash", REBUILD, "```", ""]
     return "\n".join(lines)
 
 
-def ship(name: str, model: str, checkpoint: Path, runs: dict[str, Path], out: Path, seed: int = 0) -> Path:
-    """Write shipped model `name` (text `MODELS[model]`) to `out`, atomically; returns `out`."""
+PERTURBATIONS_FILE = "perturbations.json"
+
+
+def ship(
+    name: str,
+    model: str,
+    checkpoint: Path,
+    runs: dict[str, Path],
+    out: Path,
+    seed: int = 0,
+    perturbations: Path | None = None,
+) -> Path:
+    """Write shipped model `name` (text `MODELS[model]`) to `out`, atomically; returns `out`.
+    `perturbations`: a `benchmarks/camera_perturbations.py` results.json, kept in the folder and
+    tabled in the card."""
     if model not in MODELS:
         raise OrbitInputError(f"--model={model!r}: expected one of {list(MODELS)}")
     files = checkpoint_files(checkpoint)
@@ -206,7 +256,11 @@ def ship(name: str, model: str, checkpoint: Path, runs: dict[str, Path], out: Pa
         (staged / "eval_info.json").write_text(json.dumps(infos, indent=2) + "\n")
         config = json.loads((checkpoint / "config.json").read_text())
         train_config = json.loads((checkpoint / "train_config.json").read_text())
-        text = card(name, MODELS[model], figures, seed, training_lines(config, train_config))
+        perturbed = None
+        if perturbations is not None:
+            perturbed = json.loads(Path(perturbations).read_text())
+            (staged / PERTURBATIONS_FILE).write_text(json.dumps(perturbed, indent=2) + "\n")
+        text = card(name, MODELS[model], figures, seed, training_lines(config, train_config), perturbed)
         (staged / "README.md").write_text(text)
         replace_dir(staged, out)
     return out
@@ -221,6 +275,9 @@ def main(argv=None) -> None:
     parser.add_argument("--eval", action="append", required=True, metavar="NOTATION=DIR")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--seed", type=int, default=0, help="the lerobot-eval --seed of the runs")
+    parser.add_argument(
+        "--perturbations", type=Path, help="benchmarks/camera_perturbations.py's results.json"
+    )
     args = parser.parse_args(argv)
     runs = dict(item.split("=", 1) for item in args.eval)
     try:
@@ -232,6 +289,7 @@ def main(argv=None) -> None:
                 {k: Path(v) for k, v in runs.items()},
                 args.out,
                 args.seed,
+                args.perturbations,
             )
         )
     except (OrbitInputError, FileNotFoundError, ValueError) as e:

@@ -503,7 +503,8 @@ def write_report(out: Path, args, r: dict) -> str:
         shipped_table(r["lead"]),
         f"## 2. The audit from scratch ({args.episodes} scripted episodes, keypoint encoder, 3 seeds)",
         "",
-        "The paper's offline protocol at the demo's budget (docs/results.md has it at the paper's). "
+        "The paper's offline protocol at the demo's budget. At the paper's (docs/results.md): the "
+        "teacher's `rel` rank 2.49x its `abs` rank, worst agreement −0.56; λ=16 worst 0.85. "
         "Make/break of λ=16 against the teacher:",
         "",
         ablate.report.make_break_table(r["audited"]["make_break"]),
@@ -525,6 +526,7 @@ def write_report(out: Path, args, r: dict) -> str:
     ]
     if r["aloha"] is not None:
         parts += [f"## 4. ALOHA ({args.aloha_episodes} transfers; aloha/report.md)", ""]
+        parts += ["With 80 transfers (docs/aloha.md): teacher collapse 3.58x; λ=16 worst 0.836.", ""]
         parts += [
             ablate.report.gap_table(r["aloha"]["models"]),
             "",
@@ -541,6 +543,9 @@ def write_report(out: Path, args, r: dict) -> str:
             ablate.report.repair_table(r["pixels"]["models"]),
             "",
             f"Encoder probe on held-out episodes: {json.dumps(r['pixels']['encoder']['probe'])}",
+            "",
+            "At the full budget (docs/pixels.md): teacher collapse 5.48x, λ=16 worst agreement 0.94; the "
+            "camera model of section 1 reads the block through a pose encoder of 1,000 episodes.",
             "",
             f"### goal25 from the camera ({args.pose_steps} pose-encoder steps, {args.pixel_pairs} pairs)",
             "",

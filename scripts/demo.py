@@ -330,10 +330,15 @@ def shipped_section(out: Path, episodes: dict[str, int]) -> dict:
             }
         )
         cards = shipped.shipped_figures(folder)
-        results[name] = {
-            v: {"demo": stock_eval.summarise(stock_eval.load_run(run)), "card": cards[v]}
-            for v, run in runs.items()
-        }
+        infos = json.loads((folder / "eval_info.json").read_text())
+        results[name] = {}
+        for v, run in runs.items():
+            demo = stock_eval.load_run(run)
+            card_run = stock_eval.per_episode(infos[v], str(folder / "eval_info.json"))
+            # The card's first episodes are the demo's (env seeds 0.., rows 0.. of a batch): the same
+            # max reward to the last digit where the planner's arithmetic is the same.
+            same = int((demo["max_reward"] == card_run["max_reward"][: len(demo["max_reward"])]).sum())
+            results[name][v] = {"demo": stock_eval.summarise(demo), "card": cards[v], "same_as_card": same}
     cfg = parse(
         plan_eval.PlanEvalConfig,
         [
@@ -349,22 +354,22 @@ def shipped_section(out: Path, episodes: dict[str, int]) -> dict:
 
 def shipped_table(results: dict) -> str:
     rows = [
-        "| model | notation | demo: success (episodes of `--seed=0`) | card: success over 500 [95% CI] "
-        "| card: avg_max_reward |",
-        "|---|---|---|---|---|",
+        "| model | notation | demo: success (episodes of `--seed=0`) | episodes as on the card "
+        "| card: success [95% CI] (episodes) | card: avg_max_reward |",
+        "|---|---|---|---|---|---|",
     ]
     for name, label in shipped.SHIPPED.items():
         for v, r in results.get(name, {}).items():
             d, c = r["demo"], r["card"]
             lo, hi = c["success_ci"]
             rows.append(
-                f"| {label} | `{v}` | {100 * d['success']:.0f}% ({d['episodes']}) "
+                f"| {label} | `{v}` | {100 * d['success']:.0f}% ({d['episodes']}) | {r['same_as_card']} "
                 f"| **{100 * c['success']:.1f}%** [{100 * lo:.1f}, {100 * hi:.1f}] ({c['episodes']}) "
                 f"| {c['max_reward']:.3f} |"
             )
     for name, r in results["baselines"].items():
         r = r["abs"]
-        rows.append(f"| {name} (no model) | | {100 * r['success']:.0f}% ({r['episodes']}) | | |")
+        rows.append(f"| {name} (no model) | | {100 * r['success']:.0f}% ({r['episodes']}) | | | |")
     return "\n".join(rows) + "\n"
 
 
@@ -497,8 +502,9 @@ def write_report(out: Path, args, r: dict) -> str:
         "",
         "## 1. Shipped models, stock `lerobot-eval` on gym-pusht's fixed goal",
         "",
-        "The demo's few episodes beside each model card's 500 (`pretrained/<model>/README.md`). The",
-        "teacher was trained on `abs` alone: the same planner writing its candidates in `rel` collapses.",
+        "The demo's few episodes beside each model card's (`pretrained/<model>/README.md`), and how many",
+        "of them ended with the card's own max reward. The teacher was trained on `abs` alone: the same",
+        "planner writing its candidates in `rel` collapses.",
         "",
         shipped_table(r["lead"]),
         f"## 2. The audit from scratch ({args.episodes} scripted episodes, keypoint encoder, 3 seeds)",

@@ -101,20 +101,6 @@ def checkpoint_files(checkpoint: Path) -> list[Path]:
     return keep
 
 
-def results_table(figures: dict[str, dict]) -> str:
-    rows = [
-        "| notation | episodes | pc_success | 95% CI | avg_max_reward | 95% CI |",
-        "|---|---|---|---|---|---|",
-    ]
-    for notation, r in figures.items():
-        s, m = r["success_ci"], r["max_reward_ci"]
-        rows.append(
-            f"| `{notation}` | {r['episodes']} | **{100 * r['success']:.1f}%** | [{100 * s[0]:.1f}, "
-            f"{100 * s[1]:.1f}] | {r['max_reward']:.3f} | [{m[0]:.3f}, {m[1]:.3f}] |"
-        )
-    return "\n".join(rows)
-
-
 def training_lines(config: dict, train_config: dict) -> list[str]:
     """What the checkpoint was trained on and with, read off its config.json and train_config.json."""
     orbit, bench = config["orbit"], StateControlConfig()
@@ -202,10 +188,11 @@ def card(
         "",
         f"## Stock `lerobot-eval` on gym-pusht's fixed goal (`--seed={seed}`)",
         "",
-        "Success is gym-pusht's: coverage of the goal above 0.95 within 300 steps. Intervals are 2,000 "
-        "bootstrap draws over episodes; `eval_info.json` holds every episode of each run.",
+        f"{next(iter(figures.values()))['episodes']} episodes a notation. Success is gym-pusht's: coverage "
+        "of the goal above 0.95 within 300 steps. Intervals are 2,000 bootstrap draws over episodes; "
+        "`eval_info.json` holds every episode of each run.",
         "",
-        results_table(figures),
+        stock_eval.table(figures),
     ]
     paired = {
         n: r[f"vs_{next(iter(figures))}"] for n, r in figures.items() if len(figures) > 1 and n != "abs"

@@ -2,11 +2,11 @@
 
 1. shipped models (`pretrained/`): stock `lerobot-eval` on gym-pusht's fixed goal, from state and
    from the camera, in both notations, the teacher's `rel` collapse beside them, hold and the
-   scripted pusher as baselines, each card's 500-episode figures beside the demo's few episodes;
+   scripted pusher as baselines, each card's figures beside the demo's few episodes;
 2. the audit from scratch: 120 scripted PushT episodes, the keypoint encoder, the headline models
    x 3 seeds, make/break of λ=16 against the teacher, the paper's one-shot 32-candidate selection
    in closed loop (a plumbing check at this budget);
-3. control from scratch: the shipped model's preset on 1,000 state-only episodes and 3,000 steps
+3. control from scratch: the shipped model's preset on 600 state-only episodes and 2,000 steps
    (the shipped model: 20,000 episodes, 60,000 steps), teacher and λ=1, goal25 on held-out pairs;
 4. ALOHA: gym-aloha bimanual transfers, the ALOHA preset's headline models x 3 seeds;
 5. pixels: an encoder pretrained on a separate collection's frames (self-supervised), frozen, the
@@ -402,10 +402,10 @@ def main() -> None:
     parser.add_argument("--pixel_shipped_episodes", type=int, default=4, help="the same, the camera model")
     parser.add_argument("--episodes", type=int, default=120)
     parser.add_argument("--plan_episodes", type=int, default=5)
-    parser.add_argument("--control_episodes", type=int, default=1000)
-    parser.add_argument("--control_steps", type=int, default=3000)
+    parser.add_argument("--control_episodes", type=int, default=600)
+    parser.add_argument("--control_steps", type=int, default=2000)
     parser.add_argument("--control_pairs", type=int, default=20)
-    parser.add_argument("--aloha_episodes", type=int, default=60, help="0 skips the ALOHA section")
+    parser.add_argument("--aloha_episodes", type=int, default=40, help="0 skips the ALOHA section")
     parser.add_argument("--pixel_episodes", type=int, default=40, help="0 skips the pixel sections")
     parser.add_argument("--pixel_steps", type=int, default=300, help="pretraining steps of the encoder")
     parser.add_argument("--pose_steps", type=int, default=400, help="pretraining steps of the pose encoder")

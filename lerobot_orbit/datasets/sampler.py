@@ -22,6 +22,11 @@ def frame_indices(positions: np.ndarray, starts: np.ndarray, cum_lengths: np.nda
     return starts[episode] + (positions - before)
 
 
+# Positions mapped a pass: the epoch's mapping spread over its first batches' steps. Mapped whole,
+# a 2.6M-frame epoch's first batch waited 0.7-1.0 s (20x the step) at every epoch boundary.
+CHUNK = 16384
+
+
 class ArrayEpisodeAwareSampler(EpisodeAwareSampler):
     def _iter_epoch(self, epoch: int, start: int) -> Iterator[int]:
         if self.shuffle:
@@ -29,7 +34,8 @@ class ArrayEpisodeAwareSampler(EpisodeAwareSampler):
             positions = order.numpy()[start:]
         else:
             positions = np.arange(start, self._num_frames)
-        indices = frame_indices(positions, self._starts, self._cum_lengths).tolist()
-        if self._absolute_to_relative is not None:
-            indices = [self._absolute_to_relative[i] for i in indices]
-        yield from indices
+        for i in range(0, len(positions), CHUNK):
+            indices = frame_indices(positions[i : i + CHUNK], self._starts, self._cum_lengths).tolist()
+            if self._absolute_to_relative is not None:
+                indices = [self._absolute_to_relative[k] for k in indices]
+            yield from indices

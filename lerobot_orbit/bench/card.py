@@ -206,7 +206,10 @@ def card(
         ]
     if perturbations:
         lines += ["", *perturbation_lines(perturbations)]
-    lines += ["", "## Training", "", *training, "", "Rebuild it (stage by stage, resumable):"]
+    lines += ["", "## Training", "", *training, ""]
+    lines += [
+        "Rebuild it, with the other shipped models (stage by stage, resumable; about 3 hours on 2 cores):"
+    ]
     lines += ["", "```bash", REBUILD, "```", ""]
     return "\n".join(lines)
 

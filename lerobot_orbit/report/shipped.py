@@ -32,12 +32,12 @@ PUBLISHED = {
 
 
 def shipped_figures(folder: Path) -> dict[str, dict]:
-    """{notation: stock_eval summary} of a shipped folder's eval_info.json."""
+    """{notation: stock_eval summary} of a shipped folder's eval_info.json, each notation after the
+    first paired with it (`vs_abs`), as its card reports them."""
     path = folder / "eval_info.json"
     infos = json.loads(path.read_text())
-    return {
-        n: stock_eval.summarise(stock_eval.per_episode(info, f"{path}[{n}]")) for n, info in infos.items()
-    }
+    runs = {n: stock_eval.per_episode(info, f"{path}[{n}]") for n, info in infos.items()}
+    return stock_eval.report(runs, next(iter(runs)))
 
 
 def bars(baselines: dict[str, float] | None = None) -> list[tuple[str, float, tuple[float, float] | None]]:
@@ -83,6 +83,30 @@ def chart(rows: list[tuple[str, float, tuple[float, float] | None]], out: Path) 
     return out
 
 
+def table() -> str:
+    """The shipped models' markdown table (the README's): success in each notation with its 95%
+    interval, avg_max_reward, the episodes and the card."""
+    rows = [
+        "| model | `abs` success [95% CI] | `rel` success [95% CI] | avg_max_reward abs / rel | episodes "
+        "| card |",
+        "|---|---|---|---|---|---|",
+    ]
+    for folder, label in SHIPPED.items():
+        if not (SHIPPED_DIR / folder / "eval_info.json").is_file():
+            continue
+        f = shipped_figures(SHIPPED_DIR / folder)
+        cells = [
+            "**{:.1f}%** [{:.1f}, {:.1f}]".format(
+                100 * f[v]["success"], *(100 * x for x in f[v]["success_ci"])
+            )
+            for v in ("abs", "rel")
+        ]
+        reward = f"{f['abs']['max_reward']:.3f} / {f['rel']['max_reward']:.3f}"
+        link = f"[{folder}](pretrained/{folder}/README.md)"
+        rows.append(f"| {label} | {cells[0]} | {cells[1]} | {reward} | {f['abs']['episodes']} | {link} |")
+    return "\n".join(rows)
+
+
 def baseline_success(results: Path) -> dict[str, float]:
     """hold and scripted success on the fixed goal from a plan-eval results.json."""
     fixed = json.loads(results.read_text())["fixed_goal"]
@@ -97,7 +121,11 @@ def main(argv=None) -> None:
     )
     parser.add_argument("--baselines", type=Path, help="a plan-eval --protocols=[fixed_goal] results.json")
     parser.add_argument("--out", type=Path, default=REPO / "docs" / "fixed_goal_shipped.png")
+    parser.add_argument("--table", action="store_true", help="print the README's table and stop")
     args = parser.parse_args(argv)
+    if args.table:
+        print(table())
+        return
     rows = bars(baseline_success(args.baselines) if args.baselines else None)
     print(chart(rows, args.out))
     for label, pct, ci in rows:

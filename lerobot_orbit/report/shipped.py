@@ -55,6 +55,14 @@ def bars(baselines: dict[str, float] | None = None) -> list[tuple[str, float, tu
     return rows
 
 
+def colour(label: str) -> str:
+    if "(card)" in label:
+        return "#999999"  # published policies
+    if "orbit_wm" not in label:
+        return "#cc7a00"  # no model
+    return "#8a63b8" if "teacher" in label else "#1f5f99"
+
+
 def chart(rows: list[tuple[str, float, tuple[float, float] | None]], out: Path) -> Path:
     """A horizontal bar chart of fixed-goal success, intervals where measured."""
     import matplotlib
@@ -62,20 +70,18 @@ def chart(rows: list[tuple[str, float, tuple[float, float] | None]], out: Path) 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 0.42 * len(rows) + 1.2))
+    fig, ax = plt.subplots(figsize=(9, 0.42 * len(rows) + 1.4))
     labels = [r[0] for r in rows]
-    colours = [
-        "#999999" if "(card)" in lab else "#cc7a00" if "orbit_wm" not in lab else "#1f5f99" for lab in labels
-    ]
-    ax.barh(labels, [r[1] for r in rows], color=colours)
+    ax.barh(labels, [r[1] for r in rows], color=[colour(lab) for lab in labels])
     for i, (_, pct, ci) in enumerate(rows):
         if ci is not None:
             ax.errorbar(pct, i, xerr=[[pct - ci[0]], [ci[1] - pct]], color="black", capsize=3)
-        ax.text(min(pct + 1, 92), i, f"{pct:.1f}%", va="center", fontsize=8)
+        ax.text((pct if ci is None else ci[1]) + 1.5, i, f"{pct:.1f}%", va="center", fontsize=8)
     ax.invert_yaxis()
-    ax.set_xlim(0, 100)
-    ax.set_xlabel("gym-pusht fixed goal: success % (coverage > 0.95 within 300 steps), stock lerobot-eval")
-    ax.set_title("PushT fixed goal: shipped orbit_wm models against published policies and baselines")
+    ax.set_xlim(0, 112)
+    ax.set_xticks(range(0, 101, 20))
+    ax.set_xlabel("success %: coverage > 0.95 within 300 steps, stock lerobot-eval (95% intervals)")
+    ax.set_title("gym-pusht fixed goal")
     fig.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out, dpi=110)

@@ -101,8 +101,9 @@ def checkpoint_files(checkpoint: Path) -> list[Path]:
     return keep
 
 
-def training_lines(config: dict, train_config: dict) -> list[str]:
-    """What the checkpoint was trained on and with, read off its config.json and train_config.json."""
+def training_lines(config: dict, train_config: dict, encoder: dict | None = None) -> list[str]:
+    """What the checkpoint was trained on and with, read off its config.json and train_config.json
+    (and a camera model's pose encoder, its `orbit_encoder.json`)."""
     orbit, bench = config["orbit"], StateControlConfig()
     objective = (
         "the `abs` view alone (teacher)"
@@ -117,7 +118,18 @@ def training_lines(config: dict, train_config: dict) -> list[str]:
         f"{bench.episodes:,} episodes (collect seeds {bench.scripted_seed} and {bench.pose_seed}) merged.",
         f"- **Budget**: {bench.steps:,} steps of batch {train_config['batch_size']}, then a "
         f"{bench.tail_steps:,}-step decaying tail (training seed {train_config['seed']}).",
-    ]
+    ] + ([] if encoder is None else [pose_encoder_line(encoder)])
+
+
+def pose_encoder_line(encoder: dict) -> str:
+    """The pose encoder's training and its probe on held-out episodes, off its orbit_encoder.json."""
+    s, episodes = encoder["settings"], len(encoder["train_episodes"]) + len(encoder["heldout_episodes"])
+    return (
+        f"- **Pose encoder** (`pose_encoder/`): {encoder['encoder']}, {s['steps']:,} steps of "
+        f"{s['batch_size']} frames on `{encoder['dataset']['repo_id']}` ({episodes:,} state-only episodes, "
+        f"frames drawn from their states); block keypoints read on held-out episodes at "
+        f"{encoder['probe']['block_px']:.2f} px, refined by render and compare while acting."
+    )
 
 
 def perturbation_lines(results: dict) -> list[str]:
@@ -250,7 +262,10 @@ def ship(
         if perturbations is not None:
             perturbed = json.loads(Path(perturbations).read_text())
             (staged / PERTURBATIONS_FILE).write_text(json.dumps(perturbed, indent=2) + "\n")
-        text = card(name, MODELS[model], figures, seed, training_lines(config, train_config), perturbed)
+        encoder = checkpoint / "pose_encoder" / "orbit_encoder.json"
+        encoder = json.loads(encoder.read_text()) if encoder.is_file() else None
+        training = training_lines(config, train_config, encoder)
+        text = card(name, MODELS[model], figures, seed, training, perturbed)
         (staged / "README.md").write_text(text)
         replace_dir(staged, out)
     return out

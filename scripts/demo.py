@@ -6,12 +6,12 @@
 2. the audit from scratch: 120 scripted PushT episodes, the keypoint encoder, the headline models
    x 3 seeds, make/break of λ=16 against the teacher, the paper's one-shot 32-candidate selection
    in closed loop (a plumbing check at this budget);
-3. control from scratch: the shipped model's preset on 600 state-only episodes and 2,000 steps
+3. control from scratch: the shipped model's preset on 600 state-only episodes and 1,500 steps
    (the shipped model: 20,000 episodes, 60,000 steps), teacher and λ=1, goal25 on held-out pairs;
-4. ALOHA: gym-aloha bimanual transfers, the ALOHA preset's headline models x 3 seeds;
+4. ALOHA: gym-aloha bimanual transfers, the ALOHA preset's headline models x 2 seeds;
 5. pixels: an encoder pretrained on a separate collection's frames (self-supervised), frozen, the
-   headline models on its latents; then a pose encoder on those frames and section 3's λ=1
-   reading the camera through it, goal25 from pixels.
+   headline models x 2 seeds on its latents (frames drawn from the recorded states); then a pose
+   encoder on those frames and section 3's λ=1 reading the camera through it, goal25 from pixels.
 Every training loop's median and slowest step, wandb's share of the CPU and each stage's wall
 time close the report (outputs/demo/report.md). Idempotent: datasets and latent caches are reused.
 """
@@ -56,7 +56,10 @@ def ensure_dataset(root: Path, episodes: int, seed: int) -> dict:
         meta = root / "meta" / "orbit_collect.json"
         return json.loads(meta.read_text())["summary"] if meta.is_file() else {}
     with tqdm(total=episodes, desc="collect", unit="ep") as bar:
-        stats = collect("local/pusht_orbit_demo", root, episodes, seed, on_episode=lambda s: bar.update(1))
+        # state-only: the pixel section draws its frames from the recorded states (envs/pusht/render.py)
+        stats = collect(
+            "local/pusht_orbit_demo", root, episodes, seed, frames=False, on_episode=lambda s: bar.update(1)
+        )
     summary = summarize(stats)
     (root / "meta" / "orbit_collect.json").write_text(json.dumps({"summary": summary}, indent=2))
     print(json.dumps(summary, indent=2))
@@ -190,6 +193,7 @@ def aloha_section(out: Path, episodes: int) -> dict:
             f"--dataset.root={root}",
             f"--cache_dir={out / 'cache'}",
             f"--output_dir={out / 'aloha'}",
+            "--budget.seeds=[0,1]",  # the demo's budget: 2 of the protocol's 3 seeds
         ],
     )
     return ablate.run(acfg)
@@ -205,7 +209,14 @@ def pixel_section(out: Path, audit_root: Path, episodes: int, steps: int) -> dic
         print(f"reusing the dataset at {root}")
     else:
         with tqdm(total=episodes, desc="collect (frames, for the encoder)", unit="ep") as bar:
-            collect("local/pusht_pretrain_demo", root, episodes, seed=5, on_episode=lambda s: bar.update(1))
+            collect(
+                "local/pusht_pretrain_demo",
+                root,
+                episodes,
+                seed=5,
+                frames=False,
+                on_episode=lambda s: bar.update(1),
+            )
     encoder_dir = out / "pixels" / "encoder"
     pcfg = parse(
         pretrain.PretrainConfig,
@@ -232,6 +243,7 @@ def pixel_section(out: Path, audit_root: Path, episodes: int, steps: int) -> dic
             f"--cache_dir={out / 'cache'}",
             f"--output_dir={out / 'pixels'}",
             "--models=[teacher,orbit_mean,lambda_0,lambda_16]",
+            "--budget.seeds=[0,1]",  # the demo's budget: 2 of the protocol's 3 seeds
             "--montage_rows=0",
             "--export_checkpoints=false",
         ],
@@ -399,15 +411,16 @@ def main() -> None:
     )
     parser.add_argument("--out", type=Path, default=Path("outputs/demo"))
     parser.add_argument("--shipped_episodes", type=int, default=10, help="stock lerobot-eval episodes a row")
+    parser.add_argument("--teacher_shipped_episodes", type=int, default=5, help="the same, the teacher")
     parser.add_argument("--pixel_shipped_episodes", type=int, default=4, help="the same, the camera model")
     parser.add_argument("--episodes", type=int, default=120)
     parser.add_argument("--plan_episodes", type=int, default=5)
     parser.add_argument("--control_episodes", type=int, default=600)
-    parser.add_argument("--control_steps", type=int, default=2000)
+    parser.add_argument("--control_steps", type=int, default=1500)
     parser.add_argument("--control_pairs", type=int, default=20)
     parser.add_argument("--aloha_episodes", type=int, default=40, help="0 skips the ALOHA section")
     parser.add_argument("--pixel_episodes", type=int, default=40, help="0 skips the pixel sections")
-    parser.add_argument("--pixel_steps", type=int, default=300, help="pretraining steps of the encoder")
+    parser.add_argument("--pixel_steps", type=int, default=200, help="pretraining steps of the encoder")
     parser.add_argument("--pose_steps", type=int, default=400, help="pretraining steps of the pose encoder")
     parser.add_argument("--pixel_pairs", type=int, default=10, help="goal25 pairs from the camera")
     args = parser.parse_args()
@@ -416,6 +429,7 @@ def main() -> None:
     start = time.perf_counter()
     n_shipped = {name: args.shipped_episodes for name in SHIPPED_ENV}
     n_shipped["orbit_wm_pusht_pixels"] = args.pixel_shipped_episodes
+    n_shipped["orbit_wm_pusht_teacher"] = args.teacher_shipped_episodes
     lead = step("1. shipped models in stock lerobot-eval", lambda: shipped_section(out, n_shipped))
     dataset = DatasetArgs(repo_id="local/pusht_orbit_demo", root=str(data_root))
     summary = step("2a. collect", lambda: ensure_dataset(data_root, args.episodes, seed=0))
@@ -457,13 +471,13 @@ def main() -> None:
     aloha = None
     if args.aloha_episodes:
         aloha = step(
-            "4. ALOHA: bimanual transfers, headline models x 3 seeds",
+            "4. ALOHA: bimanual transfers, headline models x 2 seeds",
             lambda: aloha_section(out, args.aloha_episodes),
         )
     pixels = pixel_control = None
     if args.pixel_episodes:
         pixels = step(
-            "5a. pixels: encoder pretrained on frames, headline models x 3 seeds on its latents",
+            "5a. pixels: encoder pretrained on frames, headline models x 2 seeds on its latents",
             lambda: pixel_section(out, data_root, args.pixel_episodes, args.pixel_steps),
         )
         pixel_control = step(

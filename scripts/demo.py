@@ -440,7 +440,7 @@ def main() -> None:
             f"--config_path={CONFIGS / 'ablate_demo.yaml'}",
             *dataset_flags,
             f"--cache_dir={out / 'cache'}",
-            f"--output_dir={out}",
+            f"--output_dir={out / 'ablate'}",
         ],
     )
     results = step("2b. encode + ablate (headline models x 3 seeds)", lambda: ablate.run(acfg))
@@ -489,6 +489,7 @@ def main() -> None:
     wandb = {**wandb_cpu(), "wall_s": round(wall, 1)}
     sections = {
         "lead": lead,
+        "grid": results,
         "summary": summary,
         "audited": audited,
         "planned": planned,
@@ -525,7 +526,11 @@ def write_report(out: Path, args, r: dict) -> str:
         "",
         "The paper's offline protocol at the demo's budget. At the paper's (docs/results.md): the "
         "teacher's `rel` rank 2.49x its `abs` rank, worst agreement −0.56; λ=16 worst 0.85. "
-        "Make/break of λ=16 against the teacher:",
+        "Make/break of λ=16 against the teacher below; every table and figure: ablate/report.md.",
+        "",
+        ablate.report.gap_table(r["grid"]["models"]),
+        "",
+        ablate.report.repair_table(r["grid"]["models"]),
         "",
         ablate.report.make_break_table(r["audited"]["make_break"]),
         "",

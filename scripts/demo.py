@@ -509,6 +509,11 @@ def main() -> None:
     print(f"\nreport: {out / 'report.md'} ({wall / 60:.1f} min)")
 
 
+def grid_tables(grid: dict) -> list[str]:
+    """An ablate grid's collapse table and repair table, as report lines."""
+    return [ablate.report.gap_table(grid["models"]), "", ablate.report.repair_table(grid["models"]), ""]
+
+
 def write_report(out: Path, args, r: dict) -> str:
     """report.md: the shipped models first, then each from-scratch section under its budget."""
     no_meta = lambda res: {k: v for k, v in res.items() if k not in ("meta", "encoder", "step_times")}  # noqa: E731
@@ -528,10 +533,7 @@ def write_report(out: Path, args, r: dict) -> str:
         "teacher's `rel` rank 2.49x its `abs` rank, worst agreement −0.56; λ=16 worst 0.85. "
         "Make/break of λ=16 against the teacher below; every table and figure: ablate/report.md.",
         "",
-        ablate.report.gap_table(r["grid"]["models"]),
-        "",
-        ablate.report.repair_table(r["grid"]["models"]),
-        "",
+        *grid_tables(r["grid"]),
         ablate.report.make_break_table(r["audited"]["make_break"]),
         "",
         f"### The paper's one-shot 32-candidate selection in closed loop ({args.plan_episodes} episodes "
@@ -552,21 +554,13 @@ def write_report(out: Path, args, r: dict) -> str:
     if r["aloha"] is not None:
         parts += [f"## 4. ALOHA ({args.aloha_episodes} transfers; aloha/report.md)", ""]
         parts += ["With 80 transfers (docs/aloha.md): teacher collapse 3.58x; λ=16 worst 0.836.", ""]
-        parts += [
-            ablate.report.gap_table(r["aloha"]["models"]),
-            "",
-            ablate.report.repair_table(r["aloha"]["models"]),
-            "",
-        ]
+        parts += grid_tables(r["aloha"])
     if r["pixels"] is not None:
         parts += [
             f"## 5. From camera frames ({args.pixel_episodes} episodes of frames, {args.pixel_steps} "
             "pretraining steps)",
             "",
-            ablate.report.gap_table(r["pixels"]["models"]),
-            "",
-            ablate.report.repair_table(r["pixels"]["models"]),
-            "",
+            *grid_tables(r["pixels"]),
             f"Encoder probe on held-out episodes: {json.dumps(r['pixels']['encoder']['probe'])}",
             "",
             "At the full budget (docs/pixels.md): teacher collapse 5.48x, λ=16 worst agreement 0.94; the "

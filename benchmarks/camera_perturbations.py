@@ -27,7 +27,6 @@ from lerobot_orbit.bench import stock_eval
 from lerobot_orbit.bench.stages import Stages, cli
 from lerobot_orbit.datasets.reading import open_dataset, read_columns
 from lerobot_orbit.envs.pusht.perturb import CameraPerturbation, perturb
-from lerobot_orbit.envs.pusht.refine import PoseRefiner
 from lerobot_orbit.envs.pusht.render import FrameRenderer
 from lerobot_orbit.envs.pusht.sim import pose_from_keypoints
 from lerobot_orbit.latents.encoders import EncoderConfig, make_encoder
@@ -72,29 +71,49 @@ def angle_error(read: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return np.abs((d + np.pi) % (2 * np.pi) - np.pi)
 
 
-def reading_errors(encoder_dir: Path, rows: dict, perturbation: CameraPerturbation, seed: int) -> dict:
-    """The head's and the refined reading's block error on the perturbed frames."""
+# how the block is read: the pose head alone, then refined by render and compare with the frame
+# registered to the simulator's camera for nothing, its pose, its light, or both (the levers alone)
+READINGS: dict[str, dict] = {
+    "head": {"refine": False},
+    "refined": {"refine": True},
+    "geometry": {"refine": True, "register": "geometry"},
+    "light": {"refine": True, "register": "light"},
+    "both": {"refine": True, "register": "both"},
+}
+
+
+def errors(read: np.ndarray, truth: np.ndarray) -> dict:
+    px = np.linalg.norm((read - truth).reshape(len(read), 8, 2), axis=2).mean(1)
+    return {
+        "mean_px": round(float(px.mean()), 2),
+        "p90_px": round(float(np.percentile(px, 90)), 2),
+        "angle_rad": round(float(angle_error(read, truth).mean()), 4),
+    }
+
+
+def reading_errors(
+    encoder_dir: Path, rows: dict, perturbation: CameraPerturbation, seed: int, readings=tuple(READINGS)
+) -> dict:
+    """The block's reading error on the perturbed frames, for each of `readings`, each frame read
+    alone (no stream to start from), in batches of 25 as a vector env hands them over."""
     agent, truth = rows["observation.state"], rows["observation.environment_state"]
-    renderer, refiner = FrameRenderer(96), PoseRefiner(96)
+    renderer = FrameRenderer(96)
     rng = np.random.default_rng(seed)
     frames = np.stack(
         [perturb(renderer.from_keypoints(a, k), perturbation, rng) for a, k in zip(agent, truth, strict=True)]
     )
-    encoder = make_encoder(EncoderConfig(name="pose", name_or_path=str(encoder_dir)))
-    batch = {
-        "observation.image": torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255.0,
-        "observation.state": torch.from_numpy(agent).float(),
-    }
-    head = encoder(batch)[:, :16].double().numpy() * encoder.SCALE + encoder.CENTER
-    refined = np.stack([refiner.keypoints(f, a, k) for f, a, k in zip(frames, agent, head, strict=True)])
+    renderer.close()
     out = {}
-    for name, read in (("head", head), ("refined", refined)):
-        px = np.linalg.norm((read - truth).reshape(len(read), 8, 2), axis=2).mean(1)
-        out[name] = {
-            "mean_px": round(float(px.mean()), 2),
-            "p90_px": round(float(np.percentile(px, 90)), 2),
-            "angle_rad": round(float(angle_error(read, truth).mean()), 4),
-        }
+    for name in readings:
+        encoder = make_encoder(EncoderConfig(name="pose", name_or_path=str(encoder_dir), **READINGS[name]))
+        read = []
+        for i in range(0, len(frames), 25):
+            batch = {
+                "observation.image": torch.from_numpy(frames[i : i + 25]).permute(0, 3, 1, 2).float() / 255.0,
+                "observation.state": torch.from_numpy(agent[i : i + 25]).float(),
+            }
+            read.append(encoder(batch)[:, :16].double().numpy() * encoder.SCALE + encoder.CENTER)
+        out[name] = errors(np.concatenate(read), truth)
     return out
 
 
@@ -106,12 +125,14 @@ def perturbation_flags(fields: dict) -> list[str]:
 
 def closed_loop(stages: Stages, args, name: str, fields: dict, notation: str) -> Path:
     slug = "".join(c if c.isalnum() else "_" for c in name).strip("_")
-    out = args.out / "lerobot_eval" / f"{slug}_{notation}"
+    out = args.out / "lerobot_eval" / f"{slug}_{notation}{'_' + args.register if args.register else ''}"
     flags = [f"--policy.path={args.checkpoint}", "--env.type=pusht_camera", "--env.obs_type=pixels_agent_pos"]
     flags += ["--env.observation_height=96", "--env.observation_width=96", *perturbation_flags(fields)]
     flags += [f"--eval.n_episodes={args.episodes}", f"--eval.batch_size={min(args.episodes, 50)}"]
     flags += ["--eval.use_async_envs=false", f"--seed={args.seed}", f"--policy.planner.notation={notation}"]
-    stages.run(f"lerobot_eval_{slug}_{notation}", cli("lerobot-eval", *flags, f"--output_dir={out}"), out)
+    if args.register:
+        flags.append(f"--policy.encoder.register={args.register}")
+    stages.run(f"lerobot_eval_{slug}_{notation}{'_' + args.register if args.register else ''}", cli("lerobot-eval", *flags, f"--output_dir={out}"), out)
     return out
 
 
@@ -128,6 +149,17 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=0, help="stock lerobot-eval episodes a row (0: skip)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--only", nargs="*", help="perturbation names to run (default: all)")
+    parser.add_argument(
+        "--readings", nargs="*", default=list(READINGS), help=f"how the block is read, of {list(READINGS)}"
+    )
+    parser.add_argument(
+        "--notations", nargs="*", default=["abs", "rel"], help="the closed loop's notations"
+    )
+    parser.add_argument(
+        "--register",
+        default=None,
+        help="closed loop: the camera model's --policy.encoder.register (default: the checkpoint's)",
+    )
     parser.add_argument("--out", type=Path, default=Path("outputs/camera_perturbations"))
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -140,17 +172,17 @@ def main() -> None:
         p = CameraPerturbation(**fields)
         results[name] = {
             "perturbation": asdict(p),
-            "reading": reading_errors(encoder_dir, rows, p, args.seed),
+            "reading": reading_errors(encoder_dir, rows, p, args.seed, args.readings),
         }
         print(name, json.dumps(results[name]["reading"]), flush=True)
     if args.episodes:
         runs = {
             (n, v): stock_eval.load_run(closed_loop(stages, args, n, PERTURBATIONS[n], v))
             for n in names
-            for v in ("abs", "rel")
+            for v in args.notations
         }
         for n in names:
-            for v in ("abs", "rel"):
+            for v in args.notations:
                 row = stock_eval.summarise(runs[(n, v)])
                 if n != "clean" and ("clean", v) in runs:
                     row["vs_clean"] = stock_eval.paired(runs[(n, v)], runs[("clean", v)])

@@ -64,6 +64,8 @@ DEFAULT_WEIGHTS = {
     "resnet": "microsoft/resnet-18",
 }
 POOLINGS: tuple[str, ...] = ("mean_std", "mean", "cls", "spatial_softmax")
+# what the pose encoder registers a frame for before reading it (envs/pusht/register.py)
+REGISTRATIONS: tuple[str, ...] = ("none", "geometry", "light", "both")
 # Written beside a pretrained encoder's weights: the preprocessing its latents were trained with.
 ENCODER_SETTINGS = "orbit_encoder.json"
 IMAGENET_MEAN = (0.485, 0.456, 0.406)
@@ -372,6 +374,7 @@ class CameraKeypointEncoder(KeypointEncoder):
         head: nn.Linear,
         state_key: str = "observation.state",
         refine: bool = False,
+        register: str = "none",
     ):
         FrozenEncoder.__init__(self)
         if head.out_features != 16 or head.in_features != visual.latent_dim:
@@ -382,21 +385,29 @@ class CameraKeypointEncoder(KeypointEncoder):
         self.visual, self.head = visual, head
         self.input_keys = (*visual.input_keys, state_key)
         self.latent_dim = 18
-        self.refine = refine
+        self.refine, self.register = refine, register
         self._refiners: dict[int, Any] = {}  # one renderer per frame size, made on first use
+        self._registrations: dict[int, Any] = {}
         self.reset_stream()
         self.freeze()
 
     @torch.no_grad()
     def forward(self, frames: dict[str, Tensor]) -> Tensor:
-        keypoints = self.head(self.visual(frames)) * POSE_SCALE + POSE_CENTER
-        state = frames[self.input_keys[-1]].to(keypoints.device, torch.float32)
+        state = frames[self.input_keys[-1]]
         if state.ndim != 2 or state.shape[1] != 2:
             raise ValueError(
                 f"{self.input_keys[-1]} must be (N, 2) for the pose encoder, got {tuple(state.shape)}."
             )
+        image_key = self.input_keys[0]
+        raw = frames[image_key]
+        registered = None
+        if self.register != "none":  # the frame as the simulator's camera shows it, for the head
+            registered = self.registered(raw, state)
+            frames = {**frames, image_key: self.as_input(registered[0], raw)}
+        keypoints = self.head(self.visual(frames)) * POSE_SCALE + POSE_CENTER
+        state = state.to(keypoints.device, torch.float32)
         if self.refine:
-            keypoints = self.refined(frames[self.input_keys[0]], frames[self.input_keys[-1]], keypoints)
+            keypoints = self.refined(raw, state, keypoints, registered)
         return (torch.cat([keypoints, state], dim=1) - self.CENTER) / self.SCALE
 
     def observe(self, frames: dict[str, Tensor]) -> Tensor:
@@ -411,33 +422,80 @@ class CameraKeypointEncoder(KeypointEncoder):
 
     def reset_stream(self) -> None:
         self._track: np.ndarray | None = None  # (N, 3) last refined pose of each stream row
+        self._warps: np.ndarray | None = None  # (N, 2, 3) last camera warp of each stream row
         self._tracking = False
 
-    def refined(self, images: Tensor, state: Tensor, keypoints: Tensor) -> Tensor:
-        """The head's keypoints (N, 16) refined frame by frame against the camera's frames."""
-        from lerobot_orbit.envs.pusht.refine import PoseRefiner, keypoints_of
-        from lerobot_orbit.envs.pusht.sim import pose_from_keypoints
-
+    @staticmethod
+    def as_pixels(images: Tensor) -> np.ndarray:
+        """(N, H, W, 3) uint8 of (N, 3, H, W) frames, [0, 1] floats (as LeRobot hands them) or 0-255."""
         images = images.detach().cpu().float()
-        if images.max() <= 1.5:  # [0, 1] floats, as LeRobot hands frames over
+        if images.max() <= 1.5:
             images = images * 255.0
-        pixels = images.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
-        size = pixels.shape[1]
+        return images.round().clamp(0, 255).to(torch.uint8).permute(0, 2, 3, 1).numpy()
+
+    @staticmethod
+    def as_input(pixels: np.ndarray, like: Tensor) -> Tensor:
+        """`pixels` (N, H, W, 3) uint8 back in `like`'s layout, scale and dtype."""
+        out = torch.from_numpy(np.ascontiguousarray(pixels)).permute(0, 3, 1, 2).float()
+        if like.detach().float().max() <= 1.5:
+            out = out / 255.0
+        return out.to(like.device, like.dtype)
+
+    def _stream(self, n: int) -> tuple[list, list]:
+        """Each row's last refined pose and camera warp while observing a stream (else None)."""
+        track = self._track if self._tracking and self._track is not None else None
+        track = list(track) if track is not None and len(track) == n else [None] * n
+        warps = self._warps if self._tracking and self._warps is not None else None
+        warps = list(warps) if warps is not None and len(warps) == n else [None] * n
+        return track, warps
+
+    def _tools(self, size: int):
+        from lerobot_orbit.envs.pusht.refine import PoseRefiner
+        from lerobot_orbit.envs.pusht.register import CameraRegistration
+
         if size not in self._refiners:
             self._refiners[size] = PoseRefiner(size)
-        refiner = self._refiners[size]
+        if size not in self._registrations:
+            geometry, light = self.register in ("geometry", "both"), self.register in ("light", "both")
+            self._registrations[size] = CameraRegistration(self._refiners[size].renderer, geometry, light)
+        return self._refiners[size], self._registrations[size]
+
+    def registered(self, images: Tensor, state: Tensor) -> tuple[np.ndarray, list]:
+        """Each frame registered to the simulator's camera (`envs/pusht/register.py`): against the
+        scene with the block where the stream last read it, or without the block on a first frame."""
+        pixels = self.as_pixels(images)
+        _, registration = self._tools(pixels.shape[1])
+        agent = state.detach().cpu().double().numpy()
+        track, warps = self._stream(len(pixels))
+        found = [registration(pixels[i], agent[i], track[i], warps[i]) for i in range(len(pixels))]
+        return np.stack([f[0] for f in found]), [f[1] for f in found]
+
+    def refined(
+        self, images: Tensor, state: Tensor, keypoints: Tensor, registered: tuple | None = None
+    ) -> Tensor:
+        """The head's keypoints (N, 16) refined frame by frame against the camera's frames; with
+        `registered` (the frames as `registered` made them, and their warps), against those, and a
+        frame registered without the block drawn is registered again with it drawn where it was read."""
+        from lerobot_orbit.envs.pusht.refine import keypoints_of
+        from lerobot_orbit.envs.pusht.sim import pose_from_keypoints
+
+        pixels = self.as_pixels(images)
+        refiner, registration = self._tools(pixels.shape[1])
         agent = state.detach().cpu().double().numpy()
         first = keypoints.detach().cpu().double().numpy()
-        track = self._track if self._tracking else None
-        priors = track if track is not None and len(track) == len(first) else [None] * len(first)
-        poses = np.stack(
-            [
-                refiner(pixels[i], agent[i], pose_from_keypoints(k), prior)
-                for i, (k, prior) in enumerate(zip(first, priors, strict=True))
-            ]
-        )
+        priors, _ = self._stream(len(first))
+        poses, out_warps = [], []
+        for i, (k, prior) in enumerate(zip(first, priors, strict=True)):
+            frame, warp = (pixels[i], None) if registered is None else (registered[0][i], registered[1][i])
+            pose = refiner(frame, agent[i], pose_from_keypoints(k), prior)
+            if registered is not None and prior is None:
+                frame, warp = registration(pixels[i], agent[i], pose, warp)
+                pose = refiner(frame, agent[i], pose, pose)
+            poses.append(pose)
+            out_warps.append(warp)
         if self._tracking:
-            self._track = poses
+            self._track = np.stack(poses)
+            self._warps = np.stack(out_warps) if registered is not None else None
         out = np.stack([keypoints_of(p) for p in poses])
         return torch.as_tensor(out, dtype=keypoints.dtype, device=keypoints.device)
 
@@ -448,6 +506,7 @@ class CameraKeypointEncoder(KeypointEncoder):
             "head_sha256": tensors_sha256(self.head.state_dict()),
             "state": self.input_keys[-1],
             **({"refine": "render_and_compare_v2"} if self.refine else {}),
+            **({"register": f"ecc_light_v1_{self.register}"} if self.register != "none" else {}),
             "center": self.CENTER,
             "scale": self.SCALE,
         }
@@ -519,6 +578,10 @@ class EncoderConfig:
     # pose encoder only: refine the pose head's reading of the block by render and compare
     # against gym-pusht's drawing (envs/pusht/refine.py; about 40 frames drawn a reading).
     refine: bool = False
+    # pose encoder with refine only: register each frame to the simulator's camera before the
+    # block is read (envs/pusht/register.py): none | geometry (the camera moved: an affine warp
+    # found against the scene's drawing) | light (a gain and offset per channel) | both.
+    register: str = "none"
 
     def validate(self, flag: str = "--encoder") -> None:
         if self.name not in ENCODERS:
@@ -533,6 +596,15 @@ class EncoderConfig:
             raise ValueError(
                 f"{flag}.proprio=true appends observation.state to a camera encoder's latent; the "
                 f"{self.name!r} encoder reads the state already."
+            )
+        if self.register not in REGISTRATIONS:
+            raise ValueError(
+                f"Unknown {flag}.register={self.register!r}; expected one of {list(REGISTRATIONS)}."
+            )
+        if self.register != "none" and not self.refine:
+            raise ValueError(
+                f"{flag}.register={self.register} registers the frame against the scene the "
+                f"refiner draws: it needs {flag}.refine=true (and {flag}.name=pose)."
             )
         if self.refine and self.name != "pose":
             raise ValueError(
@@ -592,5 +664,5 @@ def make_encoder(cfg: EncoderConfig | None = None, device: str = "cpu", state_di
     )
     if cfg.name == "pose":
         head = load_pose_head(cfg.name_or_path, encoder.latent_dim)
-        return CameraKeypointEncoder(encoder, head, refine=cfg.refine).to(device)
+        return CameraKeypointEncoder(encoder, head, refine=cfg.refine, register=cfg.register).to(device)
     return (ProprioEncoder(encoder, state_dim=state_dim) if cfg.proprio else encoder).to(device)

@@ -183,7 +183,7 @@ def main() -> None:
         }
         for n in names:
             for v in args.notations:
-                row = stock_eval.summarise(runs[(n, v)])
+                row = {**stock_eval.summarise(runs[(n, v)]), "register": args.register or "as shipped"}
                 if n != "clean" and ("clean", v) in runs:
                     row["vs_clean"] = stock_eval.paired(runs[(n, v)], runs[("clean", v)])
                 results[n][v] = row

@@ -130,3 +130,20 @@ def test_register_needs_the_refiner_and_a_known_lever():
         EncoderConfig(name="pose", register="both").validate()
     with pytest.raises(ValueError, match="Unknown --encoder.register"):
         EncoderConfig(name="pose", refine=True, register="everything").validate()
+
+
+def test_the_cards_perturbation_table_says_how_each_figure_was_read():
+    from lerobot_orbit.bench.card import perturbation_lines
+
+    reading = {"mean_px": 1.0, "p90_px": 0.5, "angle_rad": 0.02}
+    loop = {"success": 0.9, "success_ci": [0.84, 0.95], "episodes": 100, "register": "both"}
+    results = {
+        "clean": {"reading": {"refined": reading, "both": reading}, "abs": loop},
+        "shift 1 px": {"reading": {"refined": {**reading, "p90_px": 5.4}, "both": reading}},
+    }
+    text = "\n".join(perturbation_lines(results))
+    assert "| clean | 0.50 | 1.00 | 0.50 | 0.020 | 90.0% [84, 95] (100 registered) |" in text
+    assert "| shift 1 px | 5.40 | 1.00 | 0.50 | 0.020 | not run |" in text
+    assert "rel success" not in text and "--policy.encoder.register=both" in text
+    unregistered = {"clean": {"reading": {"refined": reading}}}
+    assert "registered" not in "\n".join(perturbation_lines(unregistered)).replace("not measured", "")

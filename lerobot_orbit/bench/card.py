@@ -133,29 +133,49 @@ def pose_encoder_line(encoder: dict) -> str:
 
 
 def perturbation_lines(results: dict) -> list[str]:
-    """The camera perturbations' table (`benchmarks/camera_perturbations.py`'s results.json):
-    the block's reading on held-out frames and, where measured, closed-loop success."""
-    closed = any("abs" in r for r in results.values())
+    """The camera perturbations' table (`benchmarks/camera_perturbations.py`'s results.json): the
+    block's reading on held-out frames as shipped and with the camera registered
+    (`--policy.encoder.register=both`), and, where measured, closed-loop success."""
+    notations = [v for v in ("abs", "rel") if any(v in r for r in results.values())]
+    registered = all("both" in r["reading"] for r in results.values())
     lines = [
         "## A real camera: moved, light, colour, noise",
         "",
         "The block's reading on held-out frames drawn from recorded states, then perturbed "
-        "(`benchmarks/camera_perturbations.py`, `--env.type=pusht_camera` for `lerobot-eval`): mean "
-        "keypoint error in workspace pixels (the fixed goal needs about 2.5), its 90th percentile, the "
-        "mean angle error; the pose head alone, and refined by render and compare as the model reads.",
+        "(`benchmarks/camera_perturbations.py`, `--env.type=pusht_camera` for `lerobot-eval`): the "
+        "90th percentile of the mean keypoint error in workspace pixels (the fixed goal needs about "
+        "2.5), refined by render and compare as shipped"
+        + (
+            ", and with the camera registered to the simulator's first (`--policy.encoder.register=both`"
+            ", [docs/camera.md](../../docs/camera.md)): its mean, p90 and mean angle error."
+            if registered
+            else "."
+        ),
         "",
-        "| perturbation | head px | head p90 | refined px | refined p90 | refined angle rad |"
-        + (" abs success | rel success |" if closed else ""),
-        "|---|---|---|---|---|---|" + ("---|---|" if closed else ""),
     ]
+    head = "| perturbation | as shipped p90 |"
+    rule = "|---|---|"
+    if registered:
+        head += " registered px | registered p90 | registered angle rad |"
+        rule += "---|---|---|"
+    for v in notations:
+        head += f" {v} success |"
+        rule += "---|"
+    lines += [head, rule]
     for name, r in results.items():
-        h, f = r["reading"]["head"], r["reading"]["refined"]
-        row = f"| {name} | {h['mean_px']:.2f} | {h['p90_px']:.2f} | {f['mean_px']:.2f} | {f['p90_px']:.2f} "
-        row += f"| {f['angle_rad']:.3f} |"
-        if closed:
-            row += "".join(f" {100 * r[v]['success']:.1f}% ({r[v]['episodes']}) |" for v in ("abs", "rel"))
+        row = f"| {name} | {r['reading']['refined']['p90_px']:.2f} |"
+        if registered:
+            g = r["reading"]["both"]
+            row += f" {g['mean_px']:.2f} | {g['p90_px']:.2f} | {g['angle_rad']:.3f} |"
+        for v in notations:
+            if v in r:
+                lo, hi = r[v]["success_ci"]
+                how = " registered" if r[v].get("register", "none") != "none" else ""
+                row += f" {100 * r[v]['success']:.1f}% [{100 * lo:.0f}, {100 * hi:.0f}] ({r[v]['episodes']}{how}) |"
+            else:
+                row += " not run |"
         lines.append(row)
-    if not closed:
+    if not notations:
         lines += ["", "Closed-loop success under these perturbations was not measured for this card."]
     return [*lines, ""]
 

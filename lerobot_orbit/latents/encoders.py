@@ -31,6 +31,7 @@ Each encoder exposes `input_keys` (the batch keys it reads), `latent_dim`, `fing
 (a JSON-safe dict naming weights and preprocessing) and `forward(frames) -> (N, D)`.
 """
 
+import contextlib
 import hashlib
 import json
 from dataclasses import dataclass, fields, replace
@@ -420,6 +421,16 @@ class CameraKeypointEncoder(KeypointEncoder):
         finally:
             self._tracking = False
 
+    @contextlib.contextmanager
+    def drawn(self):
+        """Read frames the simulator's own camera drew (an adapter's goal frames) as they are:
+        there is no other camera to register them against."""
+        register, self.register = self.register, "none"
+        try:
+            yield self
+        finally:
+            self.register = register
+
     def reset_stream(self) -> None:
         self._track: np.ndarray | None = None  # (N, 3) last refined pose of each stream row
         self._warps: np.ndarray | None = None  # (N, 2, 3) last camera warp of each stream row
@@ -467,7 +478,7 @@ class CameraKeypointEncoder(KeypointEncoder):
         _, registration = self._tools(pixels.shape[1])
         agent = state.detach().cpu().double().numpy()
         track, warps = self._stream(len(pixels))
-        found = [registration(pixels[i], agent[i], track[i], warps[i]) for i in range(len(pixels))]
+        found = [registration(pixels[i], agent[i], track[i], warps[i], stream=True) for i in range(len(pixels))]
         return np.stack([f[0] for f in found]), [f[1] for f in found]
 
     def refined(
@@ -510,6 +521,11 @@ class CameraKeypointEncoder(KeypointEncoder):
             "center": self.CENTER,
             "scale": self.SCALE,
         }
+
+
+def drawn_frames(encoder: FrozenEncoder):
+    """A context in which `encoder` reads frames the simulator drew (no camera registration)."""
+    return encoder.drawn() if isinstance(encoder, CameraKeypointEncoder) else contextlib.nullcontext()
 
 
 def load_pose_head(folder: str | Path, latent_dim: int) -> nn.Linear:

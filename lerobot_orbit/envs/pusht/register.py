@@ -32,6 +32,8 @@ NO_BLOCK = np.array([-1000.0, -1000.0, 0.0])
 LK_PYRAMID = (4.0, 2.0, 0.0)  # the blur (sigma, frame pixels) of each round, coarse to fine
 LK_STEPS = 20  # Gauss-Newton steps a round at most
 STREAM_STEPS = 4  # from the last frame's warp: steps at full resolution only
+FOLLOW = 0.3  # in a stream, the share of the way to each frame's warp the camera moves
+MIN_SUPPORT = 1.5e5  # the fit's support (levels^2 / px^2) below which the warp is not moved
 TUKEY = 4.685  # Tukey's biweight constant, in robust standard deviations of the residual
 HUBER = 1.345  # Huber's constant, in robust standard deviations of the residual
 MIN_SCALE = 8.0  # levels: the residual scale never counts as less (an edge a fraction of a pixel off stays in)
@@ -55,8 +57,10 @@ def fit_camera(
     robust: str = "tukey",
     levels: tuple[float, ...] = LK_PYRAMID,
     steps: int = LK_STEPS,
-) -> tuple[np.ndarray, float, np.ndarray]:
-    """(warp, gain, offset (3,)) with frame(warp @ x) ~ gain * drawn(x) + offset per channel:
+) -> tuple[np.ndarray, float, np.ndarray, float]:
+    """(warp, gain, offset (3,), support) with frame(warp @ x) ~ gain * drawn(x) + offset per
+    channel, `support` the smallest eigenvalue of the fit's normal matrix for a shift: how well
+    the scene's visible edges pin the camera down (0 for the light alone):
     robust Gauss-Newton (Lucas-Kanade, forward additive) on the three channels at once, Tukey
     weights recomputed every step (`robust`: tukey or huber), coarse to fine (`levels`, the
     blur of each, at most `steps` each), from `light` (gain,
@@ -83,6 +87,7 @@ def fit_camera(
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
     ones = np.ones((h, w), np.float32)
     high, low = (frame >= 254).astype(np.float32), (frame <= 1).astype(np.float32)
+    support = 0.0
     for blur in levels if motion != "none" else (0.0,):
         t = (cv2.GaussianBlur(drawn, (0, 0), blur) if blur else drawn).reshape(-1).astype(np.float64)
         f = cv2.GaussianBlur(frame, (0, 0), blur) if blur else frame
@@ -122,6 +127,8 @@ def fit_camera(
             grad = jw.T @ r
             grad[k] += GAIN_PRIOR * (gain - 1.0) if gain_free else 0.0
             step = -np.linalg.solve(hess, grad)
+            if k:
+                support = float(np.linalg.eigvalsh((jw.T @ jac)[:2, :2])[0])
             if motion != "none":
                 warp[:, 2] += step[:2]
             if motion == "similarity":  # (1 + a, -b; b, 1 + a) about the centre
@@ -133,7 +140,7 @@ def fit_camera(
             offset += step[k + 1 : k + 4]
             if np.abs(step[:k]).max(initial=0.0) < 1e-3 and np.abs(step[k + 1 :]).max() < 0.05:
                 break
-    return warp.astype(np.float32), gain, offset
+    return warp.astype(np.float32), gain, offset, support
 
 
 def fit_light(
@@ -146,8 +153,8 @@ def fit_light(
     frame shows fewer than MIN_SEEN pixels of a colour other than the arena's white unclipped (a
     brighter light saturates the goal's green in G) takes the other channels' mean offset: a
     common brightness is the likelier cause."""
-    light = fit_camera(frame, drawn, warp, "none", use, gain_free=False, steps=steps)[1:]
-    gain, offset = fit_camera(frame, drawn, warp, "none", use, light, robust="huber", steps=steps)[1:]
+    light = fit_camera(frame, drawn, warp, "none", use, gain_free=False, steps=steps)[1:3]
+    gain, offset = fit_camera(frame, drawn, warp, "none", use, light, robust="huber", steps=steps)[1:3]
     seen = cv2.warpAffine(frame, warp, frame.shape[1::-1], flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
     colour = (seen > 1) & (seen < 254) & (drawn < 250)
     if use is not None:
@@ -159,21 +166,23 @@ def fit_light(
 
 
 class CameraRegistration:
-    """`registration(frame, agent_xy, pose, warp)` -> (the frame as the simulator's camera would
-    show it, uint8, and the (2, 3) warp found); `pose` the block's last reading (None: none yet),
-    `warp` where the search starts (the last frame's)."""
+    """`registration(frame, agent_xy, pose, warp, stream)` -> (the frame as the simulator's camera
+    would show it, uint8, and the (2, 3) warp found); `pose` the block's last reading (None: none
+    yet), `warp` where the search starts; with `stream` (`warp` the last frame's), a few steps from
+    it, and the camera follows FOLLOW of the way to what this frame shows."""
 
     def __init__(self, renderer: FrameRenderer, geometry: bool = True, light: bool = True):
         self.renderer, self.geometry, self.light = renderer, geometry, light
         self.size = renderer.size
 
     def __call__(
-        self, frame: np.ndarray, agent_xy, pose=None, warp: np.ndarray | None = None
+        self, frame: np.ndarray, agent_xy, pose=None, warp: np.ndarray | None = None, stream: bool = False
     ) -> tuple[np.ndarray, np.ndarray]:
         scene = self.renderer(agent_xy, NO_BLOCK).astype(np.float32)  # the fixed scene and the agent
-        # from the last frame's warp (a stream), the camera has moved little if at all: a few
-        # steps at full resolution
-        levels, steps = (LK_PYRAMID, LK_STEPS) if warp is None else ((0.0,), STREAM_STEPS)
+        # from the last frame's warp (a stream) the camera has moved little if at all: a few steps
+        # at full resolution
+        tracking = stream and warp is not None
+        levels, steps = (LK_PYRAMID, LK_STEPS) if not tracking else ((0.0,), STREAM_STEPS)
         warp = np.eye(2, 3, dtype=np.float32) if warp is None else np.asarray(warp, np.float32).copy()
         frame = np.asarray(frame, dtype=np.float32)
         drawn, use = scene, None
@@ -183,12 +192,18 @@ class CameraRegistration:
             use = cv2.dilate(block.astype(np.uint8), np.ones((2 * BLOCK_MARGIN + 1,) * 2, np.uint8)) == 0
         if self.geometry:
             light = fit_light(frame, scene, warp, use, steps)
+            start = warp
             if pose is None:  # Tukey's weights: the block, not drawn, weighs nothing
-                warp = fit_camera(frame, scene, warp, "shift", use, light, levels=levels, steps=steps)[0]
+                found = fit_camera(frame, scene, warp, "shift", use, light, levels=levels, steps=steps)
             else:  # Huber's: an edge a pixel off still pulls; the block is left out by `use`
-                warp = fit_camera(
+                found = fit_camera(
                     frame, scene, warp, "similarity", use, light, robust="huber", levels=levels, steps=steps
-                )[0]
+                )
+            warp = found[0]
+            if found[3] < MIN_SUPPORT:  # too few edges in view (the block over the goal): keep
+                warp = start
+            elif tracking:  # a camera that moved moves once: follow it, not each frame's noise
+                warp = (start + FOLLOW * (warp - start)).astype(np.float32)
             linear, shift = warp[:, :2] - np.eye(2), warp[:, 2]
             if not np.isfinite(warp).all() or np.abs(linear).max() > 0.2 or np.abs(shift).max() > 8:
                 warp = np.eye(2, 3, dtype=np.float32)  # a runaway fit: no camera is that far off

@@ -22,7 +22,7 @@ from torch import Tensor
 from lerobot_orbit.core.processor import first_frame_state
 from lerobot_orbit.core.views import view_key
 from lerobot_orbit.envs import env_adapter
-from lerobot_orbit.latents.encoders import FrozenEncoder, make_encoder
+from lerobot_orbit.latents.encoders import FrozenEncoder, drawn_frames, make_encoder
 from lerobot_orbit.models.frames import KeypointLayout
 from lerobot_orbit.models.predictor import OrbitPredictor
 from lerobot_orbit.models.world_model import OrbitWorldModel
@@ -227,7 +227,8 @@ class OrbitWMPolicy(PreTrainedPolicy):
             frames = env_adapter(planner.env).goal_frames(
                 planner.goal_pose, first_frame_state(batch[OBS_STATE]).cpu(), self.config.encoder.camera_key
             )
-            self._fixed_goal = self.encode({k: v.to(self.world.device) for k, v in frames.items()})
+            with drawn_frames(self.encoder):  # drawn by the simulator's own camera
+                self._fixed_goal = self.encode({k: v.to(self.world.device) for k, v in frames.items()})
         return self._fixed_goal
 
     def planner_config(self) -> PlannerConfig:

@@ -125,14 +125,15 @@ def perturbation_flags(fields: dict) -> list[str]:
 
 def closed_loop(stages: Stages, args, name: str, fields: dict, notation: str) -> Path:
     slug = "".join(c if c.isalnum() else "_" for c in name).strip("_")
-    out = args.out / "lerobot_eval" / f"{slug}_{notation}{'_' + args.register if args.register else ''}"
+    tag = f"{slug}_{notation}{'_' + args.register if args.register else ''}"
+    out = args.out / "lerobot_eval" / tag
     flags = [f"--policy.path={args.checkpoint}", "--env.type=pusht_camera", "--env.obs_type=pixels_agent_pos"]
     flags += ["--env.observation_height=96", "--env.observation_width=96", *perturbation_flags(fields)]
     flags += [f"--eval.n_episodes={args.episodes}", f"--eval.batch_size={min(args.episodes, 50)}"]
     flags += ["--eval.use_async_envs=false", f"--seed={args.seed}", f"--policy.planner.notation={notation}"]
     if args.register:
         flags.append(f"--policy.encoder.register={args.register}")
-    stages.run(f"lerobot_eval_{slug}_{notation}{'_' + args.register if args.register else ''}", cli("lerobot-eval", *flags, f"--output_dir={out}"), out)
+    stages.run(f"lerobot_eval_{tag}", cli("lerobot-eval", *flags, f"--output_dir={out}"), out)
     return out
 
 
@@ -152,9 +153,7 @@ def main() -> None:
     parser.add_argument(
         "--readings", nargs="*", default=list(READINGS), help=f"how the block is read, of {list(READINGS)}"
     )
-    parser.add_argument(
-        "--notations", nargs="*", default=["abs", "rel"], help="the closed loop's notations"
-    )
+    parser.add_argument("--notations", nargs="*", default=["abs", "rel"], help="the closed loop's notations")
     parser.add_argument(
         "--register",
         default=None,

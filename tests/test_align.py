@@ -40,7 +40,8 @@ def test_align_applies_within_reach_only_and_pulls_only_when_weighted():
     assert block_distance_px(near, goal) == pytest.approx(5.0 * 2**0.5)
     agent = np.array([100.0, 100.0])
     assert align(far, goal, agent, AlignConfig(reach_px=40.0)) is None
-    a = align(near, goal, agent, AlignConfig(**{**ALIGN_OFF, "steps": 10, "coverage": 3.0, "every_hop": True}))
+    on = AlignConfig(**{**ALIGN_OFF, "steps": 10, "coverage": 3.0, "every_hop": True})
+    a = align(near, goal, agent, on)
     assert (a.steps, a.coverage, a.every_hop, a.push) == (10, 3.0, True, None)
 
 

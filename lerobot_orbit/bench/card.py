@@ -171,7 +171,8 @@ def perturbation_lines(results: dict) -> list[str]:
             if v in r:
                 lo, hi = r[v]["success_ci"]
                 how = " registered" if r[v].get("register", "none") != "none" else ""
-                row += f" {100 * r[v]['success']:.1f}% [{100 * lo:.0f}, {100 * hi:.0f}] ({r[v]['episodes']}{how}) |"
+                row += f" {100 * r[v]['success']:.1f}% [{100 * lo:.0f}, {100 * hi:.0f}]"
+                row += f" ({r[v]['episodes']}{how}) |"
             else:
                 row += " not run |"
         lines.append(row)

@@ -478,7 +478,9 @@ class CameraKeypointEncoder(KeypointEncoder):
         _, registration = self._tools(pixels.shape[1])
         agent = state.detach().cpu().double().numpy()
         track, warps = self._stream(len(pixels))
-        found = [registration(pixels[i], agent[i], track[i], warps[i], stream=True) for i in range(len(pixels))]
+        found = [
+            registration(pixels[i], agent[i], track[i], warps[i], stream=True) for i in range(len(pixels))
+        ]
         return np.stack([f[0] for f in found]), [f[1] for f in found]
 
     def refined(

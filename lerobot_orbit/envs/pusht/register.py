@@ -7,18 +7,21 @@ tolerance) and sees another light. `CameraRegistration` undoes both from the sce
 arena, the goal's drawing and the agent (drawn where `observation.state` puts it) are known, so
 the frame is registered against their drawing before the block is read.
 
-- The camera's pose: an affine warp found by OpenCV's ECC (enhanced correlation coefficient,
-  invariant to the light's gain and offset) between the frame and the scene drawn with the block
-  where it was last read. Without a reading yet (an episode's first frame) the block is left out
-  of the drawing and only a shift is fitted, which the missing block biases by about 0.3 px;
-  the reader then reads the block and registers again with it drawn (`PoseReader`).
-- The light: per channel, a gain and an offset fitted by robust least squares (Tukey weights, so
-  the block and whatever else the drawing lacks do not pull the fit) between the registered frame
-  and the drawing; the frame is mapped back through them. Where the sensor clipped (0 or 255), the
-  frame only says the true value lies beyond, and the drawing's value is taken when it does.
+- The camera's pose (`fit_camera`): a robust Gauss-Newton (Lucas-Kanade) fit of a warp on the
+  three channels at once, coarse to fine. On a frame with no reading yet it is a shift against
+  the scene drawn without the block, with Tukey's weights (the block differs from the drawing in
+  some channel wherever it lies, so it weighs nothing); with a reading, a shift, a turn and a
+  zoom against the scene with the block's surroundings left out, with Huber's weights. A lone
+  frame is registered both ways in turn (`CameraKeypointEncoder.refined`); in a stream each frame
+  starts from the last warp and the camera follows FOLLOW of the way, and a frame whose visible
+  edges do not pin a shift down (the block over the goal) keeps the last warp.
+- The light (`fit_light`): one gain and an offset per channel, fitted the same way to the whole
+  drawing, the offsets first. A clipped pixel (0 or 255) says only that the true value lies
+  beyond: it counts only where the fit would not have clipped it, and after the mapping back it
+  takes the drawing's value where that lies beyond.
 
-What it cannot undo: a change that is not a warp of the whole frame and an affine map of each
-channel (a lens's distortion, a shadow across part of the arena), nor a block drawn in other
+What it cannot undo: a change that is not a warp of the whole frame and one affine map of its
+light (a lens's distortion, a shadow across part of the arena), nor a block drawn in other
 colours than gym-pusht's.
 """
 
@@ -36,7 +39,7 @@ FOLLOW = 0.3  # in a stream, the share of the way to each frame's warp the camer
 MIN_SUPPORT = 1.5e5  # the fit's support (levels^2 / px^2) below which the warp is not moved
 TUKEY = 4.685  # Tukey's biweight constant, in robust standard deviations of the residual
 HUBER = 1.345  # Huber's constant, in robust standard deviations of the residual
-MIN_SCALE = 8.0  # levels: the residual scale never counts as less (an edge a fraction of a pixel off stays in)
+MIN_SCALE = 8.0  # levels: the residual's scale at least (an edge a fraction of a pixel off stays in)
 DEAD_ZONE = 0.15  # frame pixels: a warp that moves no corner this far is left out
 BLOCK_MARGIN = 3  # frame pixels around the block's reading the camera's fit leaves out
 RIDGE = 1.0  # Gauss-Newton's damping: a channel the sensor clipped everywhere keeps its offset
@@ -144,7 +147,11 @@ def fit_camera(
 
 
 def fit_light(
-    frame: np.ndarray, drawn: np.ndarray, warp: np.ndarray, use: np.ndarray | None = None, steps: int = LK_STEPS
+    frame: np.ndarray,
+    drawn: np.ndarray,
+    warp: np.ndarray,
+    use: np.ndarray | None = None,
+    steps: int = LK_STEPS,
 ) -> tuple[float, np.ndarray]:
     """(gain, offset (3,)) of the light at `warp`: the offsets alone first, with Tukey's weights (a
     brightness or a cast; the block or a colour the contrast moved weighs nothing), then the gain
@@ -211,7 +218,8 @@ class CameraRegistration:
             if np.abs(corners @ (warp - np.eye(2, 3)).T).max() < DEAD_ZONE:
                 warp = np.eye(2, 3, dtype=np.float32)  # resampling would blur more than it corrects
         flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-        aligned = cv2.warpAffine(frame, warp, (self.size, self.size), flags=flags, borderMode=cv2.BORDER_REPLICATE)
+        size = (self.size, self.size)
+        aligned = cv2.warpAffine(frame, warp, size, flags=flags, borderMode=cv2.BORDER_REPLICATE)
         if not self.light:
             return np.clip(np.rint(aligned), 0, 255).astype(np.uint8), warp
         # the light, on the registered frame against the whole drawing (the block's own colours

@@ -145,5 +145,8 @@ def test_the_cards_perturbation_table_says_how_each_figure_was_read():
     assert "| clean | 0.50 | 1.00 | 0.50 | 0.020 | 90.0% [84, 95] (100 registered) |" in text
     assert "| shift 1 px | 5.40 | 1.00 | 0.50 | 0.020 | not run |" in text
     assert "rel success" not in text and "--policy.encoder.register=both" in text
+    shipped = {**loop, "register": "as shipped"}  # the benchmark's run of the checkpoint as it is
+    as_is = "\n".join(perturbation_lines({"clean": {"reading": {"refined": reading}, "abs": shipped}}))
+    assert "| clean | 0.50 | 90.0% [84, 95] (100) |" in as_is
     unregistered = {"clean": {"reading": {"refined": reading}}}
     assert "registered" not in "\n".join(perturbation_lines(unregistered)).replace("not measured", "")

@@ -170,7 +170,7 @@ def perturbation_lines(results: dict) -> list[str]:
         for v in notations:
             if v in r:
                 lo, hi = r[v]["success_ci"]
-                how = " registered" if r[v].get("register", "none") != "none" else ""
+                how = " registered" if r[v].get("register") in ("geometry", "light", "both") else ""
                 row += f" {100 * r[v]['success']:.1f}% [{100 * lo:.0f}, {100 * hi:.0f}]"
                 row += f" ({r[v]['episodes']}{how}) |"
             else:

@@ -519,7 +519,7 @@ class CameraKeypointEncoder(KeypointEncoder):
             "head_sha256": tensors_sha256(self.head.state_dict()),
             "state": self.input_keys[-1],
             **({"refine": "render_and_compare_v2"} if self.refine else {}),
-            **({"register": f"ecc_light_v1_{self.register}"} if self.register != "none" else {}),
+            **({"register": f"lucas_kanade_v1_{self.register}"} if self.register != "none" else {}),
             "center": self.CENTER,
             "scale": self.SCALE,
         }
@@ -597,8 +597,8 @@ class EncoderConfig:
     # against gym-pusht's drawing (envs/pusht/refine.py; about 40 frames drawn a reading).
     refine: bool = False
     # pose encoder with refine only: register each frame to the simulator's camera before the
-    # block is read (envs/pusht/register.py): none | geometry (the camera moved: an affine warp
-    # found against the scene's drawing) | light (a gain and offset per channel) | both.
+    # block is read (envs/pusht/register.py): none | geometry (the camera moved: a shift, turn
+    # and zoom found against the scene's drawing) | light (a gain, and an offset per channel) | both.
     register: str = "none"
 
     def validate(self, flag: str = "--encoder") -> None:

@@ -62,17 +62,18 @@ def fit_camera(
     steps: int = LK_STEPS,
 ) -> tuple[np.ndarray, float, np.ndarray, float]:
     """(warp, gain, offset (3,), support) with frame(warp @ x) ~ gain * drawn(x) + offset per
-    channel, `support` the smallest eigenvalue of the fit's normal matrix for a shift: how well
-    the scene's visible edges pin the camera down (0 for the light alone):
-    robust Gauss-Newton (Lucas-Kanade, forward additive) on the three channels at once, Tukey
-    weights recomputed every step (`robust`: tukey or huber), coarse to fine (`levels`, the
-    blur of each, at most `steps` each), from `light` (gain,
-    offset; None: none, offsets the medians), the gain held unless `gain_free`. `motion`: none
-    (the light alone), shift, or
-    similarity (a shift, a turn and a zoom about the frame's centre). What the drawing lacks (the
-    block, before it is drawn) differs from it in some channel wherever it lies (grey-blue against
-    the white arena or the green goal), so it weighs nothing; nor does one outside `use` (H, W)
-    bool. A pixel the sensor clipped counts only where the fit would not have clipped it."""
+    channel: robust Gauss-Newton (Lucas-Kanade, forward additive) on the three channels at once,
+    its weights (`robust`: tukey or huber) recomputed every step, coarse to fine (`levels`, the
+    blur of each round, at most `steps` steps a round). `motion`: none (the light alone), shift,
+    or similarity (a shift, a turn and a zoom about the frame's centre). It starts from `warp`
+    and `light` (gain, offset; None: gain 1, the median differences), the gain held unless
+    `gain_free`. `support` is the smallest eigenvalue of the normal matrix of the shift: how well
+    the scene's visible edges pin the camera down (0 for the light alone).
+
+    What the drawing lacks (the block, before it is drawn) differs from it in some channel
+    wherever it lies (grey-blue against the white arena or the green goal), so under Tukey's
+    weights it weighs nothing; nor does a pixel outside `use` (H, W) bool. A pixel the sensor
+    clipped counts only where the fit would not have clipped it."""
     h, w = frame.shape[:2]
     centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
     ys, xs = np.mgrid[0:h, 0:w].astype(np.float64)
@@ -90,6 +91,7 @@ def fit_camera(
     flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
     ones = np.ones((h, w), np.float32)
     high, low = (frame >= 254).astype(np.float32), (frame <= 1).astype(np.float32)
+    offsets = [-(channel == c).astype(np.float64) for c in range(3)]
     support = 0.0
     for blur in levels if motion != "none" else (0.0,):
         t = (cv2.GaussianBlur(drawn, (0, 0), blur) if blur else drawn).reshape(-1).astype(np.float64)
@@ -99,8 +101,6 @@ def fit_camera(
             seen = cv2.warpAffine(f, w32, (w, h), flags=flags, borderMode=cv2.BORDER_REPLICATE)
             inside = cv2.warpAffine(ones, w32, (w, h), flags=flags) > 0.999
             valid = np.repeat((inside & use)[..., None], 3, 2).reshape(-1)
-            gx = cv2.Sobel(seen, cv2.CV_32F, 1, 0, ksize=3).reshape(-1) / 8.0
-            gy = cv2.Sobel(seen, cv2.CV_32F, 0, 1, ksize=3).reshape(-1) / 8.0
             r = seen.reshape(-1) - (gain * t + offset[channel])
             # a clipped pixel only bounds the value: no residual where the fit lies beyond the clip
             hi = cv2.warpAffine(high, w32, (w, h), flags=flags).reshape(-1) > 0.5
@@ -113,12 +113,13 @@ def fit_camera(
                 wt = np.clip(1.0 - (r / (TUKEY * scale)) ** 2, 0.0, None) ** 2 * valid
             else:  # Huber: a far residual (an edge a pixel off, a colour off) still pulls
                 wt = np.minimum(1.0, HUBER * scale / np.maximum(np.abs(r), 1e-9)) * valid
-            geo = {
-                "none": [],
-                "shift": [gx, gy],
-                "similarity": [gx, gy, gx * xs + gy * ys, gy * xs - gx * ys],
-            }[motion]
-            offsets = [-(channel == c).astype(np.float64) for c in range(3)]
+            geo = []
+            if motion != "none":
+                gx = cv2.Sobel(seen, cv2.CV_32F, 1, 0, ksize=3).reshape(-1) / 8.0
+                gy = cv2.Sobel(seen, cv2.CV_32F, 0, 1, ksize=3).reshape(-1) / 8.0
+                geo = [gx, gy]
+            if motion == "similarity":
+                geo += [gx * xs + gy * ys, gy * xs - gx * ys]
             jac = np.stack([*geo, -t if gain_free else np.zeros_like(t), *offsets], axis=1)
             jw = jac * wt[:, None]
             k = len(geo)
@@ -126,12 +127,13 @@ def fit_camera(
             # clipped) says nothing of a gain, only of an offset
             prior = np.zeros(jac.shape[1])
             prior[k] = GAIN_PRIOR if gain_free else 1.0
-            hess = jw.T @ jac + np.diag(prior) + RIDGE * np.eye(jac.shape[1])
+            normal = jw.T @ jac
+            hess = normal + np.diag(prior) + RIDGE * np.eye(jac.shape[1])
             grad = jw.T @ r
             grad[k] += GAIN_PRIOR * (gain - 1.0) if gain_free else 0.0
             step = -np.linalg.solve(hess, grad)
             if k:
-                support = float(np.linalg.eigvalsh((jw.T @ jac)[:2, :2])[0])
+                support = float(np.linalg.eigvalsh(normal[:2, :2])[0])
             if motion != "none":
                 warp[:, 2] += step[:2]
             if motion == "similarity":  # (1 + a, -b; b, 1 + a) about the centre
@@ -156,10 +158,9 @@ def fit_light(
     """(gain, offset (3,)) of the light at `warp`: the offsets alone first, with Tukey's weights (a
     brightness or a cast; the block or a colour the contrast moved weighs nothing), then the gain
     too, with Huber's (the colours a contrast moved pull it there; so does the block a little,
-    when it is not drawn). A channel in which the
-    frame shows fewer than MIN_SEEN pixels of a colour other than the arena's white unclipped (a
-    brighter light saturates the goal's green in G) takes the other channels' mean offset: a
-    common brightness is the likelier cause."""
+    when it is not drawn). A channel in which the frame shows fewer than MIN_SEEN pixels of a
+    colour other than the arena's white unclipped (a brighter light saturates the goal's green in
+    G) takes the other channels' mean offset: a common brightness is the likelier cause."""
     light = fit_camera(frame, drawn, warp, "none", use, gain_free=False, steps=steps)[1:3]
     gain, offset = fit_camera(frame, drawn, warp, "none", use, light, robust="huber", steps=steps)[1:3]
     seen = cv2.warpAffine(frame, warp, frame.shape[1::-1], flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)

@@ -553,7 +553,7 @@ def write_report(out: Path, args, r: dict) -> str:
     ]
     if r["aloha"] is not None:
         parts += [f"## 4. ALOHA ({args.aloha_episodes} transfers; aloha/report.md)", ""]
-        parts += ["With 80 transfers (docs/aloha.md): teacher collapse 3.58x; λ=16 worst 0.836.", ""]
+        parts += ["With 80 transfers (docs/aloha.md): teacher collapse 7.53x; λ=16 worst 0.787.", ""]
         parts += grid_tables(r["aloha"])
     if r["pixels"] is not None:
         parts += [

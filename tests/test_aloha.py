@@ -106,3 +106,43 @@ def test_ablate_runs_on_aloha(aloha_state, tmp_path):
         np.isfinite(teacher["collapse"]["mean"])
         and repaired["cos_worst"]["mean"] > teacher["cos_worst"]["mean"]
     )
+
+
+def transfer(seed: int, episode: int, noise_std: float = 0.0, wander_prob: float = 0.0, frames=None):
+    """One collector episode of the script, 400 steps, its frames kept in a list."""
+    from lerobot_orbit.envs.aloha import sim
+    from lerobot_orbit.envs.aloha.collect import rollout_episode
+    from lerobot_orbit.envs.aloha.script import TransferScript
+
+    scene = sim.load()
+    kept: list[dict] = []
+    rng = np.random.default_rng([seed, episode])
+    stats = rollout_episode(
+        TransferScript(scene[0]),
+        scene,
+        seed * 100_003 + episode,
+        rng,
+        400,
+        kept.append,
+        frames,
+        wander_prob,
+        noise_std,
+    )
+    return stats, kept
+
+
+def test_the_clean_script_hands_the_cube_over():
+    """gym-aloha's reward 4 (the left gripper holds the cube off the table) in 4 of 5 episodes of a
+    seed the script was not written on; the right gripper lifts it in all 5."""
+    rewards = [transfer(7, ep)[0].max_reward for ep in range(5)]
+    assert min(rewards) >= 2 and sum(r == 4 for r in rewards) >= 4, rewards
+
+
+def test_the_script_recovers_from_its_perturbation():
+    """The script reads the state every step: a perturbed episode's sent targets differ from the
+    clean one's, and the cube is still lifted and handed over."""
+    clean, clean_frames = transfer(7, 1)
+    noisy, noisy_frames = transfer(7, 1, noise_std=0.02)
+    sent = lambda frames: np.stack([f["action"] for f in frames])  # noqa: E731
+    assert np.abs(sent(noisy_frames) - sent(clean_frames))[:, :6].max() > 0.01
+    assert clean.max_reward == 4 and noisy.max_reward == 4, (clean, noisy)

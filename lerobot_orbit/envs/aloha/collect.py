@@ -1,16 +1,13 @@
 """Scripted bimanual cube transfers in gym-aloha, written as a LeRobot dataset.
 
-Each episode is made in two passes:
-1. a scripted reach / grasp / lift / hand-over / retreat in gym-aloha's end-effector scene
-   (mocap-driven arms): the right fingertips go above the cube, down, close, lift to a meeting
-   point jittered per episode; the left arm comes in, closes, the right opens, both retreat.
-   The joint positions the arms pass through, with the commanded grippers, are the plan;
-2. that joint-space plan, with smooth per-joint noise and (with `wander_prob`) random joint
-   segments mixed in, is executed in gym-aloha's joint-control scene (what
-   `gym_aloha/AlohaTransferCube-v0` steps). Only this pass is recorded: `observation.state`
-   (the 14 joint positions the arms are at), `action` (the 14 joint targets sent),
-   `observation.environment_state` (the cube's xyz + quaternion), the task reward (0-4) and,
-   unless state-only, the top camera rendered at the stored size.
+Each episode is the transfer script (`script.py`: reach, grasp, lift, hand over, retreat, closed
+loop on the simulator's state) in gym-aloha's joint-control scene (what
+`gym_aloha/AlohaTransferCube-v0` steps), its sent joint targets perturbed by smooth per-joint
+noise and (with `wander_prob`) random 1 s joint excursions per arm, which the script then
+recovers from. Recorded: `observation.state` (the 14 joint positions the arms are at), `action`
+(the 14 joint targets sent, perturbation included), `observation.environment_state` (the cube's
+xyz + quaternion), the task reward (0-4) and, unless state-only, the top camera rendered at the
+stored size.
 An episode whose cube leaves the table (a wander can knock it off; it then falls for ever) is
 drawn again with the next noise draw, and the summary counts these redraws.
 """
@@ -24,6 +21,7 @@ import numpy as np
 
 from lerobot_orbit.datasets.writer import atomic_dataset
 from lerobot_orbit.envs.aloha import sim
+from lerobot_orbit.envs.aloha.script import TransferScript
 
 log = logging.getLogger(__name__)
 
@@ -70,70 +68,6 @@ class AlohaEpisodeStats:
     fell: bool = False
 
 
-def quat_y(degrees: float) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation about the y axis."""
-    half = np.deg2rad(degrees) / 2
-    return np.array([np.cos(half), 0.0, np.sin(half), 0.0])
-
-
-def fingertips(physics, side: str) -> np.ndarray:
-    g = physics.named.data.geom_xpos
-    return (g[f"vx300s_{side}/10_left_gripper_finger"] + g[f"vx300s_{side}/10_right_gripper_finger"]) / 2
-
-
-def interpolate(waypoints: list[tuple[float, np.ndarray, float]], t: float) -> tuple[np.ndarray, float]:
-    """Linear interpolation of (time, position, gripper) waypoints at time t (held at the ends)."""
-    for (t0, p0, g0), (t1, p1, g1) in zip(waypoints, waypoints[1:], strict=False):
-        if t0 <= t <= t1:
-            f = (t - t0) / max(t1 - t0, 1e-9)
-            return p0 + (p1 - p0) * f, g0 + (g1 - g0) * f
-    return waypoints[-1][1], waypoints[-1][2]
-
-
-def transfer_plan(physics, task, cube: np.ndarray, length: int, rng: np.random.Generator) -> np.ndarray:
-    """The joint-space plan (length + 1, 14) of one scripted transfer in the end-effector scene.
-
-    Fingertip targets are tracked by moving each mocap body by half the remaining error every
-    step, so the plan does not depend on the weld's offset between the mocap and the gripper.
-    """
-    sim.reset(physics, task, cube)
-    c = cube[:3] - [0.0, 0.0, 0.03]  # the cube rests 3 cm below its spawn height
-    meet = np.array([0.0, 0.5, 0.25]) + rng.uniform([-0.05, -0.05, -0.03], [0.05, 0.05, 0.05])
-    s = length / 400  # the script's timeline is written for 8 s episodes
-    pitch = 30 + rng.uniform(-8, 8)
-    right = [
-        (0, fingertips(physics, "right"), 1.0),
-        (80 * s, c + [0, 0, 0.10], 1.0),
-        (120 * s, c, 1.0),
-        (150 * s, c, 0.0),
-        (160 * s, c, 0.0),
-        (230 * s, meet + [0.03, 0, 0], 0.0),
-        (290 * s, meet + [0.03, 0, 0], 0.0),
-        (310 * s, meet + [0.03, 0, 0], 1.0),
-        (400 * s, meet + [0.15, 0, 0.05], 1.0),
-    ]
-    left = [
-        (0, fingertips(physics, "left"), 1.0),
-        (160 * s, meet - [0.15, 0, 0], 1.0),
-        (250 * s, meet - [0.03, 0, 0], 1.0),
-        (280 * s, meet - [0.03, 0, 0], 0.0),
-        (400 * s, meet - [0.15, 0, -0.03], 0.0),
-    ]
-    mocap = physics.data.mocap_pos.copy()
-    plan = [sim.agent_pos(physics, task)]
-    for t in range(length):
-        (pl, gl), (pr, gr) = interpolate(left, t), interpolate(right, t)
-        mocap[0] += 0.5 * (pl - fingertips(physics, "left"))
-        mocap[1] += 0.5 * (pr - fingertips(physics, "right"))
-        sim.step(
-            physics, task, np.concatenate([mocap[0], quat_y(pitch), [gl], mocap[1], quat_y(-pitch), [gr]])
-        )
-        q = sim.agent_pos(physics, task)
-        q[[6, 13]] = [gl, gr]  # the commanded grippers, not where the fingers are
-        plan.append(q)
-    return np.stack(plan)
-
-
 def smooth_noise(rng: np.random.Generator, length: int, dims: int, std: float, tau: float) -> np.ndarray:
     """An Ornstein-Uhlenbeck path (length, dims) with stationary std `std` and time constant `tau` steps."""
     a = np.exp(-1.0 / tau)
@@ -160,8 +94,8 @@ def wander_segments(rng: np.random.Generator, length: int, prob: float) -> np.nd
 
 
 def rollout_episode(
-    ee_scene,
-    joint_scene,
+    script: TransferScript,
+    scene,
     seed: int,
     rng: np.random.Generator,
     length: int,
@@ -170,23 +104,22 @@ def rollout_episode(
     wander_prob: float,
     noise_std: float = 0.02,
 ) -> AlohaEpisodeStats:
-    """One scripted transfer, executed with noise in the joint scene and handed frame by frame."""
+    """One scripted transfer, its sent targets perturbed, handed frame by frame."""
     from gym_aloha.utils import sample_box_pose
 
+    physics, task = scene
     cube = sample_box_pose(seed)
-    plan = transfer_plan(*ee_scene, cube, length, rng)
-    targets = plan[1:].copy()
-    targets += smooth_noise(rng, length, 14, noise_std, tau=10.0) * np.tile([1] * 6 + [0], 2)
-    targets += wander_segments(rng, length, wander_prob)
-    targets[:, [6, 13]] = np.clip(targets[:, [6, 13]], 0.0, 1.0)
-    physics, task = joint_scene
     sim.reset(physics, task, cube)
+    script.reset(physics, cube, length, rng)
+    perturbation = smooth_noise(rng, length, 14, noise_std, tau=10.0) * np.tile([1] * 6 + [0], 2)
+    perturbation += wander_segments(rng, length, wander_prob)
     start = sim.cube_pose(physics)
     max_reward, contacts, fell = 0, 0, False
     for t in range(length):
         state, env_state = sim.agent_pos(physics, task), sim.cube_pose(physics)
         image = sim.render_top(physics, *frames) if frames else None
-        action = targets[t].astype(np.float32)
+        action = script.action(physics, t) + perturbation[t].astype(np.float32)
+        action[[6, 13]] = np.clip(action[[6, 13]], 0.0, 1.0)
         sim.step(physics, task, action)
         reward = int(task.get_reward(physics))
         max_reward, contacts = max(max_reward, reward), contacts + int(reward > 0)
@@ -225,9 +158,11 @@ def collect_aloha(
     frames: bool = True,
     wander_prob: float = 0.0,
     image_size: tuple[int, int] = (96, 128),
+    noise_std: float = 0.02,
 ) -> list[AlohaEpisodeStats]:
     """Collect `num_episodes` scripted transfers at 50 fps into a LeRobot dataset at `root`, atomically."""
-    ee_scene, joint_scene = sim.load("ee_transfer_cube"), sim.load("transfer_cube")
+    scene = sim.load()
+    script = TransferScript(scene[0])
     stats = []
     data_features = features(*image_size, frames, use_videos)
     with atomic_dataset(repo_id, root, sim.FPS, data_features, "aloha", use_videos, overwrite) as ds:
@@ -237,14 +172,15 @@ def collect_aloha(
             for redraws in range(MAX_REDRAWS + 1):  # noqa: B007 (counted below)
                 buffer: list[dict] = []
                 episode = rollout_episode(
-                    ee_scene,
-                    joint_scene,
+                    script,
+                    scene,
                     seed * 100_003 + ep,
                     rng,
                     length,
                     buffer.append,
                     image_size if frames else None,
                     wander_prob,
+                    noise_std,
                 )
                 if not episode.fell:
                     break

@@ -21,20 +21,14 @@ GRIPPER_DIMS = (6, 13)  # absolute in every view
 CUBE_QPOS = slice(16, 23)
 
 
-def load(scene: str):
-    """(physics, task) of gym-aloha's `transfer_cube` (joint control) or `ee_transfer_cube` (mocap)."""
+def load():
+    """(physics, task) of gym-aloha's joint-controlled `transfer_cube` scene."""
     from dm_control import mujoco
     from gym_aloha.constants import ASSETS_DIR
     from gym_aloha.tasks.sim import TransferCubeTask
-    from gym_aloha.tasks.sim_end_effector import TransferCubeEndEffectorTask
 
-    if scene == "transfer_cube":
-        xml, task = "bimanual_viperx_transfer_cube.xml", TransferCubeTask()
-    elif scene == "ee_transfer_cube":
-        xml, task = "bimanual_viperx_end_effector_transfer_cube.xml", TransferCubeEndEffectorTask()
-    else:
-        raise ValueError(f"unknown ALOHA scene {scene!r}; expected 'transfer_cube' or 'ee_transfer_cube'.")
-    return mujoco.Physics.from_xml_path(str(ASSETS_DIR / xml)), task
+    xml = ASSETS_DIR / "bimanual_viperx_transfer_cube.xml"
+    return mujoco.Physics.from_xml_path(str(xml)), TransferCubeTask()
 
 
 def reset(physics, task, cube_pose: np.ndarray) -> None:

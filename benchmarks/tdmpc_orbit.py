@@ -8,10 +8,9 @@ Steps (each skipped when its output exists, so an interrupted run resumes):
 2. per seed, four TD-MPCs with `configs/train_tdmpc_pusht.yaml` through `lerobot-orbit-train`:
    `stock` (no orbit flag: TD-MPC's own loss), `pooled` (abs + rel, lambda 0), `lambda_1` and
    `repaired` (abs + rel, lambda 1 and 16); with --supervised also the rows trained with
-   counterfactual supervision (`--orbit.counterfactual=pusht`): `stock_cf`, `pooled_cf`,
-   `effect_cf` and `effect_cf_l0003` (`--orbit.disagreement=effect` at lambda 0.01 and 0.003)
-   and `repaired_cfw16` (lambda 16, squared error, the supervision weighted 16x); of these only
-   `effect_cf_l0003` and `repaired_cfw16` are run closed loop (step 5);
+   counterfactual supervision (`--orbit.counterfactual=pusht`): `stock_cf`, `pooled_cf` and
+   `repaired_cfw16` (lambda 16, squared error, the supervision weighted 16x); of these only
+   `repaired_cfw16` is run closed loop (step 5);
 3. the TD-MPC audit of each on the audit split's test episodes (per-hop agreement mean/worst,
    retrieval of the true next latent per view, TD-MPC's consistency loss per view, the action
    effect against the simulator's under the same commands), make/break against `stock`;
@@ -52,22 +51,18 @@ VARIANTS = {
     "repaired": ["--orbit.lambda=16"],
 }
 # With counterfactual supervision (the simulator replays each batch's swapped commands while
-# training; about half the training speed): stock, pooled, the effect-relative disagreement at
-# lambda 0.01 and 0.003 (at 16 it diverges, README), and lambda 16 in squared-error units with
-# the supervision weighted 16x, so that ignoring the actions costs as much as the views' residual.
+# training; about half the training speed): stock, pooled, and lambda 16 in squared-error units
+# with the supervision weighted 16x, so that ignoring the actions costs as much as the views' residual.
 COUNTERFACTUAL = ["--orbit.counterfactual=pusht"]
 SUPERVISED = {
     "stock_cf": ["--orbit.mode=teacher", "--orbit.views=[abs]", *COUNTERFACTUAL],
     "pooled_cf": ["--orbit.mode=pooled", "--orbit.lambda=0", *COUNTERFACTUAL],
-    "effect_cf": ["--orbit.lambda=0.01", "--orbit.disagreement=effect", *COUNTERFACTUAL],
-    # lambda 0.003: chosen on seed 0's validation collection (docs/tdmpc_experiments.md)
-    "effect_cf_l0003": ["--orbit.lambda=0.003", "--orbit.disagreement=effect", *COUNTERFACTUAL],
     # the weight: the best of 4, 16 and 64 on seed 0's validation collection (docs/tdmpc_experiments.md)
     "repaired_cfw16": ["--orbit.lambda=16", *COUNTERFACTUAL, "--orbit.counterfactual_weight=16"],
 }
 # Audited on the separately collected test set as well (step 4), and run closed loop.
-HELDOUT_ROWS = ("stock", "pooled_cf", "effect_cf_l0003", "repaired_cfw16")
-CLOSED_LOOP_SUPERVISED = ("effect_cf_l0003", "repaired_cfw16")
+HELDOUT_ROWS = ("stock", "pooled_cf", "repaired_cfw16")
+CLOSED_LOOP_SUPERVISED = ("repaired_cfw16",)
 
 
 def collect(root: Path, repo_id: str, episodes: int, seed: int) -> None:
@@ -249,7 +244,7 @@ def main() -> None:
     parser.add_argument(
         "--supervised",
         action="store_true",
-        help="also train and audit the counterfactual-supervised rows (stock_cf, pooled_cf, effect_cf*, "
+        help="also train and audit the counterfactual-supervised rows (stock_cf, pooled_cf, "
         "repaired_cfw16) and audit some on a separately collected test set",
     )
     parser.add_argument(

@@ -1,4 +1,3 @@
-import logging
 
 import numpy as np
 import pytest
@@ -88,109 +87,22 @@ def test_save_load_gives_identical_predictions(policy_and_batch, tmp_path):
         )
 
 
-def test_checkpoint_with_the_flat_legacy_config_loads_and_migrates(policy_and_batch, tmp_path):
-    """A config.json from before the encoder / predictor / planner groups: the project's loader
-    reads it as it is, and `migrate` rewrites it (original kept) so stock `from_pretrained` reads
-    it too."""
+def test_checkpoint_naming_an_option_the_config_does_not_have_is_refused(policy_and_batch, tmp_path):
+    """A config.json with a field OrbitWMConfig does not have (an option written by hand, or one
+    removed) is refused with one error naming the file and the field; nothing is guessed."""
     import json
 
-    from lerobot.configs.policies import PreTrainedConfig
-
+    from lerobot_orbit.core.errors import DamagedInputError
     from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
-    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import LEGACY_FIELDS, LEGACY_PLANNER_GROUPS
-    from lerobot_orbit.policies.orbit_wm.migrate import migrate_checkpoint
 
-    policy, pre, batch = policy_and_batch
-    policy.save_pretrained(tmp_path)
-    current = json.loads((tmp_path / "config.json").read_text())
-    flat = {k: v for k, v in current.items() if k not in ("encoder", "predictor")}
-    flat["encoder"] = current["encoder"]["name"]
-    for old, (group, new) in LEGACY_FIELDS.items():
-        flat[old] = current[group][new]
-    planner = {k: v for k, v in current["planner"].items() if k not in LEGACY_PLANNER_GROUPS}
-    for group, names in LEGACY_PLANNER_GROUPS.items():
-        fields = current["planner"][group]
-        planner.update({k: v for k, v in fields.items() if k in names})  # the old flat planner
-        newer = {k: v for k, v in fields.items() if k not in names}
-        if newer:  # fields added after the groups were: a flat config never had them
-            planner[group] = newer
-    flat["planner"] = {**planner, "rounds": 3, "sampler": "data"}
-    (tmp_path / "config.json").write_text(json.dumps(flat))
-    import draccus
-
-    with pytest.raises(draccus.utils.ParsingError):  # stock decoding refuses the flat fields
-        PreTrainedConfig.from_pretrained(tmp_path)
-
-    loaded = load_orbit_checkpoint(tmp_path)
-    assert loaded.config.predictor == policy.config.predictor
-    assert loaded.config.encoder == policy.config.encoder
-    assert (loaded.config.planner.control.rounds, loaded.config.planner.select.sampler) == (3, "data")
-    assert loaded.config.planner.control.align == policy.config.planner.control.align
-    processed = pre(batch)
-    z, _, _ = policy.eval().training_latents(processed)
-    assert_close(
-        loaded.predict(z, processed["action.rel"], "rel"), policy.predict(z, processed["action.rel"], "rel")
-    )
-
-    assert migrate_checkpoint(tmp_path) == ["config.json"]
-    assert json.loads((tmp_path / "config.legacy.json").read_text()) == flat
-    migrated = PreTrainedConfig.from_pretrained(tmp_path)
-    assert migrated.predictor == policy.config.predictor and migrated.planner.control.rounds == 3
-    assert migrate_checkpoint(tmp_path) == []  # already current
-
-
-def test_checkpoint_naming_removed_options_loads_without_them_and_says_so(
-    policy_and_batch, tmp_path, caplog, capsys
-):
-    """Options whose experiments lost (docs/log/) are gone: a checkpoint saved with them loads,
-    the alignment settings that sat under `subgoals` land in `control.align`, the removed keys
-    and buffers are dropped with a warning, and the predictions are the checkpoint's."""
-    import json
-
-    from lerobot.configs.policies import PreTrainedConfig
-    from safetensors.torch import load_file, save_file
-
-    from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
-    from lerobot_orbit.policies.orbit_wm.migrate import migrate_checkpoint
-
-    policy, pre, batch = policy_and_batch
+    policy, _, _ = policy_and_batch
     policy.save_pretrained(tmp_path)
     raw = json.loads((tmp_path / "config.json").read_text())
-    raw["ensemble"] = 1
-    raw["train_hops"] = 5
-    raw["predictor"]["dropout"] = 0.0
-    control = raw["planner"]["control"]
-    del control["align"]
-    control.update(retrieve=0, block_frame=0, ensemble_std=1.0)
-    control["subgoals"] = {
-        "states": 0,
-        "stride": 10,
-        "reach_px": 30.0,
-        "align_steps": 7,
-        "align_every_hop": True,
-    }
+    raw["hidden_dim"] = 64  # a flat field of the predictor group's
     (tmp_path / "config.json").write_text(json.dumps(raw))
-    weights = load_file(tmp_path / "model.safetensors")
-    weights.update(window_bank_context=torch.zeros(4, 32), subgoal_bank=torch.zeros(0, 18))
-    save_file(weights, tmp_path / "model.safetensors")
-    capsys.readouterr()
-    with caplog.at_level(logging.WARNING):
-        loaded = load_orbit_checkpoint(tmp_path)
-    assert "Loading weights" not in capsys.readouterr().out  # LeRobot's print stays off the console
-    align = loaded.config.planner.control.align
-    assert (align.reach_px, align.steps, align.every_hop) == (30.0, 7, True)
-    said = caplog.text
-    assert (
-        "dropped ensemble=1" in said and "planner.control.retrieve" in said and "window_bank_context" in said
-    )
-    assert "dropped train_hops=5" in said
-    processed = pre(batch)
-    z, _, _ = policy.eval().training_latents(processed)
-    assert_close(
-        loaded.predict(z, processed["action.rel"], "rel"), policy.predict(z, processed["action.rel"], "rel")
-    )
-    assert migrate_checkpoint(tmp_path) == ["config.json"]  # stock from_pretrained reads it then
-    assert PreTrainedConfig.from_pretrained(tmp_path).planner.control.align.steps == 7
+    with pytest.raises(DamagedInputError, match=r"config\.json.*does not decode.*hidden_dim"):
+        load_orbit_checkpoint(tmp_path)
+
 
 
 def test_planner_takes_bounds_and_goal_from_the_environment_adapter():

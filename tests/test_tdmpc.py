@@ -126,34 +126,6 @@ def test_lambda_16_brings_the_rollouts_together(state_dataset):
     assert ends[16.0] < 0.5 * ends[0.0], ends
 
 
-def test_effect_disagreement_does_not_fall_when_the_actions_are_ignored(state_dataset):
-    """The squared disagreement falls with the square of the action effect (ignoring the actions
-    pays); the effect-relative one does not move (it is the same disagreement, measured in
-    action effects)."""
-    _, batches, world = make(state_dataset, TDMPCOrbitConfig(lambda_=0.01, disagreement="effect"))
-    batch = batches[0]
-    with torch.no_grad():
-        counterfactual = world.rollout(batch, "abs", world.swapped_actions(batch))
-        preds = torch.stack([world.predict(batch, v) for v in ("abs", "rel")])
-    moved = preds - counterfactual
-    values = {}
-    for scale in (1.0, 0.01):
-        world.step_cache = {"counterfactual": counterfactual}
-        shrunk = counterfactual + scale * moved  # each view's move from the counterfactual, scaled
-        values[scale] = (
-            float(world.effect_disagreement(shrunk, batch)),
-            float(((shrunk[0] - shrunk[1]).pow(2).mean(-1)).mean()),
-        )
-    world.step_cache = None
-    (effect_1, sq_1), (effect_small, sq_small) = values[1.0], values[0.01]
-    assert effect_1 > 0 and sq_1 > 0
-    assert abs(effect_small - effect_1) < 1e-3 * effect_1
-    assert sq_small < 1e-3 * sq_1
-    apart = (preds[0] - preds[1]).pow(2).mean(-1).mean(0)
-    effect = (preds[0] - counterfactual).pow(2).mean(-1).mean(0)
-    assert abs(effect_1 - float((apart / effect).mean())) < 1e-4 * effect_1
-
-
 @pytest.mark.slow
 def test_counterfactual_supervision_adds_the_replayed_consistency(state_dataset):
     """--orbit.counterfactual=pusht adds TD-MPC's consistency on the swapped commands' rollout
@@ -184,26 +156,17 @@ def test_counterfactual_supervision_adds_the_replayed_consistency(state_dataset)
     assert errors[1] < 0.9 * errors[0], errors  # 0.81 here; 0.98 after 40 steps
 
 
-def test_effect_and_counterfactual_are_checked(state_dataset):
-    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
-
-    with pytest.raises(ValueError, match="disagreement='ratio'.*effect"):
-        TDMPCOrbitConfig(disagreement="ratio").validate()
+def test_disagreement_and_counterfactual_are_checked():
+    expected = "disagreement='ratio'; expected one of \\['auto', 'cosine', 'sq'\\]"
+    for bad in ("ratio", "effect"):  # effect: tried for TD-MPC and dropped (docs/log/)
+        with pytest.raises(ValueError, match=expected.replace("ratio", bad)):
+            TDMPCOrbitConfig(disagreement=bad).validate()
     with pytest.raises(ValueError, match="counterfactual='aloha' needs .*replay.*pusht"):
         TDMPCOrbitConfig(counterfactual="aloha").validate()
     with pytest.raises(ValueError, match="counterfactual_weight must be >= 0"):
         TDMPCOrbitConfig(counterfactual="pusht", counterfactual_weight=-1.0).validate()
     with pytest.raises(ValueError, match="set --orbit.counterfactual=pusht as well"):
         TDMPCOrbitConfig(counterfactual_weight=16.0).validate()
-    # effect needs TD-MPC's action effect: the shared group (orbit_wm's) does not offer it
-    with pytest.raises(
-        ValueError, match="disagreement='effect'; expected one of \\['auto', 'cosine', 'sq'\\]"
-    ):
-        OrbitWMConfig(device="cpu", orbit=OrbitConfig(disagreement="effect"))
-    from lerobot_orbit.core.errors import OrbitInputError
-
-    with pytest.raises(OrbitInputError, match="put abs in --orbit.views"):
-        make(state_dataset, TDMPCOrbitConfig(views=["rel", "milli"], canonical="rel", disagreement="effect"))
 
 
 @pytest.mark.slow
@@ -494,8 +457,6 @@ def test_tdmpc_orbit_fields_are_refused_for_orbit_wm_and_read_for_tdmpc():
         SystemExit, match="--orbit.rel_anchor: TD-MPC's orbit settings .* need --policy.type=tdmpc"
     ):
         build_argv(["--orbit.rel_anchor=step"])
-    with pytest.raises(SystemExit, match="effect is TD-MPC's"):
-        build_argv(["--orbit.disagreement=effect"])
     args = build_argv(["--policy.type=tdmpc", "--orbit.rel_anchor=step", "--orbit.lambda=0.5"])
     assert not any(a.startswith("--policy.orbit.") for a in args)  # the checkpoint stays a plain tdmpc
     assert isinstance(TDMPC_ORBIT[0], TDMPCOrbitConfig)
@@ -503,32 +464,3 @@ def test_tdmpc_orbit_fields_are_refused_for_orbit_wm_and_read_for_tdmpc():
     TDMPC_ORBIT.clear()
 
 
-def test_old_orbit_wm_config_with_tdmpc_defaults_loads_without_them():
-    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import migrate_legacy
-
-    raw = {
-        "orbit": {
-            "lambda_": 16.0,
-            "rel_anchor": "start",
-            "counterfactual": None,
-            "counterfactual_weight": 1.0,
-        }
-    }
-    assert migrate_legacy(raw) == {"orbit": {"lambda_": 16.0}}
-    # the migration drops exactly the fields TD-MPC's group adds (listed by hand there, derived here)
-    from lerobot_orbit.integration import TDMPC_ONLY
-    from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import TDMPC_ONLY_FIELDS
-
-    assert sorted(path[1] for path in TDMPC_ONLY_FIELDS) == TDMPC_ONLY
-
-
-def test_migration_rewrites_an_orbit_wm_checkpoint_with_tdmpc_fields(tmp_path):
-    from lerobot_orbit.policies.orbit_wm.checkpoint import decode_config
-    from lerobot_orbit.policies.orbit_wm.migrate import migrate_checkpoint
-
-    raw = {"type": "orbit_wm", "orbit": {"lambda_": 4.0, "rel_anchor": "start", "counterfactual": None}}
-    (tmp_path / "config.json").write_text(json.dumps(raw))
-    assert decode_config(raw).orbit.lambda_ == 4.0  # the project's loader drops them itself
-    assert migrate_checkpoint(tmp_path) == ["config.json"]
-    assert json.loads((tmp_path / "config.json").read_text())["orbit"] == {"lambda_": 4.0}
-    assert (tmp_path / "config.legacy.json").is_file()

@@ -8,7 +8,6 @@ the `--orbit.*` flags of the train CLIs, and saves it beside its checkpoint.
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import ClassVar
 
 from lerobot_orbit.core.views import NOTATIONS, VIEWS, check_view_names
 
@@ -75,9 +74,6 @@ class OrbitConfig:
     # for mse and for TD-MPC (the units of its consistency loss); cosine; sq.
     disagreement: str = "auto"
 
-    # The choices of `disagreement` this model offers (TD-MPC adds its own).
-    disagreements: ClassVar[tuple[str, ...]] = DISAGREEMENTS
-
     def validate(self) -> None:
         check_view_names(self.views, flag="--orbit.views")
         check_view_names([self.stored], flag="--orbit.stored")
@@ -88,9 +84,7 @@ class OrbitConfig:
             raise ValueError("--orbit.mode=orbit_mean needs --orbit.teacher_path=<teacher checkpoint>.")
         if self.temperature <= 0:
             raise ValueError(f"--orbit.temperature must be > 0, got {self.temperature=}.")
-        if self.disagreement not in self.disagreements:
-            hint = " (effect is TD-MPC's: --policy.type=tdmpc)" if self.disagreement == "effect" else ""
+        if self.disagreement not in DISAGREEMENTS:
             raise ValueError(
-                f"Unknown --orbit.disagreement={self.disagreement!r}; "
-                f"expected one of {list(self.disagreements)}{hint}."
+                f"Unknown --orbit.disagreement={self.disagreement!r}; expected one of {list(DISAGREEMENTS)}."
             )

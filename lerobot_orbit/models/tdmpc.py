@@ -33,7 +33,6 @@ import json
 from dataclasses import asdict, dataclass, replace
 from functools import partial
 from pathlib import Path
-from typing import ClassVar
 
 import numpy as np
 import torch
@@ -41,7 +40,7 @@ from lerobot.configs import NormalizationMode
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor
 
-from lerobot_orbit.core.config import DISAGREEMENTS, OrbitConfig
+from lerobot_orbit.core.config import OrbitConfig
 from lerobot_orbit.core.errors import OrbitInputError
 from lerobot_orbit.core.io import atomic_write_json
 from lerobot_orbit.core.loss import OrbitLoss
@@ -73,11 +72,6 @@ class TDMPCOrbitConfig(OrbitConfig):
     # Weight of that supervision against the data's own consistency loss (both also scaled by
     # TD-MPC's consistency_coeff; 1: a swapped window counts as much as a recorded one).
     counterfactual_weight: float = 1.0
-
-    # effect: the views' squared distance as a fraction of the action effect, how far the abs
-    # rollout moves when the window's commands are swapped for another window's. Ignoring the
-    # actions then no longer pays. It is scale-free, so it wants a lambda near 0.01, not 16.
-    disagreements: ClassVar[tuple[str, ...]] = (*DISAGREEMENTS, "effect")
 
     def validate(self) -> None:
         super().validate()
@@ -286,17 +280,6 @@ class TDMPCWorldModel:
         """The abs rollout (B, H, D) under `swapped_actions`."""
         return self.once("counterfactual", lambda: self.rollout(batch, "abs", self.swapped_actions(batch)))
 
-    def effect_disagreement(self, preds: Tensor, batch: dict) -> Tensor:
-        """`--orbit.disagreement=effect`: the views' squared distance (mean over pairs and windows,
-        per hop) as a fraction of the action effect (the abs rollout's squared distance from the
-        `counterfactual` one, per hop), averaged over hops. The gradient runs through both, so
-        shrinking the action effect raises the term instead of lowering it."""
-        k = preds.shape[0]
-        i, j = torch.triu_indices(k, k, offset=1, device=preds.device)
-        apart = (preds[i] - preds[j]).pow(2).mean(-1).mean((0, 1))
-        effect = (preds[self.orbit.views.index("abs")] - self.counterfactual(batch)).pow(2).mean(-1).mean(0)
-        return (apart / effect.clamp(min=1e-12)).mean()
-
     def replay_targets(self, batch: dict, env: str):
         """A function: actions (B, H, A) in the model's abs input space -> the target encoder's
         latents (B, H, D) of the frames the simulator of `env` reaches from each window's first
@@ -461,10 +444,6 @@ def attach(
     """
     orbit = tdmpc_orbit(orbit)
     orbit.validate()
-    if orbit.disagreement == "effect" and "abs" not in orbit.views:
-        raise OrbitInputError(
-            "--orbit.disagreement=effect measures the action effect on abs: put abs in --orbit.views."
-        )
     if orbit.counterfactual is not None and OBS_ENV_STATE not in dataset_stats:
         raise OrbitInputError(
             f"--orbit.counterfactual={orbit.counterfactual} sets the simulator from {OBS_ENV_STATE}, "
@@ -472,9 +451,8 @@ def attach(
         )
     world_model = TDMPCWorldModel(policy, orbit, dataset_stats, view_mean, view_std, view_band)
     # TD-MPC's d: squared distance (the units of its consistency loss) unless asked otherwise.
-    effect = world_model.effect_disagreement if orbit.disagreement == "effect" else None
     with_d = replace(orbit, disagreement="sq") if orbit.disagreement == "auto" else orbit
-    loss_fn = OrbitLoss(world_model, with_d, disagreement=effect)
+    loss_fn = OrbitLoss(world_model, with_d)
     policy.forward = partial(orbit_forward, world_model, loss_fn)
     save = policy._save_pretrained
 

@@ -1,5 +1,5 @@
-"""Reading an orbit_wm checkpoint folder: its `config.json` decoded as LeRobot decodes it (with
-older flat fields migrated), then its weights loaded strictly, or one error naming the file."""
+"""Reading an orbit_wm checkpoint folder: its `config.json` decoded as LeRobot decodes it, then
+its weights loaded strictly, or one error naming the file."""
 
 import contextlib
 import io
@@ -12,7 +12,7 @@ from lerobot.policies.factory import get_policy_class
 from lerobot.policies.pretrained import PreTrainedPolicy
 
 from lerobot_orbit.core.errors import DamagedInputError, OrbitInputError, first_line
-from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig, migrate_legacy
+from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitWMConfig
 
 REEXPORT = (
     "The checkpoint is damaged or from another model: point the flag at a checkpoint folder a "
@@ -21,9 +21,8 @@ REEXPORT = (
 
 
 def decode_config(raw: dict) -> OrbitWMConfig:
-    """An orbit_wm `config.json` dict as an `OrbitWMConfig`, as LeRobot decodes it (draccus), with
-    flat fields of older checkpoints moved into their groups first (`migrate_legacy`)."""
-    body = {k: v for k, v in migrate_legacy(raw).items() if k != "type"}
+    """An orbit_wm `config.json` dict as an `OrbitWMConfig`, as LeRobot decodes it (draccus)."""
+    body = {k: v for k, v in raw.items() if k != "type"}
     with tempfile.TemporaryDirectory() as tmp:
         file = Path(tmp) / "config.json"
         file.write_text(json.dumps(body))

@@ -55,10 +55,6 @@ def with_checkpoint_encoder(config: OrbitWMConfig, checkpoint, revision: str | N
     return replace(config, encoder=replace(config.encoder, name_or_path=str((root / inner).resolve())))
 
 
-# Buffers of options that were removed (docs/log/): checkpoints that carry them load without them.
-REMOVED_BUFFERS = ("window_bank_context", "subgoal_bank", "subgoal_episode", "members.")
-
-
 class OrbitWMPolicy(PreTrainedPolicy):
     """Latent world model policy; see the module docstring."""
 
@@ -106,7 +102,6 @@ class OrbitWMPolicy(PreTrainedPolicy):
         bank_shape = (config.planner.bank_size, config.hops * config.window_points, self.action_dim)
         self.register_buffer("window_bank", torch.zeros(bank_shape))
         self.register_buffer("window_bank_count", torch.zeros((), dtype=torch.long))
-        self._register_load_state_dict_pre_hook(self._drop_removed_buffers)
         if dataset_stats is not None:
             stats, bank = data.statistics_and_bank(
                 self.world, self.cache, dataset_stats, dataset_meta, bank_shape
@@ -132,15 +127,6 @@ class OrbitWMPolicy(PreTrainedPolicy):
             )
         config = with_checkpoint_encoder(config, pretrained_name_or_path, kwargs.get("revision"))
         return super().from_pretrained(pretrained_name_or_path, config=config, **kwargs)
-
-    @staticmethod
-    def _drop_removed_buffers(state_dict, prefix, *args) -> None:
-        """Weights saved with a removed option's buffers load without them, and say so."""
-        dropped = [k for k in state_dict if k[len(prefix) :].startswith(REMOVED_BUFFERS)]
-        for key in dropped:
-            del state_dict[key]
-        if dropped:
-            log.warning("orbit_wm checkpoint: dropped %s, kept by options no longer offered.", dropped)
 
     @property
     def encoder(self) -> FrozenEncoder:

@@ -43,10 +43,14 @@ def test_bad_runs_are_refused_with_what_to_pass(tmp_path):
         load_run(tmp_path / "missing" / "eval_info.json")
     with pytest.raises(OrbitInputError, match="no such file"):  # a folder that holds no run
         load_run(tmp_path)
+
+
+def test_a_shorter_run_pairs_with_the_longer_ones_first_episodes(tmp_path):
+    """Two runs of one --seed play the same episodes first: 1 episode against 2 pairs episode 0."""
     a = load_run(eval_info(tmp_path / "a.json", [([True], [1.0])]))
-    b = load_run(eval_info(tmp_path / "b.json", [([True, False], [1.0, 0.1])]))
-    with pytest.raises(OrbitInputError, match="same episode count"):
-        paired(a, b)
+    b = load_run(eval_info(tmp_path / "b.json", [([False, True], [0.4, 1.0])]))
+    d = paired(a, b)
+    assert d["episodes"] == 1 and d["delta_success"] == 1.0 and d["delta_max_reward"] == pytest.approx(0.6)
 
 
 def test_a_run_is_read_from_its_output_dir_too(tmp_path):

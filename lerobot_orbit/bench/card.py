@@ -181,6 +181,14 @@ def perturbation_lines(results: dict) -> list[str]:
     return [*lines, ""]
 
 
+def episode_counts(figures: dict[str, dict]) -> str:
+    """'500 episodes a notation', or each notation's count where they differ."""
+    counts = {n: r["episodes"] for n, r in figures.items()}
+    if len(set(counts.values())) == 1:
+        return f"{next(iter(counts.values()))} episodes a notation"
+    return "Episodes: " + ", ".join(f"{c} (`{n}`)" for n, c in counts.items())
+
+
 def card(
     name: str,
     text: ModelText,
@@ -221,7 +229,7 @@ def card(
         "",
         f"## Stock `lerobot-eval` on gym-pusht's fixed goal (`--seed={seed}`)",
         "",
-        f"{next(iter(figures.values()))['episodes']} episodes a notation. Success is gym-pusht's: coverage "
+        f"{episode_counts(figures)}. Success is gym-pusht's: coverage "
         "of the goal above 0.95 within 300 steps. Intervals are 2,000 bootstrap draws over episodes; "
         "`eval_info.json` holds every episode of each run.",
         "",
@@ -232,10 +240,12 @@ def card(
     }
     for notation, delta in paired.items():
         lo, hi = delta["delta_success_ci"]
+        equal = len({r["episodes"] for r in figures.values()}) == 1
+        shared = "" if equal else f" (the first {delta['episodes']})"
         lines += [
             "",
-            f"Paired on the same episodes, `{notation}` − `abs`: {100 * delta['delta_success']:+.1f} points "
-            f"[{100 * lo:+.1f}, {100 * hi:+.1f}].",
+            f"Paired on the same episodes{shared}, `{notation}` − `abs`: {100 * delta['delta_success']:+.1f} "
+            f"points [{100 * lo:+.1f}, {100 * hi:+.1f}].",
         ]
     if perturbations:
         lines += ["", *perturbation_lines(perturbations)]

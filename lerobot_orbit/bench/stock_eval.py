@@ -56,9 +56,12 @@ def summarise(run: dict[str, np.ndarray]) -> dict[str, object]:
 
 
 def paired(run: dict[str, np.ndarray], base: dict[str, np.ndarray]) -> dict[str, object]:
-    if len(run["success"]) != len(base["success"]):
-        raise OrbitInputError("paired deltas need runs of the same episode count and --seed")
-    out: dict[str, object] = {}
+    """`run` − `base` episode by episode over the episodes both have: two stock lerobot-eval runs of
+    one --seed and batch size play the same episodes first, so a shorter run pairs with the
+    longer one's first episodes."""
+    n = min(len(run["success"]), len(base["success"]))
+    run, base = {k: v[:n] for k, v in run.items()}, {k: v[:n] for k, v in base.items()}
+    out: dict[str, object] = {"episodes": n}
     for key in ("success", "max_reward"):
         delta = run[key] - base[key]
         out[f"delta_{key}"] = float(delta.mean())

@@ -91,7 +91,7 @@ def chart(rows: list[tuple[str, float, tuple[float, float] | None]], out: Path) 
 
 def table() -> str:
     """The shipped models' markdown table (the README's): success in each notation with its 95%
-    interval, avg_max_reward, the episodes and the card."""
+    interval, avg_max_reward, the episodes (abs / rel where they differ) and the card."""
     rows = [
         "| model | `abs` success [95% CI] | `rel` success [95% CI] | avg_max_reward abs / rel | episodes "
         "| card |",
@@ -108,8 +108,10 @@ def table() -> str:
             for v in ("abs", "rel")
         ]
         reward = f"{f['abs']['max_reward']:.3f} / {f['rel']['max_reward']:.3f}"
+        counts = [f[v]["episodes"] for v in ("abs", "rel")]
+        episodes = str(counts[0]) if counts[0] == counts[1] else f"{counts[0]} / {counts[1]}"
         link = f"[{folder}](pretrained/{folder}/README.md)"
-        rows.append(f"| {label} | {cells[0]} | {cells[1]} | {reward} | {f['abs']['episodes']} | {link} |")
+        rows.append(f"| {label} | {cells[0]} | {cells[1]} | {reward} | {episodes} | {link} |")
     return "\n".join(rows)
 
 

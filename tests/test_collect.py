@@ -142,7 +142,7 @@ def test_replay_reproduces_the_recorded_windows(tiny_dataset):
     """The simulator, started at rest from a window's first frame, follows the recorded frames
     under the recorded commands: the block within a pixel, the agent within a fraction of its
     move (the recorded agent was already moving)."""
-    from lerobot_orbit.envs import env_adapter
+    from lerobot_orbit.core.adapters import env_adapter
 
     cols = read_columns(
         open_dataset("local/pusht_tiny", tiny_dataset),

@@ -108,7 +108,7 @@ def test_checkpoint_naming_an_option_the_config_does_not_have_is_refused(policy_
 def test_planner_takes_bounds_and_goal_from_the_environment_adapter():
     import math
 
-    from lerobot_orbit.envs import EnvAdapter, register_env
+    from lerobot_orbit.core.adapters import EnvAdapter, register_env
     from lerobot_orbit.planning import PlannerConfig
 
     cfg = PlannerConfig()

@@ -32,9 +32,10 @@ from lerobot_orbit.audit.protocol import (
     split_episodes,
     train_predictor,
 )
-from lerobot_orbit.core.io import atomic_write_json, replace_dir
+from lerobot_orbit.core.io import replace_dir
 from lerobot_orbit.core.views import to_view
 from lerobot_orbit.datasets.reading import read_columns
+from lerobot_orbit.datasets.splits import write_training_split
 from lerobot_orbit.latents.cache import LatentCache
 from lerobot_orbit.latents.encoders import EncoderConfig
 from lerobot_orbit.policies.orbit_wm.configuration_orbit_wm import OrbitConfig, OrbitWMConfig
@@ -341,17 +342,3 @@ def export_policy(
         pipeline.save_pretrained(tmp)
     write_training_split(tmp, ds_meta, np.unique(train.episode))
     replace_dir(tmp, path)
-
-
-SPLIT_FILE = "orbit_split.json"
-
-
-def write_training_split(path, ds_meta, train_episodes) -> None:
-    """Record which episodes of which dataset a checkpoint trained on (plan-eval holds them out)."""
-
-    info = {
-        "repo_id": ds_meta.repo_id,
-        "root": str(Path(ds_meta.root).resolve()),
-        "train_episodes": [int(e) for e in train_episodes],
-    }
-    atomic_write_json(Path(path) / SPLIT_FILE, info, sort_keys=False)

@@ -12,6 +12,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from lerobot_orbit.core.stats import bootstrap_ci
 from lerobot_orbit.core.views import to_view
 
 PredictFn = Callable[[Tensor, Tensor, str], Tensor]
@@ -102,16 +103,6 @@ def rollout_agreement(
     stacked = torch.stack([chains[v] for v in views])  # (K, H, N, D)
     per_hop = [agreement_stats(stacked[:, h]) for h in range(stacked.shape[1])]
     return {"mean": [p["cos_mean"] for p in per_hop], "worst": [p["cos_worst"] for p in per_hop]}
-
-
-def bootstrap_ci(
-    values: np.ndarray, n_boot: int = 2000, alpha: float = 0.05, seed: int = 0
-) -> tuple[float, float]:
-    """Percentile bootstrap interval of the mean of `values` (N,)."""
-    rng = np.random.default_rng(seed)
-    values = np.asarray(values, dtype=np.float64)
-    means = values[rng.integers(0, len(values), size=(n_boot, len(values)))].mean(1)
-    return float(np.quantile(means, alpha / 2)), float(np.quantile(means, 1 - alpha / 2))
 
 
 def make_break(

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from lerobot_orbit.audit.metrics import bootstrap_ci
 from lerobot_orbit.core.errors import OrbitInputError
+from lerobot_orbit.core.stats import bootstrap_ci
 
 
 def load_run(path: Path) -> dict[str, np.ndarray]:

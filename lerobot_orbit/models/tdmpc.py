@@ -40,13 +40,13 @@ from lerobot.configs import NormalizationMode
 from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_STATE
 from torch import Tensor
 
+from lerobot_orbit.core.adapters import adapters, env_adapter
 from lerobot_orbit.core.config import OrbitConfig
 from lerobot_orbit.core.errors import OrbitInputError
 from lerobot_orbit.core.io import atomic_write_json
 from lerobot_orbit.core.loss import OrbitLoss
 from lerobot_orbit.core.views import from_view, to_view
 from lerobot_orbit.datasets.reading import episode_last_index, open_dataset, read_columns, sample_anchors
-from lerobot_orbit.envs import ENV_ADAPTERS, env_adapter
 from lerobot_orbit.models.predictor import view_statistics
 from lerobot_orbit.planning import costs
 from lerobot_orbit.planning.config import CostFn
@@ -87,9 +87,10 @@ class TDMPCOrbitConfig(OrbitConfig):
                 "--orbit.counterfactual=pusht as well, or drop the weight."
             )
         if self.counterfactual is not None:
-            adapter = ENV_ADAPTERS.get(self.counterfactual)
+            known = adapters()
+            adapter = known.get(self.counterfactual)
             if adapter is None or adapter.replay is None:
-                with_replay = sorted(k for k, a in ENV_ADAPTERS.items() if a.replay is not None)
+                with_replay = sorted(k for k, a in known.items() if a.replay is not None)
                 raise ValueError(
                     f"--orbit.counterfactual={self.counterfactual!r} needs an environment adapter with a "
                     f"simulator replay; these have one: {with_replay}."

@@ -19,9 +19,9 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from lerobot_orbit.core.adapters import Alignment
 from lerobot_orbit.core.loss import orbit_objective
 from lerobot_orbit.core.views import to_view
-from lerobot_orbit.envs import Alignment
 from lerobot_orbit.latents.encoders import FrozenEncoder
 from lerobot_orbit.models.predictor import OrbitPredictor
 from lerobot_orbit.planning import costs

@@ -13,8 +13,8 @@ from dataclasses import dataclass, field
 import torch
 from torch import Tensor
 
+from lerobot_orbit.core.adapters import env_adapter
 from lerobot_orbit.core.views import check_view_names
-from lerobot_orbit.envs import env_adapter
 
 # predict(z (N, D), windows (N, T, A), view) -> (N, D): one hop of the model.
 PredictFn = Callable[[Tensor, Tensor, str], Tensor]

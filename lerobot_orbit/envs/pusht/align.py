@@ -12,7 +12,7 @@ reached the way the scripted pusher reaches it: by the waypoints around the bloc
 import numpy as np
 import torch
 
-from lerobot_orbit.envs.adapter import Alignment
+from lerobot_orbit.core.adapters import Alignment
 from lerobot_orbit.envs.pusht.sim import (
     AGENT_RADIUS,
     STRAIGHT_PX,

@@ -19,7 +19,7 @@ import time
 import numpy as np
 import torch
 
-from lerobot_orbit.audit.metrics import bootstrap_ci
+from lerobot_orbit.core.stats import bootstrap_ci
 from lerobot_orbit.envs.pusht.sim import ScriptedPusher, agent_xy, block_pose, keypoints, reset_request
 
 SUCCESS_XY_PX = 20.0

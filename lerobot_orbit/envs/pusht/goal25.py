@@ -1,20 +1,19 @@
 """goal25 (DINO-WM's protocol): start/goal pairs 25 steps apart from episodes no evaluated model
 trained on, and the model's own error at the goal.
 
-`trained_episodes` reads which episodes a checkpoint trained on from the checkpoint itself;
-`goal25_pairs` draws the pairs from the others; `prediction_error` feeds each pair's dataset
-actions to a model and compares its predicted goal latent with the true one.
+`goal25_pairs` draws the pairs from episodes no checkpoint trained on (`datasets/splits.py`);
+`prediction_error` feeds each pair's dataset actions to a model and compares its predicted goal
+latent with the true one.
 """
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
-from lerobot_orbit.audit.experiments import SPLIT_FILE
 from lerobot_orbit.datasets.reading import open_dataset, read_columns
+from lerobot_orbit.datasets.splits import trained_episodes
 from lerobot_orbit.envs.pusht.render import FrameRenderer
 from lerobot_orbit.envs.pusht.sim import state_from_frame
 from lerobot_orbit.latents.encoders import DRAWN_CAMERA
@@ -27,37 +26,6 @@ class Goal25Pair:
     goal_frames: dict  # {key: (1, ...)} what the encoder reads at the goal
     replay: np.ndarray  # (25, 2) dataset actions from start to goal
     start_frames: dict  # {key: (1, ...)} the dataset frame at the start (for the model's error)
-
-
-def trained_episodes(checkpoint: Path, ds) -> set[int]:
-    """Episodes of dataset `ds` that `checkpoint` trained on, read from the checkpoint itself.
-
-    `orbit_split.json` (written by lerobot-orbit-ablate) or LeRobot's `train_config.json`
-    (lerobot-orbit-train / lerobot-train) say which dataset and episodes; another dataset counts
-    as unseen. A checkpoint that says nothing, or trained on every episode of this dataset, is
-    refused: its goal25 pairs could not be held out.
-    """
-    root = str(Path(ds.root).resolve())
-    split = Path(checkpoint) / SPLIT_FILE
-    if split.is_file():
-        info = json.loads(split.read_text())
-        return set(info["train_episodes"]) if info["root"] == root else set()
-    train_cfg = Path(checkpoint) / "train_config.json"
-    if not train_cfg.is_file():
-        raise ValueError(
-            f"{checkpoint} records no training split ({SPLIT_FILE} or train_config.json): goal25 pairs "
-            "cannot be held out from it. Export it with lerobot-orbit-ablate or train it with "
-            "lerobot-orbit-train."
-        )
-    data = json.loads(train_cfg.read_text())["dataset"]
-    if data.get("root") is None or str(Path(data["root"]).resolve()) != root:
-        return set()
-    if data.get("episodes") is None:
-        raise ValueError(
-            f"{checkpoint} trained on every episode of {root}: pass a dataset it never saw with "
-            "--dataset.root (e.g. one collected with another --seed), or train with --dataset.episodes."
-        )
-    return set(data["episodes"])
 
 
 def goal25_pairs(

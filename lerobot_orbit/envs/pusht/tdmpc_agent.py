@@ -23,7 +23,7 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from lerobot_orbit.envs import env_adapter
+from lerobot_orbit.core.adapters import env_adapter
 from lerobot_orbit.envs.pusht.closed_loop import observe
 from lerobot_orbit.planning import PlannerConfig, PlanRequest, make_planner
 from lerobot_orbit.planning.control import shift_plan

@@ -19,9 +19,9 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot.utils.constants import OBS_STATE
 from torch import Tensor
 
+from lerobot_orbit.core.adapters import env_adapter
 from lerobot_orbit.core.processor import first_frame_state
 from lerobot_orbit.core.views import view_key
-from lerobot_orbit.envs import env_adapter
 from lerobot_orbit.latents.encoders import FrozenEncoder, drawn_frames, make_encoder
 from lerobot_orbit.models.frames import KeypointLayout
 from lerobot_orbit.models.predictor import OrbitPredictor

@@ -19,7 +19,7 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_orbit.audit.metrics import bootstrap_ci
+from lerobot_orbit.core.stats import bootstrap_ci
 from lerobot_orbit.envs.aloha import sim
 from lerobot_orbit.envs.aloha.collect import rollout_episode
 from lerobot_orbit.envs.aloha.script import TransferScript

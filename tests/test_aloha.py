@@ -146,3 +146,22 @@ def test_the_script_recovers_from_its_perturbation():
     sent = lambda frames: np.stack([f["action"] for f in frames])  # noqa: E731
     assert np.abs(sent(noisy_frames) - sent(clean_frames))[:, :6].max() > 0.01
     assert clean.max_reward == 4 and noisy.max_reward == 4, (clean, noisy)
+
+
+def test_plan_eval_runs_the_transfer_in_closed_loop(tmp_path):
+    """`--protocols=[transfer_cube]`: hold never touches the cube, the script hands it over in 2 of
+    2 episodes of another seed, each row with gym-aloha's staged rates; a checkpoint is refused."""
+    from lerobot_orbit.cli import plan_eval
+
+    cfg = parse(
+        plan_eval.PlanEvalConfig,
+        ["--protocols=[transfer_cube]", "--episodes=2", "--seed=7", f"--output_dir={tmp_path}"],
+    )
+    out = plan_eval.run(cfg)["transfer_cube"]
+    hold, scripted = out["hold"]["abs"], out["scripted"]["abs"]
+    assert hold["touched"] == 0.0 and hold["env_steps"] == 2 * 400
+    assert scripted["success"] == 1.0 and scripted["lifted"] == 1.0 and scripted["env_steps"] < 2 * 400
+    assert "transfer_cube" in (tmp_path / "report.md").read_text()
+    cfg.checkpoints = {"model": str(tmp_path)}
+    with pytest.raises(ValueError, match="plans no checkpoint yet"):
+        plan_eval.run(cfg)

@@ -7,6 +7,10 @@
 Rows: each checkpoint planning in `abs` and in `rel`, plus the baselines: a random policy,
 `hold` (the agent stays where it starts: the no-op floor), (fixed_goal) the data's scripted pusher
 aimed at the goal pose with no model, and (goal25) the replay of the dataset actions (the oracle).
+
+`--protocols=[transfer_cube]` is gym-aloha's cube transfer (`envs/aloha/closed_loop.py`): `hold`
+and the data's transfer script (reading the simulator's state) with gym-aloha's staged rates. No
+ALOHA world model is planned yet, so it takes no checkpoint.
 Writes results.json shaped
 {PROTOCOL: {MODEL: {NOTATION: {"success", "success_ci", "decision_ms", "episodes"}}}} and a
 markdown table; `--videos=N` saves the first N episodes of each row as GIFs.
@@ -58,8 +62,20 @@ from lerobot_orbit.policies.orbit_wm.checkpoint import load_orbit_checkpoint
 from lerobot_orbit.report.tables import table
 
 log = logging.getLogger(__name__)
-PROTOCOLS = ("fixed_goal", "goal25")
+PROTOCOLS = ("fixed_goal", "goal25", "transfer_cube")
 BASELINES = ("random", "hold", "scripted", "replay")
+# Extra columns of each protocol's table (keys of its rows).
+EXTRA_COLUMNS = {
+    "fixed_goal": ["avg_max_coverage"],
+    "goal25": [
+        "avg_block_err_px",
+        "avg_angle_err_rad",
+        "avg_agent_err_px",
+        "avg_predicted_cost",
+        "avg_realised_cost",
+    ],
+    "transfer_cube": ["touched", "lifted", "left_touched"],
+}
 
 
 def pop_named_flags(argv: list[str], group: str) -> tuple[dict[str, str], list[str]]:
@@ -88,7 +104,7 @@ class PlanEvalConfig:
     # Dataset whose held-out episodes give the goal25 start/goal pairs.
     dataset: DatasetArgs = field(default_factory=DatasetArgs)
     output_dir: Path = Path("outputs/plan_eval")
-    protocols: list[str] = field(default_factory=lambda: list(PROTOCOLS))
+    protocols: list[str] = field(default_factory=lambda: ["fixed_goal", "goal25"])
     notations: list[str] = field(default_factory=lambda: list(VIEWS))
     episodes: int = 50
     # Episodes of the fixed_goal protocol when they should differ from --episodes (goal25 pairs).
@@ -226,6 +242,11 @@ def validate(cfg: PlanEvalConfig) -> None:
     ):
         if value < low:
             raise ValueError(f"{flag} must be >= {low}, got {value}.")
+    if cfg.checkpoints and "transfer_cube" in cfg.protocols:
+        raise ValueError(
+            "--protocols=[transfer_cube] plans no checkpoint yet (no ALOHA world model is planned): "
+            "run it without --checkpoints for its baselines, and PushT's protocols in another call."
+        )
     if not cfg.checkpoints and "goal25" in cfg.protocols:  # the fixed goal's baselines run alone
         raise ValueError(
             "pass at least one checkpoint, e.g. --checkpoints.lambda_16=<folder> (or "
@@ -249,6 +270,9 @@ def run(cfg: PlanEvalConfig) -> dict:
     )
     results: dict = {}
     for protocol in cfg.protocols:
+        if protocol == "transfer_cube":
+            results[protocol] = transfer_cube(cfg)
+            continue
         rows = [(m, nt, make(notation=nt)) for m, make in makers.items() for nt in cfg.notations]
         rows.append(("random", "abs", RandomAgent(cfg.seed)))
         rows.append(("hold", "abs", HoldAgent()))
@@ -278,6 +302,24 @@ def run(cfg: PlanEvalConfig) -> dict:
     return out
 
 
+def transfer_cube(cfg: PlanEvalConfig) -> dict:
+    """gym-aloha's cube transfer: hold and the transfer script, `--episodes` each."""
+    from lerobot_orbit.envs.aloha import closed_loop, sim
+
+    scene = sim.load()
+    rows = {"hold": closed_loop.HoldAgent(), "scripted": closed_loop.ScriptedAgent(scene)}
+    out = {}
+    with tqdm(total=len(rows) * cfg.episodes, desc="transfer_cube", unit="ep") as bar:
+        for name, agent in rows.items():
+            bar.set_postfix_str(name)
+            episodes = []
+            for i in range(cfg.episodes):
+                episodes.append(closed_loop.transfer_episode(agent, scene, cfg.seed * 1000 + i))
+                bar.update(1)
+            out[name] = {agent.notation: closed_loop.summarise(episodes, agent.decision_ms, cfg.seed)}
+    return out
+
+
 # orbit_wm rows: pixels and standardised units; TD-MPC rows: its latent's squared distance to the
 # goal after the replay and at the start, and the goal's rank by it (TDMPCControlAgent).
 ERROR_COLUMNS = (
@@ -294,17 +336,7 @@ def markdown(results: dict) -> str:
     """One table per protocol; goal25 adds the final goal errors, which separate rows at 0 success."""
     parts = []
     for protocol, models in results.items():
-        extra = (
-            ["avg_max_coverage"]
-            if protocol == "fixed_goal"
-            else [
-                "avg_block_err_px",
-                "avg_angle_err_rad",
-                "avg_agent_err_px",
-                "avg_predicted_cost",
-                "avg_realised_cost",
-            ]
-        )
+        extra = EXTRA_COLUMNS[protocol]
         rows = [
             [m, nt, f"{r['success']:.2f}", "[{:.2f}, {:.2f}]".format(*r["success_ci"])]
             + [f"{r[k]:.3f}" if k in r else "-" for k in extra]

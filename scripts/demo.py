@@ -8,7 +8,8 @@
    in closed loop (a plumbing check at this budget);
 3. control from scratch: the shipped model's preset on 600 state-only episodes and 1,500 steps
    (the shipped model: 20,000 episodes, 60,000 steps), teacher and λ=1, goal25 on held-out pairs;
-4. ALOHA: gym-aloha bimanual transfers, the ALOHA preset's headline models x 2 seeds;
+4. ALOHA: gym-aloha bimanual transfers, the ALOHA preset's headline models x 2 seeds, and the
+   transfer in closed loop (the data's script and hold);
 5. pixels: an encoder pretrained on a separate collection's frames (self-supervised), frozen, the
    headline models x 2 seeds on its latents (frames drawn from the recorded states); then a pose
    encoder on those frames and section 3's λ=1 reading the camera through it, goal25 from pixels.
@@ -196,7 +197,18 @@ def aloha_section(out: Path, episodes: int) -> dict:
             "--budget.seeds=[0,1]",  # the demo's budget: 2 of the protocol's 3 seeds
         ],
     )
-    return ablate.run(acfg)
+    results = ablate.run(acfg)
+    loop = parse(
+        plan_eval.PlanEvalConfig,
+        [
+            "--protocols=[transfer_cube]",
+            f"--episodes={episodes // 4}",
+            "--seed=7",
+            f"--output_dir={out / 'aloha' / 'transfer_cube'}",
+        ],
+    )
+    results["transfer_cube"] = plan_eval.run(loop)["transfer_cube"]
+    return results
 
 
 def pixel_section(out: Path, audit_root: Path, episodes: int, steps: int) -> dict:
@@ -555,6 +567,12 @@ def write_report(out: Path, args, r: dict) -> str:
         parts += [f"## 4. ALOHA ({args.aloha_episodes} transfers; aloha/report.md)", ""]
         parts += ["With 80 transfers (docs/aloha.md): teacher collapse 7.53x; λ=16 worst 0.787.", ""]
         parts += grid_tables(r["aloha"])
+        parts += [
+            "gym-aloha's transfer in closed loop (`--protocols=[transfer_cube]`, plan-eval seed 7): the",
+            "data's script and hold; no ALOHA world model is planned yet (100 episodes in docs/aloha.md).",
+            "",
+            plan_eval.markdown({"transfer_cube": r["aloha"]["transfer_cube"]}),
+        ]
     if r["pixels"] is not None:
         parts += [
             f"## 5. From camera frames ({args.pixel_episodes} episodes of frames, {args.pixel_steps} "

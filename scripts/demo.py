@@ -160,6 +160,15 @@ def control_section(out: Path, episodes: int, steps: int, pairs: int) -> dict:
     return results
 
 
+def baselines(protocol: str, episodes: int, out: Path, *flags: str) -> dict:
+    """A plan-eval protocol's rows with no checkpoint (its baselines), `episodes` each."""
+    cfg = parse(
+        plan_eval.PlanEvalConfig,
+        [f"--protocols=[{protocol}]", f"--episodes={episodes}", f"--output_dir={out}", *flags],
+    )
+    return plan_eval.run(cfg)[protocol]
+
+
 def aloha_section(out: Path, episodes: int) -> dict:
     """The second morphology: gym-aloha's bimanual transfer through lerobot-orbit-ablate."""
     from lerobot_orbit.cli import collect as collect_cli
@@ -198,16 +207,8 @@ def aloha_section(out: Path, episodes: int) -> dict:
         ],
     )
     results = ablate.run(acfg)
-    loop = parse(
-        plan_eval.PlanEvalConfig,
-        [
-            "--protocols=[transfer_cube]",
-            f"--episodes={episodes // 4}",
-            "--seed=7",
-            f"--output_dir={out / 'aloha' / 'transfer_cube'}",
-        ],
-    )
-    results["transfer_cube"] = plan_eval.run(loop)["transfer_cube"]
+    loop = out / "aloha" / "transfer_cube"
+    results["transfer_cube"] = baselines("transfer_cube", episodes // 4, loop, "--seed=7")
     return results
 
 
@@ -363,16 +364,9 @@ def shipped_section(out: Path, episodes: dict[str, int]) -> dict:
             # max reward to the last digit where the planner's arithmetic is the same.
             same = int((demo["max_reward"] == card_run["max_reward"][: len(demo["max_reward"])]).sum())
             results[name][v] = {"demo": stock_eval.summarise(demo), "card": cards[v], "same_as_card": same}
-    cfg = parse(
-        plan_eval.PlanEvalConfig,
-        [
-            "--protocols=[fixed_goal]",
-            f"--episodes={max(episodes.values())}",
-            "--notations=[abs]",
-            f"--output_dir={out / 'shipped' / 'baselines'}",
-        ],
+    results["baselines"] = baselines(
+        "fixed_goal", max(episodes.values()), out / "shipped" / "baselines", "--notations=[abs]"
     )
-    results["baselines"] = plan_eval.run(cfg)["fixed_goal"]
     return results
 
 

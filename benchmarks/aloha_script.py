@@ -19,8 +19,8 @@ import time
 import numpy as np
 from tqdm import tqdm
 
-from lerobot_orbit.core.stats import bootstrap_ci
 from lerobot_orbit.envs.aloha import sim
+from lerobot_orbit.envs.aloha.closed_loop import summarise
 from lerobot_orbit.envs.aloha.collect import rollout_episode
 from lerobot_orbit.envs.aloha.script import TransferScript
 
@@ -32,18 +32,14 @@ def run(episodes: int, seed: int, length: int = 400) -> dict:
     script = TransferScript(scene[0])
     out = {}
     for name, (noise, wander) in SETTINGS.items():
-        rewards, start = [], time.perf_counter()
+        rows, start = [], time.perf_counter()
         for ep in tqdm(range(episodes), desc=name, unit="ep"):
             rng = np.random.default_rng([seed, ep])
             stats = rollout_episode(
                 script, scene, seed * 100_003 + ep, rng, length, lambda f: None, None, wander, noise
             )
-            rewards.append(stats.max_reward)
-        rewards = np.array(rewards)
-        row = {}
-        for stage, label in ((1, "touched"), (2, "lifted"), (3, "left_touched"), (4, "success")):
-            hit = (rewards >= stage).astype(float)
-            row[label] = {"rate": float(hit.mean()), "ci": list(bootstrap_ci(hit))}
+            rows.append({"max_reward": stats.max_reward, "steps": stats.frames})
+        row = summarise(rows, [], seed=0)  # the closed-loop protocol's row: success and each stage
         row["s_per_episode"] = round((time.perf_counter() - start) / episodes, 3)
         out[name] = row
     return {"episodes": episodes, "seed": seed, "steps": length, "settings": out}
@@ -58,7 +54,7 @@ def markdown(result: dict) -> str:
     ]
     for name, r in result["settings"].items():
         cells = [
-            f"{100 * r[k]['rate']:.0f}% [{100 * r[k]['ci'][0]:.0f}, {100 * r[k]['ci'][1]:.0f}]"
+            f"{100 * r[k]:.0f}% [{100 * r[f'{k}_ci'][0]:.0f}, {100 * r[f'{k}_ci'][1]:.0f}]"
             for k in ("touched", "lifted", "left_touched", "success")
         ]
         rows.append(f"| {name} | " + " | ".join(cells) + f" | {r['s_per_episode']:.2f} |")

@@ -13,6 +13,8 @@ stock `lerobot-train` alike.
   that yields the same indices, mapped as one array (`lerobot_orbit.datasets.sampler`);
 - `install_step_timer`: each step of LeRobot's loop timed (`core.steps`), the median and the
   slowest written to `<output_dir>/step_times.json` when the run ends;
+- `install_atomic_last_link`: `checkpoints/last` moved to a new checkpoint in one rename, so a run
+  killed at any moment still has it pointing at a finished checkpoint;
 - `hook_stock_lerobot_train`: all of these on stock `lerobot-train`'s command line, called when
   LeRobot imports the plugin (`lerobot_policy_orbit`).
 """
@@ -309,6 +311,32 @@ def install_step_timer() -> None:
     lerobot_train.update_policy = update_policy
 
 
+def update_last_checkpoint(checkpoint_dir: Path) -> Path:
+    """Point `<checkpoints>/last` at `checkpoint_dir` in one rename.
+
+    LeRobot's own version removes the old link, then makes the new one: a run killed between the
+    two is left with no `last`, and `--resume=true` has nothing to resume from. Here the new link
+    is made under a temporary name beside it and renamed over the old one (atomic on POSIX).
+    """
+    from lerobot.utils.constants import LAST_CHECKPOINT_LINK
+
+    checkpoint_dir = Path(checkpoint_dir)
+    link = checkpoint_dir.parent / LAST_CHECKPOINT_LINK
+    temporary = checkpoint_dir.parent / f".last.{os.getpid()}.tmp"
+    if temporary.is_symlink() or temporary.exists():
+        temporary.unlink()
+    temporary.symlink_to(checkpoint_dir.relative_to(checkpoint_dir.parent))
+    os.replace(temporary, link)
+    return link
+
+
+def install_atomic_last_link() -> None:
+    """Make `lerobot-train` move `checkpoints/last` with `update_last_checkpoint` (idempotent)."""
+    import lerobot.scripts.lerobot_train as lerobot_train
+
+    lerobot_train.update_last_checkpoint = update_last_checkpoint
+
+
 def write_step_times(output_dir: str | None) -> None:
     """`<output_dir>/step_times.json`: the loop's steps, median and slowest (nothing without steps)."""
     times = LOOPS.get(TRAIN_LOOP)
@@ -340,4 +368,5 @@ def hook_stock_lerobot_train() -> None:
         install_column_reader()
         install_array_sampler()
         install_step_timer()
+        install_atomic_last_link()
         atexit.register(write_step_times, flag_value(args, "output_dir"))

@@ -1,5 +1,6 @@
 """Bad input gives a clear error naming the problem; interruption never corrupts what was written."""
 
+import os
 import signal
 import subprocess
 import sys
@@ -133,6 +134,36 @@ def test_short_episodes_are_skipped_with_a_count(caplog):
     assert "1 episode(s) are not longer than Delta" in caplog.text
 
 
+def test_last_checkpoint_link_moves_in_one_rename(tmp_path, monkeypatch):
+    from lerobot_orbit.integration import update_last_checkpoint
+
+    for step in ("000005", "000010"):
+        (tmp_path / step).mkdir()
+    update_last_checkpoint(tmp_path / "000005")
+    assert (tmp_path / "last").resolve().name == "000005"
+
+    def killed(*args):  # the process dies where LeRobot's own version has no link at all
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(os, "replace", killed)
+    with pytest.raises(KeyboardInterrupt):
+        update_last_checkpoint(tmp_path / "000010")
+    assert (tmp_path / "last").resolve().name == "000005"
+    monkeypatch.undo()
+    update_last_checkpoint(tmp_path / "000010")  # a leftover temporary link is replaced
+    assert (tmp_path / "last").resolve().name == "000010"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["000005", "000010", "last"]
+
+
+def test_lerobot_train_loop_uses_the_atomic_last_link():
+    import lerobot.scripts.lerobot_train as lerobot_train
+
+    from lerobot_orbit.integration import install_atomic_last_link, update_last_checkpoint
+
+    install_atomic_last_link()
+    assert lerobot_train.update_last_checkpoint is update_last_checkpoint
+
+
 @pytest.mark.slow
 def test_killed_training_keeps_last_checkpoint_and_resumes(tiny_dataset, tmp_path):
     out = tmp_path / "run"
@@ -151,11 +182,14 @@ def test_killed_training_keeps_last_checkpoint_and_resumes(tiny_dataset, tmp_pat
     ]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 240
-    while time.time() < deadline and not (out / "checkpoints" / "000015").exists():
+    while time.time() < deadline and proc.poll() is None and not (out / "checkpoints" / "000015").exists():
         time.sleep(0.5)
+    assert proc.poll() is None, f"training ended on its own (exit {proc.returncode}) before step 15"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    last = (out / "checkpoints" / "last").resolve()
+    link = out / "checkpoints" / "last"
+    assert link.is_symlink(), f"no checkpoints/last after the kill: {sorted(os.listdir(link.parent))}"
+    last = link.resolve()
     step = int(last.name)
     assert step >= 10
     OrbitWMPolicy.from_pretrained(str(last / "pretrained_model"))  # intact

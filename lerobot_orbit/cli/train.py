@@ -19,6 +19,7 @@ from lerobot_orbit.integration import (
     build_argv,
     flag_value,
     install_array_sampler,
+    install_atomic_last_link,
     install_column_reader,
     install_step_timer,
     install_tdmpc_orbit,
@@ -89,6 +90,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     install_column_reader()
     install_array_sampler()
     install_step_timer()
+    install_atomic_last_link()
     keep_process_group_to_exit()
     if TDMPC_ORBIT:
         install_tdmpc_orbit()

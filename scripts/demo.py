@@ -8,10 +8,10 @@
    in closed loop (a plumbing check at this budget);
 3. control from scratch: the shipped model's preset on 600 state-only episodes and 1,500 steps
    (the shipped model: 20,000 episodes, 60,000 steps), teacher and λ=1, goal25 on held-out pairs;
-4. ALOHA: gym-aloha bimanual transfers, the ALOHA preset's headline models x 2 seeds, and the
-   transfer in closed loop (the data's script and hold);
+4. ALOHA: gym-aloha bimanual transfers, the teacher, λ=0 and λ=16 x 2 seeds at half the
+   protocol's steps, and the transfer in closed loop (the data's script and hold);
 5. pixels: an encoder pretrained on a separate collection's frames (self-supervised), frozen, the
-   headline models x 2 seeds on its latents (frames drawn from the recorded states); then a pose
+   same three models on its latents (frames drawn from the recorded states); then a pose
    encoder on those frames and section 3's λ=1 reading the camera through it, goal25 from pixels.
 Every training loop's median and slowest step, wandb's share of the CPU and each stage's wall
 time close the report (outputs/demo/report.md). Idempotent: datasets and latent caches are reused.
@@ -169,6 +169,12 @@ def baselines(protocol: str, episodes: int, out: Path, *flags: str) -> dict:
     return plan_eval.run(cfg)[protocol]
 
 
+# The budget of the demo's ALOHA and camera-frame grids: the teacher, pooled λ=0 and λ=16 (the
+# collapse and its repair), 2 of the protocol's 3 seeds, 400 of its 800 steps a model.
+DEMO_GRID = ["--models=[teacher,lambda_0,lambda_16]", "--budget.seeds=[0,1]", "--train.steps=400"]
+DEMO_GRID_NOTE = "teacher, λ=0 and λ=16 x 2 seeds, 400 steps"
+
+
 def aloha_section(out: Path, episodes: int) -> dict:
     """The second morphology: gym-aloha's bimanual transfer through lerobot-orbit-ablate."""
     from lerobot_orbit.cli import collect as collect_cli
@@ -203,7 +209,7 @@ def aloha_section(out: Path, episodes: int) -> dict:
             f"--dataset.root={root}",
             f"--cache_dir={out / 'cache'}",
             f"--output_dir={out / 'aloha'}",
-            "--budget.seeds=[0,1]",  # the demo's budget: 2 of the protocol's 3 seeds
+            *DEMO_GRID,
         ],
     )
     results = ablate.run(acfg)
@@ -255,8 +261,7 @@ def pixel_section(out: Path, audit_root: Path, episodes: int, steps: int) -> dic
             f"--encoder.name_or_path={encoder_dir}",
             f"--cache_dir={out / 'cache'}",
             f"--output_dir={out / 'pixels'}",
-            "--models=[teacher,orbit_mean,lambda_0,lambda_16]",
-            "--budget.seeds=[0,1]",  # the demo's budget: 2 of the protocol's 3 seeds
+            *DEMO_GRID,
             "--montage_rows=0",
             "--export_checkpoints=false",
         ],
@@ -477,13 +482,13 @@ def main() -> None:
     aloha = None
     if args.aloha_episodes:
         aloha = step(
-            "4. ALOHA: bimanual transfers, headline models x 2 seeds",
+            f"4. ALOHA: bimanual transfers, {DEMO_GRID_NOTE}",
             lambda: aloha_section(out, args.aloha_episodes),
         )
     pixels = pixel_control = None
     if args.pixel_episodes:
         pixels = step(
-            "5a. pixels: encoder pretrained on frames, headline models x 2 seeds on its latents",
+            f"5a. pixels: encoder pretrained on frames, {DEMO_GRID_NOTE} on its latents",
             lambda: pixel_section(out, data_root, args.pixel_episodes, args.pixel_steps),
         )
         pixel_control = step(
@@ -558,8 +563,12 @@ def write_report(out: Path, args, r: dict) -> str:
         plan_eval.markdown(no_meta(r["control"])),
     ]
     if r["aloha"] is not None:
-        parts += [f"## 4. ALOHA ({args.aloha_episodes} transfers; aloha/report.md)", ""]
-        parts += ["With 80 transfers (docs/aloha.md): teacher collapse 7.53x; λ=16 worst 0.787.", ""]
+        parts += [f"## 4. ALOHA ({args.aloha_episodes} transfers, {DEMO_GRID_NOTE}; aloha/report.md)", ""]
+        parts += [
+            "At the full budget (80 transfers, 3 seeds, 800 steps; docs/aloha.md): teacher collapse "
+            "7.53x; λ=16 worst 0.787.",
+            "",
+        ]
         parts += grid_tables(r["aloha"])
         parts += [
             "gym-aloha's transfer in closed loop (`--protocols=[transfer_cube]`, plan-eval seed 7): the",
@@ -570,13 +579,14 @@ def write_report(out: Path, args, r: dict) -> str:
     if r["pixels"] is not None:
         parts += [
             f"## 5. From camera frames ({args.pixel_episodes} episodes of frames, {args.pixel_steps} "
-            "pretraining steps)",
+            f"pretraining steps; {DEMO_GRID_NOTE})",
             "",
             *grid_tables(r["pixels"]),
             f"Encoder probe on held-out episodes: {json.dumps(r['pixels']['encoder']['probe'])}",
             "",
-            "At the full budget (docs/pixels.md): teacher collapse 5.48x, λ=16 worst agreement 0.94; the "
-            "camera model of section 1 reads the block through a pose encoder of 1,000 episodes.",
+            "At the full budget (docs/pixels.md; 3 seeds, 800 steps): teacher collapse 5.48x, λ=16 "
+            "worst agreement 0.94; the camera model of section 1 reads the block through a pose "
+            "encoder of 1,000 episodes.",
             "",
             f"### goal25 from the camera ({args.pose_steps} pose-encoder steps, {args.pixel_pairs} pairs)",
             "",

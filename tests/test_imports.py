@@ -12,11 +12,9 @@ GENERIC = ("core", "datasets", "models", "planning", "policies", "latents")
 # (`latents/encoders.py`) and the frames drawn from recorded PushT states for the latent cache and
 # pretraining. They move behind the adapter with the encoders; nothing may join them.
 REMAINING = {
-    ("latents.encode", "envs.pusht.render"),
     ("latents.encoders", "envs.pusht.refine"),
     ("latents.encoders", "envs.pusht.register"),
     ("latents.encoders", "envs.pusht.sim"),
-    ("latents.pretrain", "envs.pusht.render"),
 }
 
 

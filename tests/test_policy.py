@@ -1,4 +1,3 @@
-
 import numpy as np
 import pytest
 import torch
@@ -102,7 +101,6 @@ def test_checkpoint_naming_an_option_the_config_does_not_have_is_refused(policy_
     (tmp_path / "config.json").write_text(json.dumps(raw))
     with pytest.raises(DamagedInputError, match=r"config\.json.*does not decode.*hidden_dim"):
         load_orbit_checkpoint(tmp_path)
-
 
 
 def test_planner_takes_bounds_and_goal_from_the_environment_adapter():

@@ -60,3 +60,25 @@ def test_latent_cache_batches_draw_the_same_frames_streamed_or_kept(tmp_path):
     expected = torch.from_numpy(drawn).permute(0, 3, 1, 2).float() / 255.0
     assert streamed.shape == (40, 3, 96, 96)
     assert torch.equal(streamed, expected) and torch.equal(kept, expected)
+
+
+def test_a_camera_is_drawn_only_where_the_adapter_knows_the_recorded_columns():
+    from lerobot_orbit.core.adapters import frame_drawing
+
+    state_only = {"observation.state": {"shape": (2,)}, "observation.environment_state": {"shape": (16,)}}
+    drawing = frame_drawing("pusht", state_only, "observation.image")
+    assert drawing is not None and set(drawing.columns) == set(state_only)
+    _, agent, kp = played_frames(5)
+    draw = drawing.open(96)
+    try:
+        frames = draw({"observation.state": agent, "observation.environment_state": kp})
+    finally:
+        draw.close()
+    assert np.array_equal(frames, render_rows(agent, kp))
+    stored = {**state_only, "observation.image": {"shape": (3, 96, 96)}}
+    assert frame_drawing("pusht", stored, "observation.image") is None  # the dataset has it
+    assert frame_drawing("pusht", state_only, "observation.images.top") is None  # another camera
+    keypoints_of_4 = {**state_only, "observation.environment_state": {"shape": (8,)}}
+    assert frame_drawing("pusht", keypoints_of_4, "observation.image") is None
+    assert frame_drawing("aloha", state_only, "observation.image") is None  # no such adapter
+    assert frame_drawing(None, state_only, "observation.image") is None

@@ -462,5 +462,3 @@ def test_tdmpc_orbit_fields_are_refused_for_orbit_wm_and_read_for_tdmpc():
     assert isinstance(TDMPC_ORBIT[0], TDMPCOrbitConfig)
     assert (TDMPC_ORBIT[0].rel_anchor, TDMPC_ORBIT[0].lambda_) == ("step", 0.5)
     TDMPC_ORBIT.clear()
-
-

@@ -10,7 +10,9 @@ An adapter supplies, by name (`--policy.planner.env=pusht`):
 - optionally, the fixed goal's alignment: near the goal pose, how the control planner's request
   reads the success test's last pixels (`Alignment`: a shorter deadline, the coverage term, the
   push point the agent is pulled to, the best hop), from the block and the goal as keypoints in
-  pixels and `planner.control.align`.
+  pixels and `planner.control.align`;
+- optionally, frames drawn from recorded states (`FrameDrawing`): what the environment's camera
+  would have shown at each row of a state-only dataset, for the encoders that read frames.
 Which latent dimensions the goal is scored on is the encoder's to say (`BLOCK_DIMS`).
 
 The adapters the project ships are named in `SHIPPED` with the module that registers each
@@ -20,8 +22,9 @@ adds one of your own.
 """
 
 import importlib
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from torch import Tensor
@@ -48,6 +51,28 @@ class Alignment:
 Align = Callable[[np.ndarray, np.ndarray, np.ndarray, object], Alignment | None]
 
 
+class Drawer(Protocol):
+    """Draws frames from recorded rows, holding its simulator between calls until `close()`."""
+
+    def __call__(
+        self, columns: Mapping[str, np.ndarray], on_frame: Callable[[int], None] | None = None
+    ) -> np.ndarray:
+        """uint8 (n, H, W, 3) frames of n rows of `columns` (each column (n, ...))."""
+        ...
+
+    def close(self) -> None: ...
+
+
+@dataclass(frozen=True)
+class FrameDrawing:
+    """A camera a state-only dataset of the environment does not store, drawn again from what it
+    records: `columns` are the recorded features drawn from, with the shapes they must have."""
+
+    camera: str
+    columns: dict[str, tuple[int, ...]]
+    open: Callable[[int], Drawer]  # open(image_size) -> a drawer
+
+
 @dataclass(frozen=True)
 class EnvAdapter:
     name: str
@@ -58,6 +83,7 @@ class EnvAdapter:
     doc: str = ""
     replay: Replay | None = None
     align: Align | None = None
+    drawing: FrameDrawing | None = None
 
 
 ENV_ADAPTERS: dict[str, EnvAdapter] = {}
@@ -79,6 +105,21 @@ def env_adapter(name: str) -> EnvAdapter:
             "(add one with lerobot_orbit.core.adapters.register_env)."
         )
     return ENV_ADAPTERS[name]
+
+
+def frame_drawing(robot_type: str | None, features: Mapping[str, dict], camera: str) -> FrameDrawing | None:
+    """How `camera` is drawn for a dataset of `robot_type` (LeRobot's `meta.robot_type`) with
+    `features`, or None: the camera is stored, the environment draws no frames or another camera,
+    or the recorded columns are missing or shaped otherwise."""
+    if not robot_type or robot_type not in known_adapters() or camera in features:
+        return None
+    drawing = env_adapter(robot_type).drawing
+    if drawing is None or drawing.camera != camera:
+        return None
+    for key, shape in drawing.columns.items():
+        if tuple(features.get(key, {}).get("shape", ())) != shape:
+            return None
+    return drawing
 
 
 def known_adapters() -> list[str]:

@@ -1,6 +1,7 @@
 """Encode every frame of a dataset once into the latent cache."""
 
 from collections.abc import Callable, Iterator
+from contextlib import ExitStack, closing
 from pathlib import Path
 from typing import Any
 
@@ -9,6 +10,7 @@ import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from torch import Tensor
 
+from lerobot_orbit.core.adapters import frame_drawing
 from lerobot_orbit.datasets.reading import dataset_fingerprint, episode_last_index, iter_frames, read_columns
 from lerobot_orbit.latents.cache import LatentCache, get_or_build
 from lerobot_orbit.latents.encoders import FrozenEncoder
@@ -56,28 +58,29 @@ def drawn_frame_batches(
     batch_size: int,
     frames_dir: str | Path | None,
 ) -> Iterator[dict[str, Tensor]]:
-    """Batches for a camera a state-only PushT dataset does not store: its frames drawn from the
-    recorded states (`decoded_frames` keeps them in `frames_dir` up to `KEEP_FRAMES_MAX_BYTES`;
-    a larger dataset is drawn a batch at a time)."""
+    """Batches for a camera a state-only dataset does not store: its frames drawn from the
+    recorded states by the environment's adapter (`core.adapters.FrameDrawing`; `decoded_frames`
+    keeps them in `frames_dir` up to `KEEP_FRAMES_MAX_BYTES`; a larger dataset is drawn a batch at
+    a time)."""
     rest = [k for k in keys if k != camera]
     table = read_columns(dataset, rest) if rest else {}
-    if frames_dir is not None and dataset.num_frames * 3 * 96 * 96 <= KEEP_FRAMES_MAX_BYTES:
-        frames = decoded_frames(dataset, camera, frames_dir)
-        draw = lambda start, stop: torch.as_tensor(np.asarray(frames[start:stop]))  # noqa: E731
-    else:
-        from lerobot_orbit.envs.pusht.render import FrameRenderer  # gym-pusht, for PushT datasets only
+    with ExitStack() as stack:
+        if frames_dir is not None and dataset.num_frames * 3 * 96 * 96 <= KEEP_FRAMES_MAX_BYTES:
+            frames = decoded_frames(dataset, camera, frames_dir)
+            draw = lambda start, stop: torch.as_tensor(np.asarray(frames[start:stop]))  # noqa: E731
+        else:
+            drawing = frame_drawing(dataset.meta.robot_type, dataset.meta.features, camera)
+            cols = read_columns(dataset, list(drawing.columns))
+            drawer = stack.enter_context(closing(drawing.open(96)))
 
-        cols = read_columns(dataset, ["observation.state", "observation.environment_state"])
-        renderer = FrameRenderer(96)
+            def draw(start, stop):
+                rows = {k: v[start:stop] for k, v in cols.items()}
+                return torch.from_numpy(drawer(rows)).permute(0, 3, 1, 2)
 
-        def draw(start, stop):
-            agent, kp = cols["observation.state"], cols["observation.environment_state"]
-            return torch.from_numpy(renderer.rows(agent[start:stop], kp[start:stop])).permute(0, 3, 1, 2)
-
-    for start in range(0, dataset.num_frames, batch_size):
-        stop = min(start + batch_size, dataset.num_frames)
-        batch = {camera: draw(start, stop).float() / 255.0}
-        yield {**batch, **{k: torch.from_numpy(v[start:stop]) for k, v in table.items()}}
+        for start in range(0, dataset.num_frames, batch_size):
+            stop = min(start + batch_size, dataset.num_frames)
+            batch = {camera: draw(start, stop).float() / 255.0}
+            yield {**batch, **{k: torch.from_numpy(v[start:stop]) for k, v in table.items()}}
 
 
 @torch.no_grad()

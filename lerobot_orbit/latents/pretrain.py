@@ -31,6 +31,7 @@ import hashlib
 import json
 import math
 from collections.abc import Callable
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -39,6 +40,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
+from lerobot_orbit.core.adapters import frame_drawing
 from lerobot_orbit.core.io import atomic_write
 from lerobot_orbit.core.steps import step_timer
 from lerobot_orbit.datasets.reading import dataset_fingerprint, iter_frames, read_columns
@@ -455,26 +457,21 @@ def probe_aloha(
 
 
 def can_draw_frames(dataset, camera_key: str = DRAWN_CAMERA) -> bool:
-    """A state-only PushT dataset asked for gym-pusht's camera: its frames can be drawn again from
-    what it records."""
-    features = dataset.meta.features
-    return (
-        camera_key == DRAWN_CAMERA
-        and camera_key not in features
-        and dataset.meta.robot_type == "pusht"
-        and tuple(features.get("observation.environment_state", {}).get("shape", ())) == (16,)
-        and tuple(features.get("observation.state", {}).get("shape", ())) == (2,)
-    )
+    """A state-only dataset asked for a camera its environment's adapter draws from the recorded
+    states (`core.adapters.FrameDrawing`; gym-pusht's for PushT)."""
+    return frame_drawing(dataset.meta.robot_type, dataset.meta.features, camera_key) is not None
 
 
-def drawn_frames(dataset, progress: Callable[[int], None] | None = None) -> Tensor:
-    """uint8 (N, 3, 96, 96) frames of a state-only PushT dataset, drawn from its recorded agent
-    positions and block keypoints (`lerobot_orbit.envs.pusht.render`): what the camera showed."""
-    from lerobot_orbit.envs.pusht.render import render_rows  # gym-pusht, for PushT datasets only
-
-    cols = read_columns(dataset, ["observation.state", "observation.environment_state"])
+def drawn_frames(
+    dataset, camera_key: str = DRAWN_CAMERA, progress: Callable[[int], None] | None = None
+) -> Tensor:
+    """uint8 (N, 3, H, W) frames of a state-only dataset, drawn from its recorded states by its
+    environment's adapter: what the camera showed."""
+    drawing = frame_drawing(dataset.meta.robot_type, dataset.meta.features, camera_key)
+    cols = read_columns(dataset, list(drawing.columns))
     step = (lambda i: progress(1)) if progress else None
-    frames = render_rows(cols["observation.state"], cols["observation.environment_state"], 96, step)
+    with closing(drawing.open(96)) as draw:
+        frames = draw(cols, step)
     return torch.from_numpy(frames).permute(0, 3, 1, 2).contiguous()
 
 
@@ -505,7 +502,7 @@ def decoded_frames(
                     progress(len(frames))
                 return frames
     if drawn:
-        frames = drawn_frames(dataset, progress)
+        frames = drawn_frames(dataset, camera_key, progress)
         if path is not None:
             atomic_write(path, lambda f: np.save(f, frames.numpy()))
         return frames

@@ -1,14 +1,17 @@
 """PushT's environment adapter (`lerobot_orbit.core.adapters`), registered as `pusht`: the
 512 x 512 px workspace, the block's goal pose, goal frames drawn by the simulator, the simulator's
-replay of a window, the fixed goal's alignment. The simulator is imported at the first call."""
+replay of a window, the fixed goal's alignment, and gym-pusht's camera drawn from a state-only
+dataset's rows. The simulator is imported at the first call."""
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 from torch import Tensor
 
-from lerobot_orbit.core.adapters import Alignment, EnvAdapter, register_env
+from lerobot_orbit.core.adapters import Alignment, EnvAdapter, FrameDrawing, register_env
+
+AGENT, BLOCK = "observation.state", "observation.environment_state"  # (2,) px; (16,) keypoints px
 
 
 def goal_frames(goal: Sequence[float], state: Tensor, camera_key: str) -> dict[str, Tensor]:
@@ -29,6 +32,23 @@ def replay(state: np.ndarray, env_state: np.ndarray, actions: np.ndarray) -> dic
     return replay_windows(state, env_state, actions)
 
 
+class Drawer:
+    """gym-pusht's frames of dataset rows: the agent's position and the block's keypoints."""
+
+    def __init__(self, image_size: int):
+        from lerobot_orbit.envs.pusht.render import FrameRenderer
+
+        self.renderer = FrameRenderer(image_size)
+
+    def __call__(
+        self, columns: Mapping[str, np.ndarray], on_frame: Callable[[int], None] | None = None
+    ) -> np.ndarray:
+        return self.renderer.rows(columns[AGENT], columns[BLOCK], on_frame)
+
+    def close(self) -> None:
+        self.renderer.close()
+
+
 register_env(
     EnvAdapter(
         name="pusht",
@@ -38,6 +58,7 @@ register_env(
         goal_frames=goal_frames,
         replay=replay,
         align=align,
+        drawing=FrameDrawing(camera="observation.image", columns={AGENT: (2,), BLOCK: (16,)}, open=Drawer),
         doc="gym-pusht: 512 x 512 px workspace; goal = the block's pose (x, y, theta), agent in a corner",
     )
 )

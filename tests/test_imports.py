@@ -9,8 +9,7 @@ from conftest import REPO
 PACKAGE = REPO / "lerobot_orbit"
 GENERIC = ("core", "datasets", "models", "planning", "policies", "latents")
 # Imports of PushT modules still left in a generic layer: the PushT keypoint and camera encoders
-# (`latents/encoders.py`) and the frames drawn from recorded PushT states for the latent cache and
-# pretraining. They move behind the adapter with the encoders; nothing may join them.
+# (`latents/encoders.py`). They move behind the adapter with the encoders; nothing may join them.
 REMAINING = {
     ("latents.encoders", "envs.pusht.refine"),
     ("latents.encoders", "envs.pusht.register"),

@@ -10,11 +10,10 @@ import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 from torch import Tensor
 
-from lerobot_orbit.core.adapters import frame_drawing
 from lerobot_orbit.datasets.reading import dataset_fingerprint, episode_last_index, iter_frames, read_columns
 from lerobot_orbit.latents.cache import LatentCache, get_or_build
 from lerobot_orbit.latents.encoders import FrozenEncoder
-from lerobot_orbit.latents.pretrain import can_draw_frames, decoded_frames
+from lerobot_orbit.latents.pretrain import can_draw_frames, dataset_drawing, decoded_frames
 
 
 def cache_fingerprint(dataset: LeRobotDataset, encoder: FrozenEncoder) -> dict[str, Any]:
@@ -69,7 +68,7 @@ def drawn_frame_batches(
             frames = decoded_frames(dataset, camera, frames_dir)
             draw = lambda start, stop: torch.as_tensor(np.asarray(frames[start:stop]))  # noqa: E731
         else:
-            drawing = frame_drawing(dataset.meta.robot_type, dataset.meta.features, camera)
+            drawing = dataset_drawing(dataset, camera)
             cols = read_columns(dataset, list(drawing.columns))
             drawer = stack.enter_context(closing(drawing.open(96)))
 

@@ -40,7 +40,7 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
-from lerobot_orbit.core.adapters import frame_drawing
+from lerobot_orbit.core.adapters import FrameDrawing, frame_drawing
 from lerobot_orbit.core.io import atomic_write
 from lerobot_orbit.core.steps import step_timer
 from lerobot_orbit.datasets.reading import dataset_fingerprint, iter_frames, read_columns
@@ -456,10 +456,14 @@ def probe_aloha(
     return {"cube_r2": cube_r2, "cube_cm": 100 * cube_m, "joints_r2": joints_r2, "joints_err": joints_err}
 
 
+def dataset_drawing(dataset, camera_key: str = DRAWN_CAMERA) -> FrameDrawing | None:
+    """How a state-only dataset's environment adapter draws `camera_key` from the recorded states
+    (`core.adapters.FrameDrawing`; gym-pusht's for PushT), or None where it is not drawn."""
+    return frame_drawing(dataset.meta.robot_type, dataset.meta.features, camera_key)
+
+
 def can_draw_frames(dataset, camera_key: str = DRAWN_CAMERA) -> bool:
-    """A state-only dataset asked for a camera its environment's adapter draws from the recorded
-    states (`core.adapters.FrameDrawing`; gym-pusht's for PushT)."""
-    return frame_drawing(dataset.meta.robot_type, dataset.meta.features, camera_key) is not None
+    return dataset_drawing(dataset, camera_key) is not None
 
 
 def drawn_frames(
@@ -467,7 +471,7 @@ def drawn_frames(
 ) -> Tensor:
     """uint8 (N, 3, H, W) frames of a state-only dataset, drawn from its recorded states by its
     environment's adapter: what the camera showed."""
-    drawing = frame_drawing(dataset.meta.robot_type, dataset.meta.features, camera_key)
+    drawing = dataset_drawing(dataset, camera_key)
     cols = read_columns(dataset, list(drawing.columns))
     step = (lambda i: progress(1)) if progress else None
     with closing(drawing.open(96)) as draw:
